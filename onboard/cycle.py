@@ -1,0 +1,165 @@
+"""The cycle core: ``step(state, inputs, config, scorer) -> (state, outputs)``.
+
+Pure: every input, the time included, is an argument, and the randomness is a function of
+(seed, cycle). The virtual-time simulator, replay and the live daemon all call this.
+
+validated inputs -> features -> detector -> utilities (eq. 2-6) -> game -> policy -> mode
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from onboard.config import CycleConfig, DefenderKind
+from onboard.detector import NO_REPORT, DetectorOutput, Features, Scorer
+from onboard.game import Profile, solve
+from onboard.messages import (
+    N_REJECT_REASONS,
+    Beacon,
+    CycleInputs,
+    EgoSample,
+    Mode,
+    RadarSample,
+    Reason,
+    Reject,
+)
+from onboard.mode import ModeInputs, ModeState, next_mode
+from onboard.policy import wants_acc
+from onboard.spacing import filter_step, spacing_error_m
+from onboard.utilities import beta_s, paper_game
+from onboard.validity import check_beacon, check_ego, check_radar
+
+
+class CycleState(NamedTuple):
+    cycle: int
+    pred: Beacon | None  # newest accepted beacon of the predecessor
+    leader: Beacon | None
+    radar: RadarSample | None  # newest valid radar sample
+    ego: EgoSample | None
+    eps_filt_m: float | None  # filtered spacing error
+    last_report_s: float | None  # the detector's last report (for the rule baseline)
+    mode: ModeState
+    rejects: tuple[int, ...]  # cumulative, indexed by Reject
+
+
+class CycleOutputs(NamedTuple):
+    mode: Mode
+    reason: Reason
+    p_acc: float  # the probability of ACC the decision came from
+    profile: Profile | None  # the selected equilibrium (game defender only)
+    beta_s: float | None
+    eps_filt_m: float | None
+    detection: DetectorOutput
+    rejected: tuple[Reject, ...]  # what this cycle refused
+
+
+def initial_state(now_s: float = 0.0) -> CycleState:
+    return CycleState(0, None, None, None, None, None, None,
+                      ModeState(Mode.FAULT, now_s, None), (0,) * N_REJECT_REASONS)
+
+
+def _count(rejects: tuple[int, ...], reasons: list[Reject]) -> tuple[int, ...]:
+    if not reasons:
+        return rejects
+    counts = list(rejects)
+    for reason in reasons:
+        counts[reason] += 1
+    return tuple(counts)
+
+
+def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+                    rejected: list[Reject]) -> tuple[Beacon | None, Beacon | None]:
+    pred, leader = state.pred, state.leader
+    for beacon in inputs.beacons:
+        if beacon.sender_id == cfg.predecessor_id:
+            last = pred
+        elif beacon.sender_id == cfg.leader_id:
+            last = leader
+        else:
+            rejected.append(Reject.BEACON_UNKNOWN_SENDER)
+            continue
+        reason = check_beacon(beacon, inputs.now_s, None if last is None else last.seq,
+                              cfg.validity)
+        if reason is not None:
+            rejected.append(reason)
+            continue
+        if beacon.sender_id == cfg.predecessor_id:
+            pred = beacon
+        if beacon.sender_id == cfg.leader_id:  # a leader that is also the predecessor
+            leader = beacon
+    return pred, leader
+
+
+def _features(pred: Beacon, leader: Beacon, radar: RadarSample, ego: EgoSample,
+              oracle_offset_mps: float | None) -> Features:
+    residual = pred.speed_mps - (ego.speed_mps + radar.rel_speed_mps)
+    return Features(pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
+                    leader.speed_mps, leader.accel_mps2, residual, oracle_offset_mps)
+
+
+def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer
+         ) -> tuple[CycleState, CycleOutputs]:
+    now = inputs.now_s
+    validity = cfg.validity
+    rejected: list[Reject] = []
+
+    pred, leader = _accept_beacons(state, inputs, cfg, rejected)
+
+    radar = state.radar
+    eps_filt = state.eps_filt_m
+    if inputs.radar is not None:
+        reason = check_radar(inputs.radar, validity)
+        if reason is None:
+            dt = cfg.period_s if radar is None else inputs.radar.t_s - radar.t_s
+            raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
+            eps_filt = filter_step(eps_filt, raw, max(dt, 0.0), cfg.spacing.filter_tau_s)
+            radar = inputs.radar
+        else:
+            rejected.append(reason)
+    ego = state.ego
+    if inputs.ego is not None:
+        reason = check_ego(inputs.ego, validity)
+        if reason is None:
+            ego = inputs.ego
+        else:
+            rejected.append(reason)
+
+    radar_ok = radar is not None and now - radar.t_s <= validity.radar_timeout_s
+    ego_ok = ego is not None and now - ego.t_s <= validity.radar_timeout_s
+    beacons_fresh = (pred is not None and leader is not None
+                     and now - pred.sent_s <= validity.beacon_timeout_s
+                     and now - leader.sent_s <= validity.beacon_timeout_s)
+
+    detection = NO_REPORT
+    if beacons_fresh and radar_ok and ego_ok:
+        assert pred is not None and leader is not None and radar is not None and ego is not None
+        detection = scorer.score(_features(pred, leader, radar, ego, inputs.oracle_offset_mps),
+                                 state.cycle)
+    last_report_s = now if detection.report else state.last_report_s
+
+    profile: Profile | None = None
+    bs: float | None = None
+    policy = cfg.policy
+    if eps_filt is not None and radar_ok:
+        bs = beta_s(eps_filt, cfg.utilities)
+        if policy.defender is DefenderKind.GAME:
+            u = cfg.utilities
+            profile = solve(paper_game(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
+                                       cfg.rates.tpr, cfg.rates.fpr))
+
+    wish, p_acc = False, 0.0
+    if policy.defender is not DefenderKind.GAME or profile is not None:
+        wish, p_acc = wants_acc(policy, detection.report, profile, now, last_report_s,
+                                state.cycle)
+
+    mode_state, reason = next_mode(
+        state.mode, ModeInputs(now, radar_ok and ego_ok, beacons_fresh, wish),
+        policy.acc_dwell_s, validity.fault_recovery_s)
+    if mode_state.mode is Mode.FAULT and radar_ok and not ego_ok:
+        reason = Reason.EGO_INVALID
+
+    new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
+                           mode_state, _count(state.rejects, rejected))
+    outputs = CycleOutputs(mode_state.mode, reason, p_acc, profile, bs, eps_filt, detection,
+                           tuple(rejected))
+    return new_state, outputs
