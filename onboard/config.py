@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 from onboard.utilities import UtilityConfig
 
@@ -13,13 +13,13 @@ class ConfigError(ValueError):
     """A configuration value that cannot work; the message names the field."""
 
 
-class DefenderKind(str, Enum):
+class DefenderKind(StrEnum):
     NONE = "none"  # no mitigation: CACC unless a fail-safe forces otherwise
     RULE = "rule"  # ACC while the detector reports (plus a hold time)
     GAME = "game"  # the security game's equilibrium decides
 
 
-class DecisionRule(str, Enum):
+class DecisionRule(StrEnum):
     SAMPLE = "sample"  # draw acc with P(acc | observed report) each cycle (the paper)
     THRESHOLD = "threshold"  # acc when P(acc | observed report) >= threshold
 

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from onboard.config import CycleConfig, DefenderKind
 from onboard.detector import NO_REPORT, DetectorOutput, Features, Scorer
-from onboard.game import Profile, solve
+from onboard.game import Profile
 from onboard.messages import (
     N_REJECT_REASONS,
     Beacon,
@@ -26,7 +26,7 @@ from onboard.messages import (
 from onboard.mode import ModeInputs, ModeState, next_mode
 from onboard.policy import wants_acc
 from onboard.spacing import filter_step, spacing_error_m
-from onboard.utilities import beta_s, paper_game
+from onboard.utilities import beta_s, solve_paper_cached
 from onboard.validity import check_beacon, check_ego, check_radar
 
 
@@ -144,8 +144,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         bs = beta_s(eps_filt, cfg.utilities)
         if policy.defender is DefenderKind.GAME:
             u = cfg.utilities
-            profile = solve(paper_game(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
-                                       cfg.rates.tpr, cfg.rates.fpr))
+            profile = solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
+                                         cfg.rates.tpr, cfg.rates.fpr)
 
     wish, p_acc = False, 0.0
     if policy.defender is not DefenderKind.GAME or profile is not None:

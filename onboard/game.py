@@ -27,6 +27,7 @@ polytope is one of its vertices).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import NamedTuple
@@ -59,7 +60,7 @@ class Game:
         for name in ("tpr", "fpr"):
             value = getattr(self, name)
             if not 0 <= value <= 1:  # also rejects NaN
-                raise GameError(f"{name} must be a probability in [0, 1], got {value!r}")
+                raise GameError(f"{name} must be a probability in [0, 1], got {value}")
         for table_name in ("u_defender", "u_attacker"):
             for s in (0, 1):
                 for o in (0, 1):
@@ -339,7 +340,7 @@ def equilibria(game: Game) -> list[Profile]:
             points.add((p, x_r, x_n))
     # open intervals between consecutive candidate p values: pure best replies, A(x) == 0
     ps = [c[0] for c in cands]
-    for hi, lo in zip(ps, ps[1:], strict=False):
+    for hi, lo in itertools.pairwise(ps):
         if hi == lo:
             continue
         mid = (hi + lo) / 2

@@ -20,6 +20,7 @@ class ModeState(NamedTuple):
     mode: Mode
     since_s: float  # when the current mode was entered
     sensors_valid_since_s: float | None  # start of the current run of valid radar + ego
+    was_valid: bool = False  # the inputs have been valid at least once since start-up
 
 
 class ModeInputs(NamedTuple):
@@ -38,8 +39,10 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
     elif valid_since is None:
         valid_since = now
 
+    # Start-up (no valid input seen yet) leaves FAULT on the first valid cycle; a fault
+    # that interrupted valid inputs needs them valid for ``recovery_s`` (hysteresis).
     recovered = valid_since is not None and (
-        state.mode is not Mode.FAULT or now - valid_since >= recovery_s)
+        state.mode is not Mode.FAULT or not state.was_valid or now - valid_since >= recovery_s)
     if not recovered:
         mode, reason = Mode.FAULT, Reason.RADAR_INVALID
     elif not inputs.beacons_fresh:
@@ -52,4 +55,4 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
         mode, reason = Mode.CACC, Reason.NONE
 
     since = state.since_s if mode is state.mode else now
-    return ModeState(mode, since, valid_since), reason
+    return ModeState(mode, since, valid_since, state.was_valid or recovered), reason

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 
 from onboard.game import Game, Number, Profile, select
 
@@ -128,3 +129,8 @@ def solve_paper(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Numbe
     return Profile(p, x_r, x_n, u_def, -af * acc_honest - u_def,
                    w_an / reach_nr if reach_nr > 0 else None,
                    w_ar / reach_r if reach_r > 0 else None)
+
+
+# The cycle's game changes only through bs, which eq. 6 makes an integer: a small memo of
+# this pure function turns most cycles into a dictionary look-up.
+solve_paper_cached = lru_cache(maxsize=4096)(solve_paper)

@@ -15,7 +15,12 @@ import pytest
 
 gbt = pytest.importorskip("pygambit")
 
-from onboard.gambit_tree import behaviour_from_mixed, behaviour_profile, build_tree  # noqa: E402
+from onboard.gambit_tree import (  # noqa: E402
+    behaviour_from_mixed,
+    behaviour_of,
+    behaviour_profile,
+    build_tree,
+)
 from onboard.game import Game, equilibria, is_equilibrium, solve  # noqa: E402
 from onboard.utilities import paper_game, solve_paper  # noqa: E402
 
@@ -140,7 +145,4 @@ def test_lcp_with_na_first_is_the_selected_equilibrium_on_generic_games() -> Non
         game = _continuous(rng)
         tree = build_tree(game, na_first=True)
         lcp = gbt.nash.lcp_solve(tree, rational=True).equilibria[0]
-        from onboard.gambit_tree import behaviour_of
-
-        p_attack, x_r, x_n = (Fraction(str(v)) for v in behaviour_of(lcp))
-        assert p_attack == Fraction(solve(game).p_attack)
+        assert tuple(Fraction(str(v)) for v in behaviour_of(lcp)) == _point(solve(game))

@@ -1,0 +1,1 @@
+"""The ``platoon-sim`` command line."""

@@ -1,0 +1,63 @@
+"""Argument helpers shared by the scenario subcommands."""
+
+from __future__ import annotations
+
+import argparse
+
+from onboard.config import DecisionRule
+from sim_harness.attack import AttackKind
+from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
+from sim_harness.traffic import TrafficLevel
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
+    p.add_argument("--gamma", type=positive_float, help="attack growth per step (default 0.001)")
+    p.add_argument("--vmax-kmh", type=positive_float, help="attack cap, km/h (default 10)")
+    p.add_argument("--onset-m", type=non_negative_float, help="attack onset, m driven")
+    p.add_argument("--traffic", choices=[t.value for t in TrafficLevel])
+    p.add_argument("--attacker", choices=[k.value for k in AttackKind if k is not AttackKind.NONE],
+                   help="greedy or intelligent (default: the scenario's)")
+    p.add_argument("--no-attack", action="store_true", help="run without the attacker")
+    p.add_argument("--policy", choices=[r.value for r in DecisionRule], default="sample",
+                   help="how the game's mixed strategy becomes a mode (default sample)")
+    p.add_argument("--dwell-s", type=non_negative_float, default=0.0,
+                   help="minimum time in ACC once entered (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    if args.seeds < 1:
+        raise SystemExit("platoon-sim: --seeds must be >= 1")
+    try:
+        base = scenario(args.scenario)
+        return with_overrides(
+            base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
+            traffic=None if args.traffic is None else TrafficLevel(args.traffic),
+            attacker=None if args.attacker is None else AttackKind(args.attacker),
+            no_attack=args.no_attack)
+    except ScenarioError as err:
+        raise SystemExit(f"platoon-sim: {err}") from err

@@ -1,0 +1,171 @@
+"""``platoon-sim run``, ``compare`` and ``table1``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from onboard.config import DecisionRule, DefenderKind
+from onboard.utilities import UtilityConfig
+from sim_harness.attack import AttackKind
+from sim_harness.cli.args import add_scenario_arguments, scenario_from_args
+from sim_harness.experiments import Job, run_jobs, seeds
+from sim_harness.metrics import window_utilities
+from sim_harness.plots import PlotUnavailable, plot_compare
+from sim_harness.scenarios import BASELINES, scenario, with_overrides
+from sim_harness.summary import seeds_summary
+from sim_harness.world import RunResult
+
+PAPER_S1 = {"none": "collides 7.6 s after onset", "rule": "0.58 m", "game_am10": "1.1 m",
+            "game_am30": "1.6 m", "ideal": "never leaves CACC"}
+PAPER_TABLE1 = {("greedy", "rule"): (-7.1, 7.1), ("greedy", "game"): (-11.0, 9.3),
+                ("intelligent", "rule"): (-8.8, 8.8), ("intelligent", "game"): (-10.4, 9.0)}
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run one baseline of a scenario")
+    add_scenario_arguments(p)
+    p.add_argument("--defender", choices=BASELINES, default="game_am30",
+                   help="which baseline defends vehicle 3 (default game_am30)")
+    p.set_defaults(func=run_main)
+
+    p = sub.add_parser("compare", help="every baseline of a scenario side by side")
+    add_scenario_arguments(p)
+    p.set_defaults(func=compare_main)
+
+    p = sub.add_parser("table1", help="Table 1: utilities of attacker x defender pairings")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=table1_main)
+
+
+def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
+    sc = scenario_from_args(args)
+    jobs, names = [], []
+    for baseline in baselines:
+        for seed in seeds(args.seed, args.seeds):
+            jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
+                            record=bool(args.plot)))
+            names.append(baseline)
+    return jobs, names
+
+
+def _grouped(names: list[str], results: list[RunResult]) -> dict[str, list[RunResult]]:
+    grouped: dict[str, list[RunResult]] = {}
+    for name, result in zip(names, results, strict=True):
+        grouped.setdefault(name, []).append(result)
+    return grouped
+
+
+def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> None:
+    header = (f"{'baseline':10s} {'min gap m':>9s} {'collided':>8s} {'coll. after onset s':>19s} "
+              f"{'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s}")
+    if paper:
+        header += "  paper"
+    print(header)
+    for name, s in summaries.items():
+        after = s["collision_after_onset_s"]
+        first = s["first_acc_after_onset_s"]
+        line = (f"{name:10s} {s['min_gap_m']:9.3f} {('yes' if s['collided'] else 'no'):>8s} "
+                f"{'-' if after is None else f'{after:.2f}':>19s} "
+                f"{100 * s['acc_fraction_pre_onset']:7.3f}% "
+                f"{100 * s['acc_fraction_post_onset']:7.2f}% "
+                f"{'-' if first is None else f'{first:.2f}':>9s}")
+        if paper:
+            line += f"  {paper.get(name, '')}"
+        print(line)
+
+
+def _maybe_plot(args: argparse.Namespace, runs: dict[str, RunResult], title: str) -> None:
+    if not args.plot:
+        return
+    try:
+        written = plot_compare(runs, title, Path(args.plot))
+    except PlotUnavailable as err:
+        raise SystemExit(f"platoon-sim: {err}") from err
+    if not args.json:
+        for path in written:
+            print(f"wrote {path}")
+
+
+def run_main(args: argparse.Namespace) -> int:
+    jobs, _ = _jobs(args, (args.defender,))
+    results = run_jobs(jobs)
+    summary = seeds_summary(results, args.seed)
+    if args.json:
+        print(json.dumps({args.defender: summary}, indent=2))
+    else:
+        _print_table({args.defender: summary}, None)
+    _maybe_plot(args, {args.defender: results[0]}, f"{args.scenario.upper()} seed {args.seed}")
+    return 0
+
+
+def compare_main(args: argparse.Namespace) -> int:
+    jobs, names = _jobs(args, BASELINES)
+    results = run_jobs(jobs)
+    grouped = _grouped(names, results)
+    summaries = {name: seeds_summary(rs, args.seed) for name, rs in grouped.items()}
+    if args.json:
+        print(json.dumps(summaries, indent=2))
+    else:
+        sc = scenario_from_args(args)
+        print(f"{sc.name}: {sc.description}; seeds {args.seed}..{args.seed + args.seeds - 1}")
+        paper = PAPER_S1 if sc.name == "S1" and not args.no_attack else None
+        _print_table(summaries, paper)
+    _maybe_plot(args, {name: rs[0] for name, rs in grouped.items()},
+                f"{args.scenario.upper()} seed {args.seed}")
+    return 0
+
+
+def table1_rows(first_seed: int, n_seeds: int) -> list[dict]:
+    base = scenario("S1")
+    utilities = UtilityConfig(alpha_m=30.0)
+    pairings = [(atk, dfn) for atk in ("greedy", "intelligent") for dfn in ("rule", "game")]
+    jobs = []
+    for atk, dfn in pairings:
+        sc = with_overrides(base, attacker=AttackKind(atk))
+        baseline = "rule" if dfn == "rule" else "game_am30"
+        jobs += [Job(sc, baseline, seed) for seed in seeds(first_seed, n_seeds)]
+    results = run_jobs(jobs)
+    rows = []
+    for i, (atk, dfn) in enumerate(pairings):
+        chunk = results[i * n_seeds:(i + 1) * n_seeds]
+        kind = DefenderKind.RULE if dfn == "rule" else DefenderKind.GAME
+        ws = [window_utilities(r.trace, utilities, kind, 0.34, 0.0) for r in chunk
+              if r.trace is not None]
+
+        def mean(values: list[float]) -> float:
+            return round(sum(values) / len(values), 2)
+
+        rows.append({
+            "attacker": atk, "defender": dfn,
+            "realized": [mean([w.attacker_realized for w in ws]),
+                         mean([w.defender_realized for w in ws])],
+            "expected": [mean([w.attacker_expected for w in ws]),
+                         mean([w.defender_expected for w in ws])],
+            "paper": list(PAPER_TABLE1[(atk, dfn)]),
+            "min_gap_m": round(sum(r.min_gap_m for r in chunk) / len(chunk), 3),
+            "collided_runs": sum(r.collided for r in chunk),
+        })
+    return rows
+
+
+def table1_main(args: argparse.Namespace) -> int:
+    if args.seeds < 1:
+        raise SystemExit("platoon-sim: --seeds must be >= 1")
+    rows = table1_rows(args.seed, args.seeds)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print("Table 1 analog, S1, mean over 200-step windows after onset "
+          f"(attacker, defender); seeds {args.seed}..{args.seed + args.seeds - 1}")
+    print(f"{'attacker':12s} {'defender':8s} {'realized':>16s} {'expected':>16s} {'paper':>14s}"
+          f" {'min gap m':>9s}")
+    for r in rows:
+        print(f"{r['attacker']:12s} {r['defender']:8s} "
+              f"{'(%.1f, %.1f)' % tuple(r['realized']):>16s} "
+              f"{'(%.1f, %.1f)' % tuple(r['expected']):>16s} "
+              f"{'(%.1f, %.1f)' % tuple(r['paper']):>14s} {r['min_gap_m']:9.3f}")
+    return 0

@@ -1,0 +1,57 @@
+"""Batches of runs: every baseline of a scenario, over seeds, on all cores."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+from onboard.config import DecisionRule
+from sim_harness.scenarios import Scenario, defence_for, scenario_for_baseline
+from sim_harness.world import RunResult, run
+
+
+@dataclass(frozen=True, slots=True)
+class Job:
+    scenario: Scenario
+    baseline: str
+    seed: int
+    rule: DecisionRule = DecisionRule.SAMPLE
+    acc_dwell_s: float = 0.0
+    record: bool = True
+
+
+def run_job(job: Job) -> RunResult:
+    sc = scenario_for_baseline(job.scenario, job.baseline)
+    defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed)
+    return run(sc.world, sc.attack, defence, job.seed, record=job.record)
+
+
+def run_jobs(jobs: list[Job], progress: Callable[[str], None] | None = None,
+             workers: int | None = None) -> list[RunResult]:
+    """Results in the order of ``jobs``; in parallel when there are several."""
+    if progress is None:
+        progress = _stderr_progress
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    results: list[RunResult] = []
+    if workers <= 1 or len(jobs) <= 1:
+        for i, job in enumerate(jobs):
+            results.append(run_job(job))
+            progress(f"[{i + 1}/{len(jobs)}] {job.scenario.name} {job.baseline} seed {job.seed}")
+        return results
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for i, (job, result) in enumerate(zip(jobs, pool.map(run_job, jobs), strict=True)):
+            results.append(result)
+            progress(f"[{i + 1}/{len(jobs)}] {job.scenario.name} {job.baseline} seed {job.seed}")
+    return results
+
+
+def _stderr_progress(message: str) -> None:
+    if sys.stderr.isatty():
+        print(f"\r{message:60s}", end="", file=sys.stderr, flush=True)
+
+
+def seeds(first: int, count: int) -> Iterable[int]:
+    return range(first, first + count)

@@ -1,0 +1,82 @@
+"""PNG plots of runs, like the paper's Figures 3 and 4. matplotlib is the `plot` extra."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sim_harness.world import RunResult
+
+
+class PlotUnavailable(RuntimeError):
+    pass
+
+
+def _pyplot():  # returns the matplotlib.pyplot module
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as err:
+        raise PlotUnavailable("plots need matplotlib: pip install -e '.[plot]'") from err
+    return plt
+
+
+def plot_compare(results: dict[str, RunResult], title: str, out_dir: Path,
+                 target_index: int = 1) -> list[Path]:
+    """gap.png (vehicle 3's gap per baseline) and p_acc.png (P(acc|nr), P(a) of the game)."""
+    plt = _pyplot()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    onset = None
+    for name, result in results.items():
+        trace = result.trace
+        if trace is None:
+            continue
+        ax.plot(trace.t_s, trace.gap_m[:, target_index], label=name, lw=1.2)
+        onset = onset or trace.onset_time_s
+        if result.collision_time_s is not None:
+            ax.plot([result.collision_time_s], [0.0], "x", color="k")
+    if onset is not None:
+        ax.axvline(onset, color="grey", ls="--", lw=0.8, label="attack onset")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("gap of vehicle 3 to vehicle 2 (m)")
+    ax.set_ylim(bottom=-0.1)
+    ax.set_title(f"{title}: gap (x = collision)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    path = out_dir / "gap.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    written.append(path)
+
+    game_runs = {n: r for n, r in results.items()
+                 if r.trace is not None and np.isfinite(r.trace.p_acc_given_nr).any()}
+    if game_runs:
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for name, result in game_runs.items():
+            trace = result.trace
+            assert trace is not None
+            axes[0].plot(trace.t_s, trace.p_acc_given_nr, label=f"{name} P(acc|nr)", lw=1)
+            axes[1].plot(trace.t_s, trace.p_attack, label=f"{name} P(a)", lw=1)
+        for ax in axes:
+            if onset is not None:
+                ax.axvline(onset, color="grey", ls="--", lw=0.8)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper left", fontsize=8)
+            ax.set_ylim(-0.05, 1.05)
+        axes[0].set_ylabel("P(acc | nr)")
+        axes[1].set_ylabel("P(a)")
+        axes[1].set_xlabel("time (s)")
+        axes[0].set_title(f"{title}: the defender's equilibrium over time")
+        fig.tight_layout()
+        path = out_dir / "p_acc.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+    return written

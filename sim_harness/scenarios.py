@@ -1,0 +1,96 @@
+"""The paper's scenarios (section 5) and the baselines compared in each."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from onboard.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
+from onboard.utilities import UtilityConfig
+from sim_harness.attack import KMH, AttackConfig, AttackKind
+from sim_harness.traffic import TrafficLevel
+from sim_harness.world import DefenceConfig, WorldConfig
+
+
+class ScenarioError(ValueError):
+    """An unknown scenario or baseline, or parameters it cannot take."""
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str
+    description: str
+    world: WorldConfig
+    attack: AttackConfig
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "S1": Scenario(
+        "S1", "1 km from rest, no traffic, boiling-frog attack on 2->3 after 500 m",
+        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=500.0)),
+    "S2": Scenario(
+        "S2", "S1 with the intelligent attacker (plays the game's P(a) each step)",
+        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE),
+        AttackConfig(kind=AttackKind.INTELLIGENT, onset_m=500.0)),
+    "S3": Scenario(
+        "S3", "5 km at 90 km/h with heavy traffic (merges make the leader brake), "
+        "attack after 4 km",
+        WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=4000.0)),
+}
+
+BASELINES = ("ideal", "none", "rule", "game_am10", "game_am30")
+
+
+def scenario(name: str) -> Scenario:
+    try:
+        return SCENARIOS[name.upper()]
+    except KeyError:
+        raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+
+
+def with_overrides(base: Scenario, *, gamma: float | None = None,
+                   vmax_kmh: float | None = None, onset_m: float | None = None,
+                   traffic: TrafficLevel | None = None, attacker: AttackKind | None = None,
+                   no_attack: bool = False) -> Scenario:
+    attack = base.attack
+    try:
+        if gamma is not None:
+            attack = replace(attack, gamma=gamma)
+        if vmax_kmh is not None:
+            attack = replace(attack, vmax_mps=vmax_kmh * KMH)
+        if onset_m is not None:
+            attack = replace(attack, onset_m=onset_m)
+        if attacker is not None:
+            attack = replace(attack, kind=attacker)
+        if no_attack:
+            attack = replace(attack, kind=AttackKind.NONE)
+    except ValueError as err:
+        raise ScenarioError(str(err)) from err
+    world = base.world if traffic is None else replace(base.world, traffic=traffic)
+    return replace(base, world=world, attack=attack)
+
+
+def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
+                acc_dwell_s: float = 0.0, seed: int = 0) -> DefenceConfig:
+    """The defender of vehicle 3 for one baseline."""
+    if baseline in ("ideal", "game_am30"):
+        kind, alpha_m = DefenderKind.GAME, 30.0
+    elif baseline == "game_am10":
+        kind, alpha_m = DefenderKind.GAME, 10.0
+    elif baseline == "rule":
+        kind, alpha_m = DefenderKind.RULE, 30.0
+    elif baseline == "none":
+        kind, alpha_m = DefenderKind.NONE, 30.0
+    else:
+        raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
+    policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed)
+    return DefenceConfig(cycle=CycleConfig(utilities=UtilityConfig(alpha_m=alpha_m),
+                                           policy=policy))
+
+
+def scenario_for_baseline(base: Scenario, baseline: str) -> Scenario:
+    """The ideal baseline is the same world with no attack."""
+    if baseline == "ideal":
+        return replace(base, attack=replace(base.attack, kind=AttackKind.NONE))
+    return base

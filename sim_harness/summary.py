@@ -1,0 +1,52 @@
+"""Run results as the stable JSON objects the CLI prints."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sim_harness.world import RunResult
+
+
+def _round(value: float | None, digits: int = 4) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return round(value, digits)
+
+
+def run_summary(result: RunResult) -> dict[str, Any]:
+    after = None
+    if result.collision_time_s is not None and result.onset_time_s is not None:
+        after = result.collision_time_s - result.onset_time_s
+    return {
+        "min_gap_m": _round(result.min_gap_m),
+        "collided": result.collided,
+        "collision_time_s": _round(result.collision_time_s, 2),
+        "acc_fraction_pre_onset": _round(result.acc_fraction_pre_onset, 6),
+        "acc_fraction_post_onset": _round(result.acc_fraction_post_onset, 6),
+        "onset_time_s": _round(result.onset_time_s, 2),
+        "collision_after_onset_s": _round(after, 2),
+        "first_acc_after_onset_s": _round(result.first_acc_after_onset_s, 2),
+        "first_report_after_onset_s": _round(result.first_report_after_onset_s, 2),
+        "min_gap_any_m": _round(result.min_gap_any_m),
+    }
+
+
+def seeds_summary(results: list[RunResult], first_seed: int) -> dict[str, Any]:
+    """One seed: that run's summary. Several: the same keys over all of them (mean of
+    gaps and fractions, ``collided`` if any collided, mean collision time of those that
+    did), with each run under ``runs``."""
+    runs = [run_summary(r) for r in results]
+    if len(runs) == 1:
+        return runs[0]
+    out: dict[str, Any] = {}
+    for key in runs[0]:
+        if key == "collided":
+            out[key] = any(r[key] for r in runs)
+            continue
+        values = [r[key] for r in runs if r[key] is not None]
+        out[key] = _round(sum(values) / len(values)) if values else None
+    out["min_gap_m_range"] = [min(r["min_gap_m"] for r in runs), max(r["min_gap_m"] for r in runs)]
+    out["collided_runs"] = sum(r["collided"] for r in runs)
+    out["runs"] = [{"seed": first_seed + i, **r} for i, r in enumerate(runs)]
+    return out

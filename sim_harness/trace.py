@@ -1,0 +1,67 @@
+"""Per-step records of a run, as numpy arrays for metrics and plots."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.cycle import CycleOutputs
+from onboard.messages import Mode
+
+NAN = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class Trace:
+    t_s: np.ndarray
+    position_m: np.ndarray  # (steps, vehicles)
+    speed_mps: np.ndarray  # (steps, vehicles)
+    gap_m: np.ndarray  # (steps, followers): true gap of vehicle i+2 to i+1
+    target_mode: np.ndarray  # Mode of the attacked vehicle
+    offset_mps: np.ndarray  # falsification of the received beacon (0: genuine)
+    attacker_p_attack: np.ndarray  # the attacker's P(a) that step (0 before onset)
+    p_acc: np.ndarray  # the probability of ACC the decision came from
+    p_acc_given_r: np.ndarray  # NaN where no game was solved
+    p_acc_given_nr: np.ndarray
+    p_attack: np.ndarray  # the defender's equilibrium P(a)
+    beta_s: np.ndarray
+    eps_filt_m: np.ndarray
+    score: np.ndarray
+    report: np.ndarray  # bool
+    onset_time_s: float | None
+
+
+class TraceRecorder:
+    def __init__(self, n_vehicles: int) -> None:
+        self._n = n_vehicles
+        self._rows: list[tuple] = []
+
+    def add(self, t_s: float, x: list[float], v: list[float], gaps: list[float], mode: Mode,
+            offset_mps: float, attacker_p: float, out: CycleOutputs | None) -> None:
+        if out is None:
+            core = (NAN, NAN, NAN, NAN, NAN, NAN, NAN, False)
+        else:
+            prof = out.profile
+            core = (out.p_acc,
+                    NAN if prof is None else float(prof.p_acc_given_r),
+                    NAN if prof is None else float(prof.p_acc_given_nr),
+                    NAN if prof is None else float(prof.p_attack),
+                    NAN if out.beta_s is None else out.beta_s,
+                    NAN if out.eps_filt_m is None else out.eps_filt_m,
+                    out.detection.score, out.detection.report)
+        self._rows.append((t_s, tuple(x), tuple(v), tuple(gaps), int(mode), offset_mps,
+                           attacker_p, *core))
+
+    def finish(self, onset_time_s: float | None) -> Trace:
+        rows = self._rows
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(15)]
+
+        def arr(i: int, dtype: type = float) -> np.ndarray:
+            return np.asarray(cols[i], dtype=dtype)
+
+        return Trace(arr(0), np.asarray(cols[1], float).reshape(-1, self._n),
+                     np.asarray(cols[2], float).reshape(-1, self._n),
+                     np.asarray(cols[3], float).reshape(-1, self._n - 1), arr(4, int), arr(5),
+                     arr(6), arr(7), arr(8), arr(9), arr(10), arr(11), arr(12), arr(13),
+                     arr(14, bool), onset_time_s)
