@@ -1,0 +1,103 @@
+"""``platoon-sim`` as scripts use it: the stable JSON shapes and the error messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sim_harness.cli.main import main
+
+GAME_KEYS = {"p_attack", "p_acc_given_r", "p_acc_given_nr", "u_defender", "u_attacker"}
+COMPARE_KEYS = {"min_gap_m", "collided", "collision_time_s", "acc_fraction_pre_onset",
+                "acc_fraction_post_onset"}
+
+
+def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> object:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_game_json_is_figure1(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["game", "--alpha-d", "5", "--alpha-f", "9", "--alpha-m", "12",
+                         "--beta-t", "15", "--beta-s", "10", "--tpr", "0.65", "--fpr", "0.15",
+                         "--json"])
+    assert GAME_KEYS <= set(out)
+    assert out["p_attack"] == pytest.approx(17 / 23)
+    assert out["p_acc_given_nr"] == pytest.approx(19 / 169)
+    assert out["exact"]["p_attack"] == "17/23"
+    assert out["exact"]["u_attacker"] == "-9817/676"
+    assert len(out["equilibria"]) == 1 and GAME_KEYS <= set(out["equilibria"][0])
+
+
+def test_game_lists_every_equilibrium_of_a_degenerate_game(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["game", "--tpr", "0", "--fpr", "0", "--json"])
+    assert len(out["equilibria"]) >= 2
+    assert out["equilibria"][0]["p_attack"] == out["p_attack"]
+
+
+def test_game_refuses_a_bad_probability() -> None:
+    with pytest.raises(SystemExit, match="tpr must be a probability"):
+        main(["game", "--tpr", "1.5"])
+
+
+def test_compare_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["compare", "S1", "--seed", "2", "--json"])
+    assert set(out) == {"ideal", "none", "rule", "game_am10", "game_am30"}
+    for summary in out.values():
+        assert COMPARE_KEYS <= set(summary)
+    assert out["none"]["collided"] is True and out["none"]["collision_time_s"] > 0
+    assert out["ideal"]["collision_time_s"] is None
+
+
+def test_compare_takes_the_attack_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["compare", "S1", "--gamma", "0.002", "--vmax-kmh", "15",
+                         "--onset-m", "400", "--traffic", "light", "--json"])
+    assert out["none"]["collided"] is True
+    out = _json(capsys, ["compare", "S1", "--no-attack", "--json"])
+    assert not any(s["collided"] for s in out.values())
+    assert all(s["acc_fraction_post_onset"] == 0.0 for s in out.values())
+
+
+def test_compare_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    assert main(["compare", "S1", "--plot", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "game_am30" in text and "0.58 m" in text  # our table beside the paper's
+    for name in ("gap.png", "p_acc.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["run", "S2", "--defender", "rule", "--seeds", "2", "--json"])
+    assert COMPARE_KEYS <= set(out["rule"]) and len(out["rule"]["runs"]) == 2
+    rows = _json(capsys, ["table1", "--seeds", "1", "--json"])
+    assert [(r["attacker"], r["defender"]) for r in rows] == [
+        ("greedy", "rule"), ("greedy", "game"), ("intelligent", "rule"), ("intelligent", "game")]
+    for r in rows:
+        assert len(r["realized"]) == 2 and len(r["expected"]) == 2
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["compare", "S9"], "unknown scenario 'S9'"),
+    (["compare", "S1", "--seeds", "0"], "--seeds must be >= 1"),
+])
+def test_clear_errors(argv: list[str], message: str) -> None:
+    with pytest.raises(SystemExit, match=message):
+        main(argv)
+
+
+def test_argparse_rejects_bad_numbers(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["compare", "S1", "--gamma", "-0.1"])
+    assert "must be > 0" in capsys.readouterr().err
+
+
+def test_module_entry_point_runs() -> None:
+    done = subprocess.run([sys.executable, "-m", "sim_harness.cli.main", "game", "--json"],
+                          capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout)["exact"]["p_acc_given_nr"] == "19/169"
