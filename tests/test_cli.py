@@ -25,12 +25,12 @@ def test_game_json_is_figure1(capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["game", "--alpha-d", "5", "--alpha-f", "9", "--alpha-m", "12",
                          "--beta-t", "15", "--beta-s", "10", "--tpr", "0.65", "--fpr", "0.15",
                          "--json"])
-    assert GAME_KEYS <= set(out)
+    assert set(out) >= GAME_KEYS
     assert out["p_attack"] == pytest.approx(17 / 23)
     assert out["p_acc_given_nr"] == pytest.approx(19 / 169)
     assert out["exact"]["p_attack"] == "17/23"
     assert out["exact"]["u_attacker"] == "-9817/676"
-    assert len(out["equilibria"]) == 1 and GAME_KEYS <= set(out["equilibria"][0])
+    assert len(out["equilibria"]) == 1 and set(out["equilibria"][0]) >= GAME_KEYS
 
 
 def test_game_lists_every_equilibrium_of_a_degenerate_game(
@@ -49,7 +49,7 @@ def test_compare_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["compare", "S1", "--seed", "2", "--json"])
     assert set(out) == {"ideal", "none", "rule", "game_am10", "game_am30"}
     for summary in out.values():
-        assert COMPARE_KEYS <= set(summary)
+        assert set(summary) >= COMPARE_KEYS
     assert out["none"]["collided"] is True and out["none"]["collision_time_s"] > 0
     assert out["ideal"]["collision_time_s"] is None
 
@@ -74,7 +74,7 @@ def test_compare_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 
 def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["run", "S2", "--defender", "rule", "--seeds", "2", "--json"])
-    assert COMPARE_KEYS <= set(out["rule"]) and len(out["rule"]["runs"]) == 2
+    assert set(out["rule"]) >= COMPARE_KEYS and len(out["rule"]["runs"]) == 2
     rows = _json(capsys, ["table1", "--seeds", "1", "--json"])
     assert [(r["attacker"], r["defender"]) for r in rows] == [
         ("greedy", "rule"), ("greedy", "game"), ("intelligent", "rule"), ("intelligent", "game")]

@@ -28,14 +28,14 @@ SPEED = 25.0
 class Silent:
     """A scorer that never reports (an honest world)."""
 
-    def score(self, features: Features, cycle: int):  # noqa: ANN201
+    def score(self, features: Features, cycle: int):
         from onboard.detector import NO_REPORT
 
         return NO_REPORT
 
 
 class Always:
-    def score(self, features: Features, cycle: int):  # noqa: ANN201
+    def score(self, features: Features, cycle: int):
         from onboard.detector import DetectorOutput
 
         return DetectorOutput(1.0, True)
@@ -53,7 +53,7 @@ def inputs(k: int, gap_m: float = 2.0, beacons: tuple | None = None,
 
 
 def drive(cfg: CycleConfig, n: int, make=inputs, scorer=None, state: CycleState | None = None,
-          start: int = 0):  # noqa: ANN001, ANN201
+          start: int = 0):
     scorer = scorer or Silent()
     state = state or initial_state(0.0)
     outs = []
@@ -99,7 +99,7 @@ def test_malformed_beacon_is_rejected_counted_and_the_cycle_goes_on() -> None:
     (lambda b, t: b._replace(accel_mps2=80.0), Reject.BEACON_OUT_OF_RANGE),
     (lambda b, t: b._replace(position_m=float("inf")), Reject.BEACON_NOT_FINITE),
 ])
-def test_each_beacon_reject_reason(mutate, reason: Reject) -> None:  # noqa: ANN001
+def test_each_beacon_reject_reason(mutate, reason: Reject) -> None:
     cfg = CycleConfig()
     state, _ = drive(cfg, 5)
     good = inputs(5)
@@ -153,7 +153,7 @@ def test_beacon_loss_forces_acc_within_the_timeout_and_recovers() -> None:
 def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
     cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0),
                       policy=PolicyConfig(rule=DecisionRule.THRESHOLD, threshold=0.5))
-    state, outs = drive(cfg, 400, lambda k: inputs(k, gap_m=2.0 if k < 100 else 1.5))
+    _, outs = drive(cfg, 400, lambda k: inputs(k, gap_m=2.0 if k < 100 else 1.5))
     # the filtered error reaches eps_max = 0.1 m a while after the step (tau = 1 s)
     crossing = next(i for i, o in enumerate(outs) if o.eps_filt_m > 0.1)
     assert 100 + 15 < crossing < 100 + 40

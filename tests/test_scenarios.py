@@ -37,14 +37,14 @@ def _mean_gap(results: list[RunResult]) -> float:
     return sum(r.min_gap_m for r in results) / len(results)
 
 
-def test_s1_no_mitigation_collides_several_seconds_after_onset(s1) -> None:  # noqa: ANN001
+def test_s1_no_mitigation_collides_several_seconds_after_onset(s1) -> None:
     for r in s1["none"]:
         assert r.collided
         assert r.onset_time_s is not None and r.collision_time_s is not None
         assert 5.0 < r.collision_time_s - r.onset_time_s < 9.0  # paper: 7.6 s
 
 
-def test_s1_rule_avoids_collision_with_a_small_gap(s1) -> None:  # noqa: ANN001
+def test_s1_rule_avoids_collision_with_a_small_gap(s1) -> None:
     for r in s1["rule"]:
         assert not r.collided
         assert 0.2 < r.min_gap_m < 1.4
@@ -52,7 +52,7 @@ def test_s1_rule_avoids_collision_with_a_small_gap(s1) -> None:  # noqa: ANN001
         assert r.first_acc_after_onset_s is not None and r.first_acc_after_onset_s > 3.0
 
 
-def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:  # noqa: ANN001
+def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
     for name in ("game_am10", "game_am30"):
         assert not any(r.collided for r in s1[name])
     rule, am10, am30 = (_mean_gap(s1[n]) for n in ("rule", "game_am10", "game_am30"))
@@ -64,7 +64,7 @@ def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:  # noqa: ANN001
         assert r.first_acc_after_onset_s < r.first_report_after_onset_s
 
 
-def test_s1_ideal_never_leaves_cacc(s1) -> None:  # noqa: ANN001
+def test_s1_ideal_never_leaves_cacc(s1) -> None:
     for r in s1["ideal"]:
         assert not r.collided
         assert r.acc_fraction_pre_onset == 0.0 and r.acc_fraction_post_onset == 0.0
