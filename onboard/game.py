@@ -260,12 +260,14 @@ def select(w_r_na: Number, w_r_a: Number, w_n_na: Number, w_n_a: Number, g0: Num
         x_n = 1 if w_n_a > 0 else 0
         if g0 + g_r * x_r + g_n * x_n >= 0:
             return 1, x_r, x_n
-        # p = the root of D_n alone (the common case under attack): x_r pure, x_n mixes.
-        if ((w_n_na > 0 > w_n_a) or (w_n_na < 0 < w_n_a)) and not (
-                (w_r_na > 0 > w_r_a) or (w_r_na < 0 < w_r_a)) and g_n != 0:
+        # p = the root of D_n, when it is the next candidate below 1 (the common case under
+        # attack): x_r pure, x_n mixes.
+        # (a product below 0 means strictly opposite signs; one that underflows to 0 only
+        # sends the game down the general path)
+        if w_n_na * w_n_a < 0 and g_n != 0:
             p = w_n_na / (w_n_na - w_n_a)
             d_r = w_r_na + p * (w_r_a - w_r_na)
-            if d_r != 0:
+            if d_r != 0 and not (w_r_na * w_r_a < 0 and w_r_na / (w_r_na - w_r_a) >= p):
                 x_r = 1 if d_r > 0 else 0
                 x_n = -(g0 + g_r * x_r) / g_n
                 if 0 <= x_n <= 1:

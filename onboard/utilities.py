@@ -85,28 +85,13 @@ FIGURE1 = {"alpha_d": 5, "alpha_f": 9, "alpha_m": 12, "beta_t": 15, "beta_s": 10
            "tpr": Fraction(65, 100), "fpr": Fraction(15, 100)}
 
 
-def reduced_paper_game(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Number,
-                       beta_s_value: Number, tpr: Number, fpr: Number
-                       ) -> tuple[Number, Number, Number, Number, Number, Number, Number]:
-    """The seven numbers of :func:`onboard.game.reduce_game` for eq. 2-5, in closed form.
-
-    Only ``delta = bt - bs`` and ``K = ad + am`` matter to the defender's conditions.
-    """
-    delta = beta_t - beta_s_value
-    k = alpha_d + alpha_m
-    not_t, not_f = 1 - tpr, 1 - fpr
-    w_n_a = not_t * (k - delta)
-    return (fpr * (delta - alpha_f), tpr * (k + delta), not_f * (-alpha_f - delta), w_n_a,
-            alpha_m + (tpr - fpr) * delta, fpr * delta - tpr * (k + delta),
-            -(w_n_a + not_f * delta))
-
-
 def solve_paper(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Number,
                 beta_s_value: Number, tpr: Number, fpr: Number) -> Profile:
     """The selected equilibrium of eq. 2-5, equal to ``solve(paper_game(...))`` but without
     building the tree: this is what the cycle calls every 10 ms.
 
-    The reduction is :func:`reduced_paper_game` written inline (this runs every cycle).
+    The seven numbers are :func:`onboard.game.reduce_game` of eq. 2-5 in closed form: only
+    ``delta = bt - bs`` and ``k = ad + am`` matter to the defender's conditions.
     """
     ad, af, am, bt, bs = alpha_d, alpha_f, alpha_m, beta_t, beta_s_value
     delta = bt - bs
@@ -123,13 +108,16 @@ def solve_paper(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Numbe
     reach_nr = w_an + w_nn
     # U2 (the report term) enters the defender with + and the attacker with -, so
     # UD + UA = -af * P(acc and no attack).
-    u2 = reach_r * (bs + x_r * (bt - bs)) + reach_nr * (bt + x_n * (bs - bt))
+    u2 = reach_r * (bs + x_r * delta) + reach_nr * (bt - x_n * delta)
     acc_honest = w_nr * x_r + w_nn * x_n
-    u_def = (ad + am) * (w_ar * x_r + w_an * x_n) - am * p - af * acc_honest + u2
-    return Profile(p, x_r, x_n, u_def, -af * acc_honest - u_def,
-                   w_an / reach_nr if reach_nr > 0 else None,
-                   w_ar / reach_r if reach_r > 0 else None)
+    u_def = k * (w_ar * x_r + w_an * x_n) - am * p - af * acc_honest + u2
+    # tuple.__new__ skips the NamedTuple's Python-level __new__: same object, half the cost
+    return _new_tuple(Profile, (p, x_r, x_n, u_def, -af * acc_honest - u_def,
+                                w_an / reach_nr if reach_nr > 0 else None,
+                                w_ar / reach_r if reach_r > 0 else None))
 
+
+_new_tuple = tuple.__new__
 
 # The cycle's game changes only through bs, which eq. 6 makes an integer: a small memo of
 # this pure function turns most cycles into a dictionary look-up.

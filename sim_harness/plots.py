@@ -31,27 +31,32 @@ def plot_compare(results: dict[str, RunResult], title: str, out_dir: Path,
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
 
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    onset = None
-    for name, result in results.items():
-        trace = result.trace
-        if trace is None:
-            continue
-        ax.plot(trace.t_s, trace.gap_m[:, target_index], label=name, lw=1.2)
-        onset = onset or trace.onset_time_s
-        if result.collision_time_s is not None:
-            ax.plot([result.collision_time_s], [0.0], "x", color="k")
+    onset = next((r.trace.onset_time_s for r in results.values()
+                  if r.trace is not None and r.trace.onset_time_s is not None), None)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), width_ratios=(3, 2))
+    for ax in axes:
+        for name, result in results.items():
+            trace = result.trace
+            if trace is None:
+                continue
+            ax.plot(trace.t_s, trace.gap_m[:, target_index], label=name, lw=1.2)
+            if result.collision_time_s is not None:
+                ax.plot([result.collision_time_s], [0.0], "x", color="k", ms=8)
+        if onset is not None:
+            ax.axvline(onset, color="grey", ls="--", lw=0.8, label="attack onset")
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("gap of vehicle 3 to vehicle 2 (m)")
+    axes[0].set_ylim(bottom=-0.1)
+    axes[0].set_title(f"{title}: gap (x = collision)")
+    axes[0].legend(loc="upper left", fontsize=8)
     if onset is not None:
-        ax.axvline(onset, color="grey", ls="--", lw=0.8, label="attack onset")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("gap of vehicle 3 to vehicle 2 (m)")
-    ax.set_ylim(bottom=-0.1)
-    ax.set_title(f"{title}: gap (x = collision)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+        axes[1].set_xlim(onset - 2.0, onset + 14.0)
+        axes[1].set_ylim(-0.1, 3.0)
+        axes[1].set_title("around the attack")
     fig.tight_layout()
     path = out_dir / "gap.png"
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     written.append(path)
 
@@ -76,7 +81,7 @@ def plot_compare(results: dict[str, RunResult], title: str, out_dir: Path,
         axes[0].set_title(f"{title}: the defender's equilibrium over time")
         fig.tight_layout()
         path = out_dir / "p_acc.png"
-        fig.savefig(path, dpi=120)
+        fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)
     return written

@@ -29,6 +29,7 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         "first_acc_after_onset_s": _round(result.first_acc_after_onset_s, 2),
         "first_report_after_onset_s": _round(result.first_report_after_onset_s, 2),
         "min_gap_any_m": _round(result.min_gap_any_m),
+        "mode_switches": result.mode_switches,
     }
 
 

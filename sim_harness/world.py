@@ -90,6 +90,7 @@ class RunResult:
     acc_fraction_post_onset: float
     first_acc_after_onset_s: float | None  # seconds after onset
     first_report_after_onset_s: float | None
+    mode_switches: int  # CACC <-> ACC/FAULT changes of the target vehicle (chattering)
     trace: Trace | None
 
 
@@ -146,6 +147,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     acc_pre = acc_post = steps_pre = steps_post = 0
     first_acc_after: float | None = None
     first_report_after: float | None = None
+    switches = 0
+    previous_in_acc = False
     collision_time: float | None = None
     seq = 0
     k = 0
@@ -211,6 +214,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
         # --- metrics before moving on
         target_mode = modes[target - 1]
         in_acc = target_mode is not Mode.CACC
+        switches += in_acc != previous_in_acc
+        previous_in_acc = in_acc
         if onset_step is None:
             steps_pre += 1
             acc_pre += in_acc
@@ -253,5 +258,6 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
         acc_fraction_post_onset=acc_post / steps_post if steps_post else 0.0,
         first_acc_after_onset_s=first_acc_after,
         first_report_after_onset_s=first_report_after,
+        mode_switches=switches,
         trace=recorder.finish(onset_time) if recorder is not None else None,
     )

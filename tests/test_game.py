@@ -154,3 +154,24 @@ def test_kc_at_the_tie_lets_the_defender_mix() -> None:
     profile = solve_paper(cfg.alpha_d, cfg.alpha_f, 35.0, cfg.beta_t, beta_s(0.0, cfg), 0.34, 0.0)
     assert profile.p_attack == 1
     assert 0 < profile.p_acc_given_nr < 1
+
+
+# ------------------------------------------------------------------------------ batch
+
+
+def test_batch_equals_scalar_row_for_row() -> None:
+    import numpy as np
+
+    from onboard.game_batch import solve_paper_batch
+
+    rng = np.random.default_rng(0)
+    n = 3000
+    bs = rng.integers(-30, 40, n).astype(float)
+    tpr = rng.choice([0.0, 0.34, 0.5, 0.65, 1.0], n)
+    fpr = rng.choice([0.0, 0.15, 0.5, 1.0], n)
+    tpr[:200] = fpr[:200]  # t = f
+    p, x_r, x_n = solve_paper_batch(5.0, 9.0, 30.0, 15.0, bs, tpr, fpr)
+    for i in range(n):
+        scalar = solve_paper(5.0, 9.0, 30.0, 15.0, bs[i], tpr[i], fpr[i])
+        assert (p[i], x_r[i], x_n[i]) == pytest.approx(tuple(float(v) for v in scalar[:3]),
+                                                       abs=1e-12)

@@ -61,7 +61,7 @@ def _grouped(names: list[str], results: list[RunResult]) -> dict[str, list[RunRe
 
 def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> None:
     header = (f"{'baseline':10s} {'min gap m':>9s} {'collided':>8s} {'coll. after onset s':>19s} "
-              f"{'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s}")
+              f"{'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s} {'switches':>8s}")
     if paper:
         header += "  paper"
     print(header)
@@ -72,7 +72,7 @@ def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> No
                 f"{'-' if after is None else f'{after:.2f}':>19s} "
                 f"{100 * s['acc_fraction_pre_onset']:7.3f}% "
                 f"{100 * s['acc_fraction_post_onset']:7.2f}% "
-                f"{'-' if first is None else f'{first:.2f}':>9s}")
+                f"{'-' if first is None else f'{first:.2f}':>9s} {s['mode_switches']:8.0f}")
         if paper:
             line += f"  {paper.get(name, '')}"
         print(line)
