@@ -23,7 +23,7 @@ from onboard.detector import NO_REPORT
 from onboard.game import solve
 from onboard.game_batch import solve_paper_batch
 from onboard.messages import Beacon, CycleInputs, EgoSample, RadarSample
-from onboard.utilities import paper_game, solve_paper
+from onboard.utilities import paper_game, paper_solver, solve_paper
 
 # (label, bs): no spacing error (p = 1), the Figure 1 value, a large spacing error
 CASES = (("bs=-25 (no spacing error)", -25.0), ("bs=10 (Figure 1)", 10.0),
@@ -49,6 +49,24 @@ def bench_gambit(bs: float) -> dict[str, dict[str, float]]:
         "gambit_enummixed_rational": per_call_us(
             lambda: gbt.nash.enummixed_solve(tree, rational=True), 20),
     }
+
+
+def speedup_rounds(solver: Callable[[float], object], bs: float, rounds: int = 7
+                   ) -> dict[str, float]:
+    """Ours and Gambit's lcp timed back to back, several rounds: the machine is shared and
+    noisy, so each ratio compares two timings taken under the same load."""
+    import pygambit as gbt
+
+    from onboard.gambit_tree import build_tree
+
+    tree = build_tree(paper_game(*GAME.values(), bs, *RATES))
+    ratios = []
+    for _ in range(rounds):
+        ours = min(timeit.repeat(lambda: solver(bs), number=20_000, repeat=3)) / 20_000
+        lcp = min(timeit.repeat(lambda: gbt.nash.lcp_solve(tree, rational=False), number=50,
+                                repeat=3)) / 50
+        ratios.append(lcp / ours)
+    return {"median": statistics.median(ratios), "min": min(ratios), "max": max(ratios)}
 
 
 def bench_cycle() -> dict[str, float]:
@@ -88,24 +106,30 @@ def main() -> int:
     cases = {}
     for label, bs in CASES:
         game_args = (*GAME.values(), bs, *RATES)  # bound once, as Gambit builds its tree once
-        ours = per_call_us(lambda a=game_args: solve_paper(*a), 100_000)
+        solver = paper_solver(*GAME.values(), *RATES)  # the configuration, bound once
+        ours = per_call_us(lambda f=solver, bs=bs: f(bs), 100_000)
+        one_off = per_call_us(lambda a=game_args: solve_paper(*a), 100_000)
         game = paper_game(*game_args)
         general = per_call_us(lambda game=game: solve(game), 20_000)
-        row = {"closed_form": ours, "closed_form_from_leaf_payoffs": general}
+        row = {"closed_form": ours, "closed_form_one_off": one_off,
+               "closed_form_from_leaf_payoffs": general}
         try:
             row.update(bench_gambit(bs))
-            row["speedup_vs_lcp_float"] = (row["gambit_lcp_float"]["min_us"]
-                                           / ours["min_us"])
+            row["speedup_vs_lcp_float"] = speedup_rounds(solver, bs)
         except ImportError:
             row["gambit"] = "pygambit not installed (pip install -e '.[dev]')"
         cases[label] = row
     report["per_call"] = cases
 
     rng = np.random.default_rng(1)
-    bs = rng.integers(-25, 30, 100_000).astype(float)
-    batch = per_call_us(lambda: solve_paper_batch(*GAME.values(), bs, *RATES), 1, repeat=5)
-    report["batch_per_game_us"] = batch["min_us"] / len(bs)
-    report["batch_size"] = len(bs)
+    n = 100_000
+    bs_int = rng.integers(-25, 30, n).astype(float)  # what eq. 6 produces
+    bs_real = rng.uniform(-25.0, 30.0, n)  # every game different
+    report["batch_size"] = n
+    report["batch_per_game_us"] = {
+        name: per_call_us(lambda b=b: solve_paper_batch(*GAME.values(), b, *RATES), 1,
+                          repeat=5)["min_us"] / n
+        for name, b in (("integer bs (eq. 6)", bs_int), ("continuous bs", bs_real))}
     report["cycle_step"] = bench_cycle()
 
     if args.json:
@@ -113,21 +137,24 @@ def main() -> int:
         return 0
     print(f"machine: {report['machine']}")
     print("per call, min of 7 repeats, us; speed-up = pygambit lcp_solve(rational=False) "
-          "(the paper's call) / ours")
-    print(f"{'case':28s} {'ours us':>9s} {'from leaves':>11s} {'lcp float':>10s} "
+          "(the paper's call) / ours, median (range) of 7 back-to-back rounds")
+    print(f"{'case':28s} {'ours us':>9s} {'one-off':>8s} {'from leaves':>11s} {'lcp float':>10s} "
           f"{'lcp exact':>10s} {'enummixed':>10s} {'speed-up':>9s}")
     for label, row in cases.items():
         if "gambit_lcp_float" in row:
             print(f"{label:28s} {row['closed_form']['min_us']:9.2f} "
+                  f"{row['closed_form_one_off']['min_us']:8.2f} "
                   f"{row['closed_form_from_leaf_payoffs']['min_us']:11.2f} "
                   f"{row['gambit_lcp_float']['min_us']:10.1f} "
                   f"{row['gambit_lcp_rational']['min_us']:10.1f} "
                   f"{row['gambit_enummixed_rational']['min_us']:10.1f} "
-                  f"{row['speedup_vs_lcp_float']:8.0f}x")
+                  f"{row['speedup_vs_lcp_float']['median']:6.0f}x "
+                  f"({row['speedup_vs_lcp_float']['min']:.0f}-"
+                  f"{row['speedup_vs_lcp_float']['max']:.0f})")
         else:
             print(f"{label:28s} {row['closed_form']['min_us']:9.2f}  ({row['gambit']})")
-    print(f"batch: {report['batch_per_game_us'] * 1e3:.1f} ns per game "
-          f"({report['batch_size']} games)")
+    for name, us in report["batch_per_game_us"].items():
+        print(f"batch of {report['batch_size']}, {name}: {us * 1e3:.0f} ns per game")
     c = report["cycle_step"]
     print(f"cycle core step (game defender, memoised solve): p50 {c['p50_us']:.1f} us, "
           f"p99 {c['p99_us']:.1f} us, max {c['max_us']:.1f} us")

@@ -245,33 +245,33 @@ def _profile(game: Game, p: Number, x_r: Number, x_n: Number) -> Profile:
     return Profile(p, x_r, x_n, ud, ua, belief_nr, belief_r)
 
 
+# A float decision closer to zero than this, relative to the size of the game's numbers, may
+# be an exact tie that rounding has pushed to one side: it is settled in exact arithmetic.
+FLOAT_TIE_REL = 1e-12
+# Probabilities computed in floats this close to 0, 1 or to each other: the same.
+FLOAT_TIE_PROB = 1e-12
+
+
 def select(w_r_na: Number, w_r_a: Number, w_n_na: Number, w_n_a: Number, g0: Number,
-           g_r: Number, g_n: Number) -> tuple[Number, Number, Number]:
+           g_r: Number, g_n: Number, tol: float = 0.0) -> tuple[Number, Number, Number] | None:
     """(p, x_r, x_n) of the selected equilibrium of a reduced game.
 
     The largest p first: p is 1, a root of D_r or D_n, or 0 (the upper end of any interval
     of equilibria in p is one of these), and at the first p that admits an equilibrium the
-    lexicographic max of (x_n, x_r) over the feasible box is taken. The two fast paths are
-    the same computation specialised to the cases the controller meets every cycle.
+    lexicographic max of (x_n, x_r) over the feasible box is taken.
+
+    ``tol`` = 0: exact arithmetic (ints, Fractions), always an answer. ``tol`` > 0: float
+    arithmetic (:func:`select_float`), which returns None rather than decide anything
+    within ``tol`` of a tie; the caller then solves the same game exactly.
     """
+    if tol:
+        return select_float(w_r_na, w_r_a, w_n_na, w_n_a, g0, g_r, g_n, tol)
     # p = 1 with pure best replies (the common case with no spacing error).
     if w_r_a != 0 and w_n_a != 0:
         x_r = 1 if w_r_a > 0 else 0
         x_n = 1 if w_n_a > 0 else 0
         if g0 + g_r * x_r + g_n * x_n >= 0:
             return 1, x_r, x_n
-        # p = the root of D_n, when it is the next candidate below 1 (the common case under
-        # attack): x_r pure, x_n mixes.
-        # (a product below 0 means strictly opposite signs; one that underflows to 0 only
-        # sends the game down the general path)
-        if w_n_na * w_n_a < 0 and g_n != 0:
-            p = w_n_na / (w_n_na - w_n_a)
-            d_r = w_r_na + p * (w_r_a - w_r_na)
-            if d_r != 0 and not (w_r_na * w_r_a < 0 and w_r_na / (w_r_na - w_r_a) >= p):
-                x_r = 1 if d_r > 0 else 0
-                x_n = -(g0 + g_r * x_r) / g_n
-                if 0 <= x_n <= 1:
-                    return p, x_r, x_n
     red = _Reduced(w_r_na, w_r_a, w_n_na, w_n_a, g0, g_r, g_n)
     for p, free_r, free_n, cond in _candidates(red):
         box_r = _box_side(w_r_na, w_r_a, p, free_r)
@@ -279,16 +279,114 @@ def select(w_r_na: Number, w_r_a: Number, w_n_na: Number, w_n_a: Number, g0: Num
         x = _lexmax_x(red, box_r, box_n, cond)
         if x is not None:
             return p, x[0], x[1]
-    # A finite game always has an equilibrium, so exact arithmetic never gets here; only
-    # float rounding at an exact tie can.
-    raise GameError(f"no equilibrium found (float rounding at a tie?) for {red!r}; "
-                    "pass Fraction parameters for exact arithmetic")
+    # A finite game always has an equilibrium, and in exact arithmetic this finds one.
+    raise GameError(f"no equilibrium found for {red!r}")  # pragma: no cover - a bug
+
+
+def select_float(w_r_na: float, w_r_a: float, w_n_na: float, w_n_a: float, g0: float,
+                  g_r: float, g_n: float, tol: float) -> tuple[float, float, float] | None:
+    """:func:`select` in floats for generic games: the same candidates in the same order,
+    where at each interior one exactly one side of the box is free. None as soon as a sign,
+    an order or a bound it needs is within the tie margins, or the game is degenerate."""
+    if not ((w_r_a > tol or w_r_a < -tol) and (w_n_a > tol or w_n_a < -tol)):
+        return None
+    x_r = 1 if w_r_a > 0 else 0
+    x_n = 1 if w_n_a > 0 else 0
+    a_at_1 = g0 + g_r * x_r + g_n * x_n
+    if a_at_1 > tol:
+        return 1, x_r, x_n
+    if a_at_1 >= -tol:
+        return None
+    p_r = w_r_na / (w_r_na - w_r_a) if w_r_na * w_r_a < 0 else -1.0  # -1: no root
+    p_n = w_n_na / (w_n_na - w_n_a) if w_n_na * w_n_a < 0 else -1.0
+    if p_r >= 0 and p_n >= 0 and abs(p_r - p_n) <= FLOAT_TIE_PROB:
+        return None
+    if p_n > p_r:
+        # D_n's root first, the common case under attack: inlined (this runs every cycle)
+        d_r = w_r_na + p_n * (w_r_a - w_r_na)
+        if -tol <= d_r <= tol or -tol <= g_n <= tol:
+            return None
+        x_r = 1 if d_r > 0 else 0
+        x_n = -(g0 + g_r * x_r) / g_n
+        if FLOAT_TIE_PROB < x_n < 1 - FLOAT_TIE_PROB:
+            return p_n, x_r, x_n
+        if -FLOAT_TIE_PROB <= x_n <= 1 + FLOAT_TIE_PROB:
+            return None
+        order = ((p_r, True),)
+    else:
+        order = ((p_r, True), (p_n, False))
+    red = (w_r_na, w_r_a, w_n_na, w_n_a, g0, g_r, g_n)
+    for p, at_root_r in order:
+        if p < 0:
+            break
+        found = _mixed_at_root(p, at_root_r, red, tol)
+        if found is not _INFEASIBLE:
+            return found  # type: ignore[return-value]
+    if not ((w_r_na > tol or w_r_na < -tol) and (w_n_na > tol or w_n_na < -tol)):
+        return None
+    x_r = 1 if w_r_na > 0 else 0
+    x_n = 1 if w_n_na > 0 else 0
+    if g0 + g_r * x_r + g_n * x_n < -tol:
+        return 0, x_r, x_n
+    return None
+
+
+_INFEASIBLE = object()
+
+
+def _mixed_at_root(p: float, at_root_r: bool, red: tuple[float, ...], tol: float
+                   ) -> tuple[float, float, float] | object | None:
+    """At p = a root of D_r (x_r mixes) or of D_n (x_n mixes), the other side pure: the
+    equilibrium there, None where a margin is too thin, or _INFEASIBLE (try the next p)."""
+    w_r_na, w_r_a, w_n_na, w_n_a, g0, g_r, g_n = red
+    if at_root_r:
+        d_n = w_n_na + p * (w_n_a - w_n_na)
+        if -tol <= d_n <= tol or -tol <= g_r <= tol:
+            return None
+        x_n = 1 if d_n > 0 else 0
+        x_r = free = -(g0 + g_n * x_n) / g_r
+    else:
+        d_r = w_r_na + p * (w_r_a - w_r_na)
+        if -tol <= d_r <= tol or -tol <= g_n <= tol:
+            return None
+        x_r = 1 if d_r > 0 else 0
+        x_n = free = -(g0 + g_r * x_r) / g_n
+    if FLOAT_TIE_PROB < free < 1 - FLOAT_TIE_PROB:
+        return p, x_r, x_n
+    if -FLOAT_TIE_PROB <= free <= 1 + FLOAT_TIE_PROB:
+        return None
+    return _INFEASIBLE
+
+
+def float_tolerance(*magnitudes: Number) -> float:
+    """The ``tol`` for :func:`select` when any number is a float, else 0 (exact)."""
+    total = sum(abs(m) for m in magnitudes)
+    if not isinstance(total, float):
+        return 0.0
+    return max(FLOAT_TIE_REL * total, 1e-300)
 
 
 def solve(game: Game) -> Profile:
-    """The selected equilibrium: lexicographic max of (P(a), P(acc|nr), P(acc|r))."""
-    p, x_r, x_n = select(*reduce_game(game))
-    return _profile(game, p, x_r, x_n)
+    """The selected equilibrium: lexicographic max of (P(a), P(acc|nr), P(acc|r)).
+
+    Float games are solved in floats unless a decision is too close to a tie to trust; then
+    the game the floats describe is solved exactly (every float is a rational)."""
+    leaves = [v for table in (game.u_defender, game.u_attacker) for row in table
+              for pair in row for v in pair]
+    tol = float_tolerance(*leaves, game.tpr, game.fpr)
+    found = select(*reduce_game(game), tol=tol)
+    if found is None:
+        exact = solve(_exact_game(game))
+        return Profile(*(None if v is None else float(v) for v in exact))
+    return _profile(game, *found)
+
+
+def _exact_game(game: Game) -> Game:
+    def q(table: LeafTable) -> LeafTable:
+        return tuple(tuple(tuple(Fraction(v) for v in pair) for pair in row)  # type: ignore[return-value]
+                     for row in table)
+
+    return Game(q(game.u_defender), q(game.u_attacker), Fraction(game.tpr), Fraction(game.fpr))
 
 
 # ---------------------------------------------------------------- all extreme equilibria

@@ -10,11 +10,12 @@ bs adapts to the radar spacing error (eq. 6): ``int(ks * log2(ku * eps))`` above
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
 
-from onboard.game import Game, Number, Profile, select
+from onboard.game import FLOAT_TIE_REL, Game, Number, Profile, select, select_float
 
 
 class UtilityConfigError(ValueError):
@@ -85,36 +86,65 @@ FIGURE1 = {"alpha_d": 5, "alpha_f": 9, "alpha_m": 12, "beta_t": 15, "beta_s": 10
            "tpr": Fraction(65, 100), "fpr": Fraction(15, 100)}
 
 
+PaperSolver = Callable[[Number], Profile]
+
+
+def paper_solver(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Number,
+                 tpr: Number, fpr: Number) -> PaperSolver:
+    """The selected equilibrium of eq. 2-5 as a function of bs alone, for one configuration.
+
+    Everything that does not depend on bs is computed once here; a call does only the
+    rest. The seven numbers are :func:`onboard.game.reduce_game` of eq. 2-5 in closed form:
+    only ``delta = bt - bs`` and ``k = ad + am`` matter to the defender's conditions.
+    Floats are solved in floats unless a decision is too close to a tie to trust; then the
+    game the floats describe is solved exactly.
+    """
+    ad, af, am, bt = alpha_d, alpha_f, alpha_m, beta_t
+    k = ad + am
+    not_t, not_f = 1 - tpr, 1 - fpr
+    t_minus_f = tpr - fpr
+    fixed_scale = abs(ad) + abs(af) + abs(am) + abs(bt)
+    floats = isinstance(fixed_scale + tpr + fpr, float)
+    new = _new_tuple
+
+    def solve_for(bs: Number) -> Profile:
+        tol = FLOAT_TIE_REL * (fixed_scale + abs(bs)) + 1e-300 if floats or isinstance(
+            bs, float) else 0.0
+        delta = bt - bs
+        w_r_a = tpr * (k + delta)
+        w_n_a = not_t * (k - delta)
+        found = (select_float if tol else select)(
+            fpr * (delta - af), w_r_a, not_f * (-af - delta), w_n_a, am + t_minus_f * delta,
+            fpr * delta - w_r_a, -(w_n_a + not_f * delta), tol)
+        if found is None:  # too close to a tie for floats: solve the same game exactly
+            exact = paper_solver(*(Fraction(v) for v in (ad, af, am, bt, tpr, fpr)))(
+                Fraction(bs))
+            return new(Profile, tuple(None if v is None else float(v) for v in exact))
+        p, x_r, x_n = found
+        q = 1 - p
+        w_ar, w_an = p * tpr, p * not_t
+        w_nr, w_nn = q * fpr, q * not_f
+        reach_r = w_ar + w_nr
+        reach_nr = w_an + w_nn
+        # U2 (the report term) enters the defender with + and the attacker with -, so
+        # UD + UA = -af * P(acc and no attack).
+        u2 = reach_r * (bs + x_r * delta) + reach_nr * (bt - x_n * delta)
+        acc_honest = w_nr * x_r + w_nn * x_n
+        u_def = k * (w_ar * x_r + w_an * x_n) - am * p - af * acc_honest + u2
+        # tuple.__new__ skips the NamedTuple's Python-level __new__: same object, half the
+        # cost
+        return new(Profile, (p, x_r, x_n, u_def, -af * acc_honest - u_def,
+                             w_an / reach_nr if reach_nr > 0 else None,
+                             w_ar / reach_r if reach_r > 0 else None))
+
+    return solve_for
+
+
 def solve_paper(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Number,
                 beta_s_value: Number, tpr: Number, fpr: Number) -> Profile:
     """The selected equilibrium of eq. 2-5, equal to ``solve(paper_game(...))`` but without
-    building the tree: this is what the cycle calls every 10 ms.
-
-    The seven numbers are :func:`onboard.game.reduce_game` of eq. 2-5 in closed form: only
-    ``delta = bt - bs`` and ``k = ad + am`` matter to the defender's conditions.
-    """
-    ad, af, am, bt, bs = alpha_d, alpha_f, alpha_m, beta_t, beta_s_value
-    delta = bt - bs
-    k = ad + am
-    not_t, not_f = 1 - tpr, 1 - fpr
-    w_n_a = not_t * (k - delta)
-    p, x_r, x_n = select(fpr * (delta - af), tpr * (k + delta), not_f * (-af - delta), w_n_a,
-                         am + (tpr - fpr) * delta, fpr * delta - tpr * (k + delta),
-                         -(w_n_a + not_f * delta))
-    q = 1 - p
-    w_ar, w_an = p * tpr, p * not_t
-    w_nr, w_nn = q * fpr, q * not_f
-    reach_r = w_ar + w_nr
-    reach_nr = w_an + w_nn
-    # U2 (the report term) enters the defender with + and the attacker with -, so
-    # UD + UA = -af * P(acc and no attack).
-    u2 = reach_r * (bs + x_r * delta) + reach_nr * (bt - x_n * delta)
-    acc_honest = w_nr * x_r + w_nn * x_n
-    u_def = k * (w_ar * x_r + w_an * x_n) - am * p - af * acc_honest + u2
-    # tuple.__new__ skips the NamedTuple's Python-level __new__: same object, half the cost
-    return _new_tuple(Profile, (p, x_r, x_n, u_def, -af * acc_honest - u_def,
-                                w_an / reach_nr if reach_nr > 0 else None,
-                                w_ar / reach_r if reach_r > 0 else None))
+    building the tree."""
+    return paper_solver(alpha_d, alpha_f, alpha_m, beta_t, tpr, fpr)(beta_s_value)
 
 
 _new_tuple = tuple.__new__

@@ -190,8 +190,9 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
             radar_rel = (v[i - 1] - v[i]) + rel_noise[k][i]
             pred_beacon = received_pred if vid == target else beacons[i - 1]
             if vid in defended:
+                received = (pred_beacon,) if i == 1 else (pred_beacon, beacons[0])
                 inputs = CycleInputs(
-                    t, (pred_beacon, beacons[0]),
+                    t, received,
                     RadarSample(max(radar_gap, 0.0), radar_rel, True, t),
                     EgoSample(v[i], a[i], t),
                     offset if vid == target else 0.0)

@@ -173,5 +173,44 @@ def test_batch_equals_scalar_row_for_row() -> None:
     p, x_r, x_n = solve_paper_batch(5.0, 9.0, 30.0, 15.0, bs, tpr, fpr)
     for i in range(n):
         scalar = solve_paper(5.0, 9.0, 30.0, 15.0, bs[i], tpr[i], fpr[i])
-        assert (p[i], x_r[i], x_n[i]) == pytest.approx(tuple(float(v) for v in scalar[:3]),
-                                                       abs=1e-12)
+        assert (p[i], x_r[i], x_n[i]) == tuple(float(v) for v in scalar[:3])
+
+
+def test_float_ties_agree_with_exact_arithmetic() -> None:
+    """Percentages as floats (0.07 is not 7/100) on integer games full of exact ties: the
+    float answer is the exact answer of the game the floats describe, never an error."""
+    import random
+
+    rng = random.Random(11)
+    for _ in range(3000):
+        t = rng.choice([0, 0.07, 0.1, 0.2, 0.3, 0.34, 0.5, 0.65, 1.0])
+        f = t if rng.random() < 0.3 else rng.choice([0, 0.1, 0.15, 0.3, 1.0])
+        ad, af, am, bt = (float(rng.randint(0, 15)) for _ in range(4))
+        bs = bt - ad - am if rng.random() < 0.3 else float(rng.randint(-30, 30))
+        fast = solve_paper(ad, af, am, bt, bs, t, f)
+        exact = solve(paper_game(*(Fraction(v) for v in (ad, af, am, bt, bs, t, f))))
+        assert [float(v) for v in fast[:3]] == pytest.approx([float(v) for v in exact[:3]],
+                                                             abs=1e-9)
+
+
+def test_float_path_matches_exact_on_continuous_games() -> None:
+    """Generic float games stay in floats and agree with the exact answer to rounding;
+    the general tree solver agrees too."""
+    import random
+
+    from onboard.game import reduce_game, select_float
+
+    rng = random.Random(12)
+    stayed_in_floats = 0
+    for _ in range(3000):
+        ad, af, am = (rng.uniform(0, 40) for _ in range(3))
+        bt, bs = rng.uniform(-40, 40), rng.uniform(-40, 40)
+        t, f = rng.uniform(0.01, 0.99), rng.uniform(0.01, 0.99)
+        params = (ad, af, am, bt, bs, t, f)
+        exact = solve(paper_game(*(Fraction(v) for v in params)))
+        expected = [float(v) for v in exact[:5]]
+        assert list(solve_paper(*params)[:5]) == pytest.approx(expected, rel=1e-9, abs=1e-9)
+        assert list(solve(paper_game(*params))[:5]) == pytest.approx(expected, rel=1e-9,
+                                                                     abs=1e-9)
+        stayed_in_floats += select_float(*reduce_game(paper_game(*params)), 1e-12) is not None
+    assert stayed_in_floats > 2900  # the exact fallback is for ties, not the common case
