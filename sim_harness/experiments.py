@@ -21,11 +21,13 @@ class Job:
     rule: DecisionRule = DecisionRule.SAMPLE
     acc_dwell_s: float = 0.0
     record: bool = True
+    defended: tuple[int, ...] = (3,)
 
 
 def run_job(job: Job) -> RunResult:
     sc = scenario_for_baseline(job.scenario, job.baseline)
-    defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed)
+    defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed,
+                          defended=job.defended)
     return run(sc.world, sc.attack, defence, job.seed, record=job.record)
 
 

@@ -72,8 +72,9 @@ def with_overrides(base: Scenario, *, gamma: float | None = None,
 
 
 def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
-                acc_dwell_s: float = 0.0, seed: int = 0) -> DefenceConfig:
-    """The defender of vehicle 3 for one baseline."""
+                acc_dwell_s: float = 0.0, seed: int = 0,
+                defended: tuple[int, ...] = (3,)) -> DefenceConfig:
+    """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``."""
     if baseline in ("ideal", "game_am30"):
         kind, alpha_m = DefenderKind.GAME, 30.0
     elif baseline == "game_am10":
@@ -86,7 +87,7 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
         raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
     policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed)
     return DefenceConfig(cycle=CycleConfig(utilities=UtilityConfig(alpha_m=alpha_m),
-                                           policy=policy))
+                                           policy=policy), defended=defended)
 
 
 def scenario_for_baseline(base: Scenario, baseline: str) -> Scenario:

@@ -101,3 +101,12 @@ def test_module_entry_point_runs() -> None:
     done = subprocess.run([sys.executable, "-m", "sim_harness.cli.main", "game", "--json"],
                           capture_output=True, text=True, check=True)
     assert json.loads(done.stdout)["exact"]["p_acc_given_nr"] == "19/169"
+
+
+def test_every_follower_can_run_a_defender(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["compare", "S1", "--defend", "2,3,4", "--json"])
+    assert out["none"]["collided"] and not out["game_am30"]["collided"]
+    assert out["ideal"]["acc_fraction_post_onset"] == 0.0
+    with pytest.raises(SystemExit):
+        main(["compare", "S1", "--defend", "1,5"])
+    assert "followers are vehicles 2, 3 and 4" in capsys.readouterr().err

@@ -30,6 +30,16 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def vehicle_ids(text: str) -> tuple[int, ...]:
+    try:
+        ids = tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"not a list of vehicle ids: {text!r}") from err
+    if not ids or any(i < 2 or i > 4 for i in ids):
+        raise argparse.ArgumentTypeError(f"followers are vehicles 2, 3 and 4, got {text!r}")
+    return tuple(sorted(set(ids)))
+
+
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
@@ -45,6 +55,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                    help="how the game's mixed strategy becomes a mode (default sample)")
     p.add_argument("--dwell-s", type=non_negative_float, default=0.0,
                    help="minimum time in ACC once entered (default 0)")
+    p.add_argument("--defend", type=vehicle_ids, default=(3,), metavar="IDS",
+                   help="followers that run the defender, e.g. 2,3,4 (default 3, the paper)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
 

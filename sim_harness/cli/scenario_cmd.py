@@ -47,7 +47,7 @@ def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Jo
     for baseline in baselines:
         for seed in seeds(args.seed, args.seeds):
             jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
-                            record=bool(args.plot)))
+                            record=bool(args.plot), defended=args.defend))
             names.append(baseline)
     return jobs, names
 
