@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from onboard.features import WindowConfig
 from onboard.utilities import UtilityConfig
 
 
@@ -102,6 +103,7 @@ class CycleConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     validity: ValidityConfig = field(default_factory=ValidityConfig)
     spacing: SpacingConfig = field(default_factory=SpacingConfig)
+    window: WindowConfig = field(default_factory=WindowConfig)
 
     def __post_init__(self) -> None:
         _require(self.period_s > 0, f"period_s must be > 0, got {self.period_s}")

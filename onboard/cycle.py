@@ -11,7 +11,15 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from onboard.config import CycleConfig, DefenderKind
-from onboard.detector import NO_REPORT, DetectorOutput, Features, Scorer
+from onboard.detector import NO_REPORT, DetectorOutput, Scorer
+from onboard.features import (
+    EMPTY_WINDOW,
+    Features,
+    WindowState,
+    make_features,
+    speed_residual_mps,
+    update_window,
+)
 from onboard.game import Profile
 from onboard.messages import (
     N_REJECT_REASONS,
@@ -40,6 +48,7 @@ class CycleState(NamedTuple):
     last_report_s: float | None  # the detector's last report (for the rule baseline)
     mode: ModeState
     rejects: tuple[int, ...]  # cumulative, indexed by Reject
+    window: WindowState = EMPTY_WINDOW  # the detector's window over the radar cross-check
 
 
 class CycleOutputs(NamedTuple):
@@ -51,6 +60,7 @@ class CycleOutputs(NamedTuple):
     eps_filt_m: float | None
     detection: DetectorOutput
     rejected: tuple[Reject, ...]  # what this cycle refused
+    features: Features | None  # what the detector scored this cycle (None: nothing to score)
 
 
 def initial_state(now_s: float = 0.0) -> CycleState:
@@ -90,13 +100,6 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
     return pred, leader
 
 
-def _features(pred: Beacon, leader: Beacon, radar: RadarSample, ego: EgoSample,
-              oracle_offset_mps: float | None) -> Features:
-    residual = pred.speed_mps - (ego.speed_mps + radar.rel_speed_mps)
-    return Features(pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
-                    leader.speed_mps, leader.accel_mps2, residual, oracle_offset_mps)
-
-
 def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer
          ) -> tuple[CycleState, CycleOutputs]:
     now = inputs.now_s
@@ -131,10 +134,16 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
                      and now - leader.sent_s <= validity.beacon_timeout_s)
 
     detection = NO_REPORT
+    features: Features | None = None
+    window = state.window
     if beacons_fresh and radar_ok and ego_ok:
         assert pred is not None and leader is not None and radar is not None and ego is not None
-        detection = scorer.score(_features(pred, leader, radar, ego, inputs.oracle_offset_mps),
-                                 state.cycle)
+        residual = speed_residual_mps(pred, radar, ego)
+        window = update_window(window, residual, pred.seq, cfg.window)
+        features = make_features(pred, leader, residual, window, inputs.oracle_offset_mps)
+        detection = scorer.score(features, state.cycle)
+    else:
+        window = EMPTY_WINDOW  # a gap in the inputs starts the window afresh
     last_report_s = now if detection.report else state.last_report_s
 
     profile: Profile | None = None
@@ -159,7 +168,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         reason = Reason.EGO_INVALID
 
     new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
-                           mode_state, _count(state.rejects, rejected))
+                           mode_state, _count(state.rejects, rejected), window)
     outputs = CycleOutputs(mode_state.mode, reason, p_acc, profile, bs, eps_filt, detection,
-                           tuple(rejected))
+                           tuple(rejected), features)
     return new_state, outputs

@@ -1,7 +1,7 @@
 """The detector seam: features in, a score and a report out.
 
-The daemon will plug an ONNX session in here; until a trained model exists, the simulator
-uses :class:`StochasticDetectorModel`, a stand-in calibrated to the paper's detector.
+The daemon plugs an ONNX session in here (:mod:`onboard.onnx_scorer`); the simulator can
+also use :class:`StochasticDetectorModel`, a stand-in calibrated to the paper's detector.
 """
 
 from __future__ import annotations
@@ -10,21 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
+from onboard.features import Features
 from onboard.rng import STREAM_DETECTOR, uniform
-
-
-class Features(NamedTuple):
-    """What the detector sees. The first six are the paper's inputs (section 2.3)."""
-
-    pred_position_m: float
-    pred_speed_mps: float
-    pred_accel_mps2: float
-    leader_position_m: float
-    leader_speed_mps: float
-    leader_accel_mps2: float
-    # beacon's claimed speed minus (ego speed + radar relative speed): ~0 when honest
-    speed_residual_mps: float
-    oracle_offset_mps: float | None  # simulation only (see CycleInputs)
 
 
 class DetectorOutput(NamedTuple):

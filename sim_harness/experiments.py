@@ -22,12 +22,13 @@ class Job:
     acc_dwell_s: float = 0.0
     record: bool = True
     defended: tuple[int, ...] = (3,)
+    detector_model: str | None = None  # an ONNX detector instead of the stochastic model
 
 
 def run_job(job: Job) -> RunResult:
     sc = scenario_for_baseline(job.scenario, job.baseline)
     defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed,
-                          defended=job.defended)
+                          defended=job.defended, detector_model=job.detector_model)
     return run(sc.world, sc.attack, defence, job.seed, record=job.record)
 
 

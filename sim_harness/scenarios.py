@@ -73,7 +73,8 @@ def with_overrides(base: Scenario, *, gamma: float | None = None,
 
 def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
                 acc_dwell_s: float = 0.0, seed: int = 0,
-                defended: tuple[int, ...] = (3,)) -> DefenceConfig:
+                defended: tuple[int, ...] = (3,),
+                detector_model: str | None = None) -> DefenceConfig:
     """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``."""
     if baseline in ("ideal", "game_am30"):
         kind, alpha_m = DefenderKind.GAME, 30.0
@@ -87,7 +88,8 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
         raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
     policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed)
     return DefenceConfig(cycle=CycleConfig(utilities=UtilityConfig(alpha_m=alpha_m),
-                                           policy=policy), defended=defended)
+                                           policy=policy), defended=defended,
+                         detector_model=detector_model)
 
 
 def scenario_for_baseline(base: Scenario, baseline: str) -> Scenario:

@@ -7,9 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from onboard.cycle import CycleOutputs
+from onboard.features import FEATURE_NAMES
 from onboard.messages import Mode
 
 NAN = float("nan")
+NO_FEATURES = (NAN,) * len(FEATURE_NAMES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,6 +31,7 @@ class Trace:
     eps_filt_m: np.ndarray
     score: np.ndarray
     report: np.ndarray  # bool
+    features: np.ndarray  # (steps, len(FEATURE_NAMES)); NaN rows where nothing was scored
     onset_time_s: float | None
 
 
@@ -40,7 +43,7 @@ class TraceRecorder:
     def add(self, t_s: float, x: list[float], v: list[float], gaps: list[float], mode: Mode,
             offset_mps: float, attacker_p: float, out: CycleOutputs | None) -> None:
         if out is None:
-            core = (NAN, NAN, NAN, NAN, NAN, NAN, NAN, False)
+            core = (NAN, NAN, NAN, NAN, NAN, NAN, NAN, False, NO_FEATURES)
         else:
             prof = out.profile
             core = (out.p_acc,
@@ -49,13 +52,14 @@ class TraceRecorder:
                     NAN if prof is None else float(prof.p_attack),
                     NAN if out.beta_s is None else out.beta_s,
                     NAN if out.eps_filt_m is None else out.eps_filt_m,
-                    out.detection.score, out.detection.report)
+                    out.detection.score, out.detection.report,
+                    NO_FEATURES if out.features is None else out.features[:-1])
         self._rows.append((t_s, tuple(x), tuple(v), tuple(gaps), int(mode), offset_mps,
                            attacker_p, *core))
 
     def finish(self, onset_time_s: float | None) -> Trace:
         rows = self._rows
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(15)]
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(16)]
 
         def arr(i: int, dtype: type = float) -> np.ndarray:
             return np.asarray(cols[i], dtype=dtype)
@@ -64,4 +68,5 @@ class TraceRecorder:
                      np.asarray(cols[2], float).reshape(-1, self._n),
                      np.asarray(cols[3], float).reshape(-1, self._n - 1), arr(4, int), arr(5),
                      arr(6), arr(7), arr(8), arr(9), arr(10), arr(11), arr(12), arr(13),
-                     arr(14, bool), onset_time_s)
+                     arr(14, bool),
+                     np.asarray(cols[15], float).reshape(-1, len(FEATURE_NAMES)), onset_time_s)

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from onboard.config import CycleConfig
+from onboard.config import CycleConfig, DetectorRates
 from onboard.cycle import CycleState, initial_state, step
-from onboard.detector import StochasticDetectorModel
+from onboard.detector import Scorer, StochasticDetectorModel
 from onboard.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
 from onboard.spacing import filter_step
 from sim_harness.attack import (
@@ -70,12 +70,26 @@ class DefenceConfig:
 
     cycle: CycleConfig = field(default_factory=CycleConfig)
     defended: tuple[int, ...] = (3,)
-    detector_centre_mps: float = 1.8
+    detector_centre_mps: float = 1.8  # the stochastic model of the paper's detector
     detector_width_mps: float = 0.1
+    # an ONNX detector (with its card) instead of the stochastic model; the game's chance
+    # node then takes the rates the card characterises
+    detector_model: str | None = None
 
     def for_vehicle(self, vehicle_id: int) -> CycleConfig:
         return replace(self.cycle, vehicle_id=vehicle_id, predecessor_id=vehicle_id - 1,
                        leader_id=LEADER_ID)
+
+    def scorer_and_config(self, vehicle_id: int, seed: int) -> tuple[Scorer, CycleConfig]:
+        cfg = self.for_vehicle(vehicle_id)
+        if self.detector_model is None:
+            return StochasticDetectorModel(self.detector_centre_mps, self.detector_width_mps,
+                                           seed=seed * 31 + vehicle_id), cfg
+        from onboard.onnx_scorer import OnnxScorer
+
+        scorer = OnnxScorer(self.detector_model, cfg.window)
+        rates = DetectorRates(scorer.card.tpr, scorer.card.fpr)
+        return scorer, replace(cfg, rates=rates)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,14 +136,14 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     u_prev = [0.0] * n
     start_x = list(x)
 
-    defended = {vid: defence.for_vehicle(vid) for vid in defence.defended}
-    for vid in defended:
+    for vid in defence.defended:
         if not 2 <= vid <= n:
             raise ValueError(f"defended vehicle {vid} is not a follower of a {n}-platoon")
+    scorers: dict[int, Scorer] = {}
+    defended: dict[int, CycleConfig] = {}
+    for vid in defence.defended:
+        scorers[vid], defended[vid] = defence.scorer_and_config(vid, seed)
     states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in defended}
-    scorers = {vid: StochasticDetectorModel(defence.detector_centre_mps,
-                                            defence.detector_width_mps, seed=seed * 31 + vid)
-               for vid in defended}
     modes = [Mode.CACC] * n
 
     target = attack.receiver_id

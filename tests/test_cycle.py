@@ -17,7 +17,8 @@ from onboard.config import (
     SpacingConfig,
 )
 from onboard.cycle import CycleState, initial_state, step
-from onboard.detector import Features, StochasticDetectorModel
+from onboard.detector import StochasticDetectorModel
+from onboard.features import Features
 from onboard.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reason, Reject
 from onboard.utilities import UtilityConfig
 
@@ -227,7 +228,7 @@ def _ramp_reports(seed: int) -> tuple[float, float]:
     reports = []
     for k in range(1, 1001):
         offset = min(k * 0.001 * vmax, vmax)
-        features = Features(0, 0, 0, 0, 0, 0, 0, offset)
+        features = Features(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, offset)
         reports.append(model.score(features, k).report)
     return float(np.mean(reports)), reports.index(True) * DT
 
@@ -243,9 +244,9 @@ def test_detector_model_is_calibrated_to_the_paper() -> None:
 
 def test_detector_model_never_reports_honest_beacons_and_refuses_live_use() -> None:
     model = StochasticDetectorModel()
-    honest = Features(0, 0, 0, 0, 0, 0, 0, 0.0)
+    honest = Features(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0.0)
     assert not any(model.score(honest, k).report for k in range(10_000))
     assert model.report_probability(0.0) == 0.0
     assert math.isclose(model.report_probability(1.8), 0.5)
     with pytest.raises(ValueError, match="oracle"):
-        model.score(Features(0, 0, 0, 0, 0, 0, 0, None), 0)
+        model.score(Features(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None), 0)

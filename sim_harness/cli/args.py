@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from onboard.config import DecisionRule
 from sim_harness.attack import AttackKind
@@ -57,6 +58,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                    help="minimum time in ACC once entered (default 0)")
     p.add_argument("--defend", type=vehicle_ids, default=(3,), metavar="IDS",
                    help="followers that run the defender, e.g. 2,3,4 (default 3, the paper)")
+    add_detector_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
 
@@ -73,3 +75,29 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             no_attack=args.no_attack)
     except ScenarioError as err:
         raise SystemExit(f"platoon-sim: {err}") from err
+
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+
+
+def add_detector_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--detector", default="stochastic", metavar="MODEL",
+                   help="stochastic (the calibrated model of the paper's detector, default), "
+                   "paper_dnn or residual_cusum (the ONNX models in models/), or a path to "
+                   "an .onnx with its card")
+
+
+def detector_model_from_args(args: argparse.Namespace) -> str | None:
+    """None for the stochastic model, else the path of an ONNX model whose card loads."""
+    name = args.detector
+    if name == "stochastic":
+        return None
+    path = Path(name) if name.endswith(".onnx") else MODELS_DIR / f"{name}.onnx"
+    from onboard.config import CycleConfig
+    from onboard.model_card import ModelCardError, load_card
+
+    try:
+        load_card(path, CycleConfig().window)
+    except ModelCardError as err:
+        raise SystemExit(f"platoon-sim: --detector {name}: {err}") from err
+    return str(path)

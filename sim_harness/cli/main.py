@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim_harness.cli import game_cmd, scenario_cmd
+from sim_harness.cli import detector_cmd, game_cmd, scenario_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,6 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     scenario_cmd.add_parsers(sub)
     game_cmd.add_parser(sub)
+    detector_cmd.add_parser(sub)
     return parser
 
 

@@ -9,7 +9,11 @@ from pathlib import Path
 from onboard.config import DecisionRule, DefenderKind
 from onboard.utilities import UtilityConfig
 from sim_harness.attack import AttackKind
-from sim_harness.cli.args import add_scenario_arguments, scenario_from_args
+from sim_harness.cli.args import (
+    add_scenario_arguments,
+    detector_model_from_args,
+    scenario_from_args,
+)
 from sim_harness.experiments import Job, run_jobs, seeds
 from sim_harness.metrics import window_utilities
 from sim_harness.plots import PlotUnavailable, plot_compare
@@ -43,11 +47,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
     sc = scenario_from_args(args)
+    detector = detector_model_from_args(args)
     jobs, names = [], []
     for baseline in baselines:
         for seed in seeds(args.seed, args.seeds):
             jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
-                            record=bool(args.plot), defended=args.defend))
+                            record=bool(args.plot), defended=args.defend,
+                            detector_model=detector))
             names.append(baseline)
     return jobs, names
 

@@ -1,0 +1,198 @@
+"""``platoon-sim detector``: data, training, evaluation of the ONNX detectors."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from onboard.model_card import ModelCardError
+from sim_harness.cli.args import MODELS_DIR, non_negative_float, positive_float
+from sim_harness.detectors.datagen import (
+    RunSpec,
+    generate,
+    load_dataset,
+    manifest_sha256,
+    paper_protocol,
+    stderr_progress,
+    write_dataset,
+)
+from sim_harness.traffic import TrafficLevel
+
+EVAL_KEYS = ("attack_recall", "benign_false_alarm_rate", "precision", "median_delay_s",
+             "detected_runs", "attacked_runs")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("detector", help="detector data, training and evaluation")
+    dsub = p.add_subparsers(dest="detector_command", required=True)
+
+    d = dsub.add_parser("datagen", help="simulate runs and write a detector dataset")
+    d.add_argument("--split", choices=["train", "test"], required=True,
+                   help="the paper's protocol: train 6 runs, test 26")
+    d.add_argument("--first-seed", type=int, help="default: 0 for train, 10000 for test")
+    d.add_argument("--out", type=Path, required=True, help="the .npz to write (+ .json)")
+    d.set_defaults(func=datagen_main)
+
+    t = dsub.add_parser("train", help="train one detector and write it as ONNX + card")
+    t.add_argument("--kind", choices=["paper", "residual"], required=True)
+    t.add_argument("--train", type=Path, required=True, help="training .npz")
+    t.add_argument("--test", type=Path, help="test .npz (metrics on the card)")
+    t.add_argument("--out", type=Path, required=True, help="the .onnx to write (+ .json)")
+    t.add_argument("--epochs", type=int, default=40, help="paper DNN epochs (default 40)")
+    t.set_defaults(func=train_main)
+
+    b = dsub.add_parser("build", help="datagen + train both detectors, as committed")
+    b.add_argument("--data-dir", type=Path, default=Path("out/data"))
+    b.add_argument("--out-dir", type=Path, default=MODELS_DIR)
+    b.add_argument("--epochs", type=int, default=40)
+    b.set_defaults(func=build_main)
+
+    e = dsub.add_parser("eval", help="evaluate a model on freshly simulated runs")
+    e.add_argument("--model", type=Path, required=True, help="an .onnx with its card")
+    e.add_argument("--runs", type=int, default=26, help="runs (default 26, as the paper)")
+    e.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
+    e.add_argument("--gamma", type=positive_float, default=0.001)
+    e.add_argument("--vmax-kmh", type=positive_float, default=10.0)
+    e.add_argument("--onset-m", type=non_negative_float, default=4900.0)
+    e.add_argument("--traffic", choices=["light", "heavy", "mixed"], default="mixed",
+                   help="mixed: half light, half heavy (default)")
+    e.add_argument("--json", action="store_true")
+    e.add_argument("--plot", metavar="DIR", help="write roc_pr.png and delay.png")
+    e.set_defaults(func=eval_main)
+
+
+def _progress(args: argparse.Namespace) -> Any:
+    return None if getattr(args, "json", False) else stderr_progress
+
+
+def datagen_main(args: argparse.Namespace) -> int:
+    specs = paper_protocol(args.split, args.first_seed)
+    manifest = write_dataset(specs, args.out, args.split, stderr_progress)
+    print(f"wrote {args.out}: {manifest['rows']} rows, {manifest['attacked_rows']} attacked, "
+          f"{len(specs)} runs; manifest {manifest_sha256(manifest)[:16]}")
+    return 0
+
+
+def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epochs: int
+           ) -> dict[str, Any]:
+    from sim_harness.detectors.train import (
+        PaperDnnConfig,
+        TrainingError,
+        train_paper_dnn,
+        train_residual_test,
+        write_model,
+    )
+
+    try:
+        train, manifest = load_dataset(train_path)
+        test = load_dataset(test_path)[0] if test_path else None
+    except (OSError, ValueError, KeyError) as err:
+        raise SystemExit(f"platoon-sim detector: cannot read the data: {err}") from err
+    digest = manifest_sha256(manifest)
+    try:
+        if kind == "paper":
+            model, card, diff = train_paper_dnn(train, digest, test, PaperDnnConfig(epochs=epochs),
+                                                log=lambda m: print(m, file=sys.stderr))
+            print(f"ONNX vs PyTorch, largest difference: {diff:.2e}")
+        else:
+            model, card = train_residual_test(train, digest, test)
+    except TrainingError as err:
+        raise SystemExit(f"platoon-sim detector: {err}") from err
+    write_model(model, card, out)
+    split = "test" if "test" in card["metrics"] else "train"
+    m = card["metrics"][split]
+    print(f"wrote {out}: {split} attack recall {m['attack_recall']:.3f}, benign false alarms "
+          f"{m['benign_false_alarm_rate']:.2e}, median delay {m['median_delay_s']} s, "
+          f"{m['detected_runs']}/{m['attacked_runs']} runs detected")
+    return card
+
+
+def train_main(args: argparse.Namespace) -> int:
+    _train(args.kind, args.train, args.test, args.out, args.epochs)
+    return 0
+
+
+def build_main(args: argparse.Namespace) -> int:
+    paths = {split: args.data_dir / f"{split}.npz" for split in ("train", "test")}
+    for split, path in paths.items():
+        print(f"{split} data -> {path}")
+        write_dataset(paper_protocol(split), path, split, stderr_progress)
+    _train("residual", paths["train"], paths["test"], args.out_dir / "residual_cusum.onnx",
+           args.epochs)
+    _train("paper", paths["train"], paths["test"], args.out_dir / "paper_dnn.onnx", args.epochs)
+    return 0
+
+
+def eval_specs(args: argparse.Namespace) -> list[RunSpec]:
+    if args.runs < 1:
+        raise SystemExit("platoon-sim detector eval: --runs must be >= 1")
+    if args.onset_m >= 5000.0:
+        raise SystemExit("platoon-sim detector eval: --onset-m must be below the 5,000 m run")
+    specs = []
+    for i in range(args.runs):
+        if args.traffic == "mixed":
+            level = TrafficLevel.LIGHT if i < (args.runs + 1) // 2 else TrafficLevel.HEAVY
+        else:
+            level = TrafficLevel(args.traffic)
+        specs.append(RunSpec(args.seed + i, level, gamma=args.gamma, vmax_kmh=args.vmax_kmh,
+                             onset_m=args.onset_m))
+    return specs
+
+
+def evaluate_model(model: Path, specs: list[RunSpec], progress: Any = None
+                   ) -> tuple[dict[str, Any], Any, dict]:
+    from onboard.config import CycleConfig
+    from onboard.onnx_scorer import OnnxScorer
+    from sim_harness.detectors.evaluate import evaluate
+    from sim_harness.detectors.train import matrix
+
+    try:
+        scorer = OnnxScorer(model, CycleConfig().window)
+    except ModelCardError as err:
+        raise SystemExit(f"platoon-sim detector: {err}") from err
+    columns, _ = generate(specs, progress)
+    scores = scorer.score_batch(matrix(columns, scorer.card.features))
+    metrics = evaluate(scores, scorer.threshold, columns)
+    return metrics, scores, columns
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def eval_main(args: argparse.Namespace) -> int:
+    specs = eval_specs(args)
+    metrics, scores, columns = evaluate_model(args.model, specs, _progress(args))
+    if args.plot:
+        from sim_harness.detectors.evaluate import plot_evaluation
+        from sim_harness.plots import PlotUnavailable
+
+        try:
+            written = plot_evaluation({args.model.stem: (scores, columns, metrics)},
+                                      Path(args.plot))
+        except PlotUnavailable as err:
+            raise SystemExit(f"platoon-sim: {err}") from err
+    if args.json:
+        out = {key: _clean(metrics[key]) for key in EVAL_KEYS}
+        out.update({k: _clean(v) for k, v in metrics.items() if k not in EVAL_KEYS})
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{args.model}: {metrics['attacked_runs']} attacked runs, gamma {args.gamma}, "
+          f"Vmax {args.vmax_kmh} km/h, onset {args.onset_m} m, traffic {args.traffic}")
+    print(f"  attack recall        {metrics['attack_recall']:.4f} (per sample)")
+    print(f"  benign false alarms  {metrics['benign_false_alarm_rate']:.2e} per sample, "
+          f"{metrics['false_alarms_per_hour']:.1f} per hour of driving")
+    print(f"  precision            {metrics['precision']:.4f}")
+    print(f"  detected runs        {metrics['detected_runs']}/{metrics['attacked_runs']}")
+    print(f"  delay to detection   median {metrics['median_delay_s']} s, "
+          f"max {metrics['max_delay_s']} s")
+    if args.plot:
+        for path in written:
+            print(f"wrote {path}")
+    return 0

@@ -1,0 +1,1 @@
+"""Detector data, training, export and evaluation (the models themselves live in models/)."""
