@@ -42,15 +42,15 @@ def load_card(model_path: Path, window: WindowConfig | None = None) -> tuple[Mod
     """
     path = card_path(model_path)
     try:
+        model_bytes = model_path.read_bytes()
+    except FileNotFoundError as err:
+        raise ModelCardError(f"{model_path}: no such model file") from err
+    try:
         raw = json.loads(path.read_text())
     except FileNotFoundError as err:
         raise ModelCardError(f"{model_path}: no model card at {path}") from err
     except json.JSONDecodeError as err:
         raise ModelCardError(f"{path}: not JSON ({err})") from err
-    try:
-        model_bytes = model_path.read_bytes()
-    except FileNotFoundError as err:
-        raise ModelCardError(f"{model_path}: no such model file") from err
     try:
         card = _parse(raw)
     except (KeyError, TypeError, ValueError) as err:

@@ -10,6 +10,7 @@ from onboard.config import DecisionRule, DefenderKind
 from onboard.utilities import UtilityConfig
 from sim_harness.attack import AttackKind
 from sim_harness.cli.args import (
+    add_detector_argument,
     add_scenario_arguments,
     detector_model_from_args,
     scenario_from_args,
@@ -41,6 +42,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("table1", help="Table 1: utilities of attacker x defender pairings")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", type=int, default=3)
+    add_detector_argument(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=table1_main)
 
@@ -125,7 +127,8 @@ def compare_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def table1_rows(first_seed: int, n_seeds: int) -> list[dict]:
+def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
+                ) -> list[dict]:
     base = scenario("S1")
     utilities = UtilityConfig(alpha_m=30.0)
     pairings = [(atk, dfn) for atk in ("greedy", "intelligent") for dfn in ("rule", "game")]
@@ -133,13 +136,20 @@ def table1_rows(first_seed: int, n_seeds: int) -> list[dict]:
     for atk, dfn in pairings:
         sc = with_overrides(base, attacker=AttackKind(atk))
         baseline = "rule" if dfn == "rule" else "game_am30"
-        jobs += [Job(sc, baseline, seed) for seed in seeds(first_seed, n_seeds)]
+        jobs += [Job(sc, baseline, seed, detector_model=detector_model)
+                 for seed in seeds(first_seed, n_seeds)]
     results = run_jobs(jobs)
+    tpr, fpr = 0.34, 0.0
+    if detector_model is not None:
+        from onboard.model_card import load_card
+
+        card = load_card(Path(detector_model))[0]
+        tpr, fpr = card.tpr, card.fpr
     rows = []
     for i, (atk, dfn) in enumerate(pairings):
         chunk = results[i * n_seeds:(i + 1) * n_seeds]
         kind = DefenderKind.RULE if dfn == "rule" else DefenderKind.GAME
-        ws = [window_utilities(r.trace, utilities, kind, 0.34, 0.0) for r in chunk
+        ws = [window_utilities(r.trace, utilities, kind, tpr, fpr) for r in chunk
               if r.trace is not None]
 
         def mean(values: list[float]) -> float:
@@ -161,7 +171,7 @@ def table1_rows(first_seed: int, n_seeds: int) -> list[dict]:
 def table1_main(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise SystemExit("platoon-sim: --seeds must be >= 1")
-    rows = table1_rows(args.seed, args.seeds)
+    rows = table1_rows(args.seed, args.seeds, detector_model_from_args(args))
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
