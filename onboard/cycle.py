@@ -8,6 +8,7 @@ validated inputs -> features -> detector -> utilities (eq. 2-6) -> game -> polic
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 from onboard.config import CycleConfig, DefenderKind
@@ -100,11 +101,15 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
     return pred, leader
 
 
-def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer
-         ) -> tuple[CycleState, CycleOutputs]:
+# Stage marks for an optional probe (the daemon's timer): the core itself reads no clock.
+STAGE_FEATURES, STAGE_DETECT, STAGE_SOLVE = 1, 2, 3
+
+
+def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer,
+         probe: Callable[[int], None] | None = None) -> tuple[CycleState, CycleOutputs]:
     now = inputs.now_s
     validity = cfg.validity
-    rejected: list[Reject] = []
+    rejected: list[Reject] = list(inputs.edge_rejects)
 
     pred, leader = _accept_beacons(state, inputs, cfg, rejected)
 
@@ -141,9 +146,15 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         residual = speed_residual_mps(pred, radar, ego)
         window = update_window(window, residual, pred.seq, cfg.window)
         features = make_features(pred, leader, residual, window, inputs.oracle_offset_mps)
+        if probe is not None:
+            probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)
     else:
         window = EMPTY_WINDOW  # a gap in the inputs starts the window afresh
+        if probe is not None:
+            probe(STAGE_FEATURES)
+    if probe is not None:
+        probe(STAGE_DETECT)
     last_report_s = now if detection.report else state.last_report_s
 
     profile: Profile | None = None
@@ -156,6 +167,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
             profile = solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
                                          cfg.rates.tpr, cfg.rates.fpr)
 
+    if probe is not None:
+        probe(STAGE_SOLVE)
     wish, p_acc = False, 0.0
     if policy.defender is not DefenderKind.GAME or profile is not None:
         wish, p_acc = wants_acc(policy, detection.report, profile, now, last_report_s,

@@ -38,6 +38,9 @@ class CycleInputs(NamedTuple):
     # Simulation only: the magnitude of the falsification of the predecessor's beacon, read
     # by the stochastic detector model. Live inputs leave it None.
     oracle_offset_mps: float | None = None
+    # What the I/O edges refused since the last cycle (malformed beacons and frames), so the
+    # core counts every reject in one place and a replay counts them again.
+    edge_rejects: tuple[Reject, ...] = ()
 
 
 class Mode(IntEnum):
@@ -53,6 +56,7 @@ class Reason(IntFlag):
     BEACON_LOSS = 4  # no fresh beacon from predecessor or leader
     RADAR_INVALID = 8  # radar stale, out of range or reporting a fault
     EGO_INVALID = 16
+    OUTPUT_GUARD = 32  # an output was not finite and was replaced before the bus
 
 
 class Reject(IntEnum):
@@ -69,6 +73,12 @@ class Reject(IntEnum):
     RADAR_SENSOR_FAULT = 8
     EGO_NOT_FINITE = 9
     EGO_OUT_OF_RANGE = 10
+    BEACON_MALFORMED = 11  # wrong length or version on the wire
+    CAN_UNKNOWN_ID = 12
+    CAN_BAD_LENGTH = 13
+    CAN_BAD_CHECKSUM = 14
+    CAN_COUNTER_JUMP = 15
+    CAN_OUT_OF_RANGE = 16
 
 
 N_REJECT_REASONS = len(Reject)

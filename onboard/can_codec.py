@@ -1,0 +1,132 @@
+"""The vehicle-side CAN frames (dbc/platoon_vehicle.dbc): strict codec, counters, checksums.
+
+Pure: bytes in, values or a reject reason out; values in, bytes out. The bus is elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from onboard.messages import Reject
+
+DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "platoon_vehicle.dbc"
+RADAR_ID, EGO_ID, MODE_ID, STATUS_ID = 0x120, 0x121, 0x200, 0x201
+COUNTER_MODULO = 16
+RADAR_STATUS_OK = 0
+
+
+class CanCodecError(ValueError):
+    """A frame that cannot be encoded (a value outside its signal's range)."""
+
+
+class FrameError(ValueError):
+    def __init__(self, reason: Reject, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8 = _crc8_table()
+
+
+def crc8_j1850(data: bytes) -> int:
+    """CRC-8 SAE J1850: polynomial 0x1D, initial value and final XOR 0xFF."""
+    crc = 0xFF
+    for byte in data:
+        crc = _CRC8[crc ^ byte]
+    return crc ^ 0xFF
+
+
+def frame_checksum(frame_id: int, data: bytes) -> int:
+    """Over the two id bytes (little endian) and data bytes 0-6; byte 7 carries it."""
+    return crc8_j1850(bytes((frame_id & 0xFF, (frame_id >> 8) & 0xFF)) + bytes(data[:7]))
+
+
+class Decoded(NamedTuple):
+    frame_id: int
+    values: dict[str, float]
+    counter: int
+
+
+class CanCodec:
+    """Strict cantools codec of the DBC, plus the checksum and counter discipline."""
+
+    def __init__(self, dbc_path: Path | str = DBC_PATH) -> None:
+        import cantools
+
+        try:
+            self.db = cantools.database.load_file(str(dbc_path), strict=True)
+        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
+            raise CanCodecError(f"{dbc_path}: cannot load the DBC strictly: {err}") from err
+        self._messages = {m.frame_id: m for m in self.db.messages}
+        for frame_id in (RADAR_ID, EGO_ID, MODE_ID, STATUS_ID):
+            if frame_id not in self._messages:
+                raise CanCodecError(f"{dbc_path}: no frame 0x{frame_id:X}")
+
+    def encode(self, frame_id: int, values: dict[str, Any], counter: int) -> bytes:
+        message = self._messages[frame_id]
+        full = {**values, "counter": counter % COUNTER_MODULO, "checksum": 0}
+        try:
+            data = bytearray(message.encode(full, strict=True, scaling=True))
+        except Exception as err:  # cantools raises EncodeError / KeyError
+            raise CanCodecError(f"{message.name}: {err}") from err
+        data[7] = frame_checksum(frame_id, data)
+        return bytes(data)
+
+    def decode(self, frame_id: int, data: bytes) -> Decoded:
+        message = self._messages.get(frame_id)
+        if message is None:
+            raise FrameError(Reject.CAN_UNKNOWN_ID, f"unknown frame id 0x{frame_id:X}")
+        if len(data) != message.length:
+            raise FrameError(Reject.CAN_BAD_LENGTH, f"{message.name}: {len(data)} bytes, "
+                             f"expected {message.length}")
+        if data[7] != frame_checksum(frame_id, data):
+            raise FrameError(Reject.CAN_BAD_CHECKSUM, f"{message.name}: bad checksum")
+        values = message.decode(data, decode_choices=False, scaling=True)
+        for signal in message.signals:
+            value = values[signal.name]
+            if (signal.minimum is not None and value < signal.minimum) or (
+                    signal.maximum is not None and value > signal.maximum):
+                raise FrameError(Reject.CAN_OUT_OF_RANGE,
+                                 f"{message.name}.{signal.name} = {value} outside "
+                                 f"[{signal.minimum}, {signal.maximum}]")
+        return Decoded(frame_id, values, int(values["counter"]))
+
+
+def clamp_unit(value: float) -> tuple[float, bool]:
+    """A probability-like output made safe for the bus: (value, whether it was finite)."""
+    if not math.isfinite(value):
+        return 1.0, False
+    return min(1.0, max(0.0, value)), True
+
+
+class StreamState(NamedTuple):
+    """Counter discipline of one periodic input frame."""
+
+    last_counter: int | None
+    good_in_a_row: int
+    valid: bool
+
+
+NEW_STREAM = StreamState(None, 0, False)
+
+
+def stream_update(state: StreamState, counter: int, hysteresis: int = 2
+                  ) -> tuple[StreamState, Reject | None]:
+    """A frame whose counter is not the last one + 1 is refused and breaks the run of good
+    frames; the stream is valid again after ``hysteresis`` good frames in a row."""
+    if state.last_counter is not None and counter != (state.last_counter + 1) % COUNTER_MODULO:
+        return StreamState(counter, 0, False), Reject.CAN_COUNTER_JUMP
+    good = state.good_in_a_row + 1
+    return StreamState(counter, good, state.valid or good >= hysteresis), None

@@ -1,0 +1,248 @@
+"""``onboard``: run the daemon, profile it, replay a recording through the same core."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from onboard.config import ConfigError
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+DEFAULT_MODEL = MODELS / "residual_cusum.onnx"
+
+
+def _errors() -> tuple[type[Exception], ...]:
+    from onboard.can_codec import CanCodecError
+    from onboard.can_edge import CanEdgeError
+    from onboard.model_card import ModelCardError
+    from onboard.recorder import RecordingError
+    from onboard.zenoh_config import ZenohConfigError
+
+    return (ConfigError, CanCodecError, CanEdgeError, ModelCardError, RecordingError,
+            ZenohConfigError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="onboard", description="The platoon-guard daemon.")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run the daemon until SIGTERM or SIGINT")
+    r.add_argument("--config", type=Path, required=True, help="the daemon's TOML file")
+    r.add_argument("--cycles", type=int, help="stop after this many cycles")
+    r.set_defaults(func=run_main)
+    p = sub.add_parser("profile", help="run N cycles and report per-stage latency")
+    p.add_argument("--cycles", type=int, default=6000)
+    p.add_argument("--config", type=Path,
+                   help="live inputs as configured (default: loopback inputs of its own)")
+    p.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (default off)")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
+    p.set_defaults(func=profile_main)
+    y = sub.add_parser("replay", help="feed a recording through the core; compare outputs")
+    y.add_argument("recording", type=Path)
+    y.set_defaults(func=replay_main)
+    return parser
+
+
+def _install_stop(daemon: Any) -> None:
+    def on_signal(signum: int, _frame: object) -> None:
+        daemon.stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+
+def run_main(args: argparse.Namespace) -> int:
+    from onboard import daemon_config
+    from onboard.daemon import Daemon
+
+    daemon = Daemon(daemon_config.load(args.config))
+    _install_stop(daemon)
+    try:
+        stats = daemon.run(args.cycles)
+    finally:
+        daemon.close()
+    report = stats.report()
+    print(f"onboard: {report['cycles']} cycles, {report['deadline_misses']} deadline misses, "
+          f"total p99 {report['total']['p99_us']:.0f} us", file=sys.stderr)
+    return 0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+LOOPBACK_CONFIG = """
+vehicle_id = 3
+predecessor_id = 2
+leader_id = 1
+model = "{model}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{v2v}"]
+[can]
+interface = "zenoh"
+channel = "vehicle3"
+options = {{ listen = ["tcp/127.0.0.1:{can}"] }}
+[realtime]
+sched_fifo_priority = {fifo}
+"""
+
+
+def rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as fh:
+            pages = int(fh.read().split()[1])
+        import os
+
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def profile_main(args: argparse.Namespace) -> int:
+    from onboard import daemon_config
+    from onboard.daemon import Daemon
+
+    feeder = None
+    if args.config is not None:
+        cfg = daemon_config.load(args.config)
+    else:
+        v2v_port, can_port = _free_port(), _free_port()
+        cfg = daemon_config.parse(LOOPBACK_CONFIG.format(model=args.model, v2v=v2v_port,
+                                                         can=can_port, fifo=args.fifo))
+        feeder = subprocess.Popen(
+            [sys.executable, "-m", "onboard.loopback", "--v2v-connect",
+             f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}"],
+            stdout=subprocess.DEVNULL)
+    try:
+        daemon = Daemon(cfg)
+        _install_stop(daemon)
+        if feeder is not None:
+            _wait_for_inputs(daemon)
+        try:
+            stats = daemon.run(args.cycles)
+        finally:
+            daemon.close()
+    finally:
+        if feeder is not None:
+            feeder.terminate()
+            feeder.wait(timeout=5)
+    report = stats.report()
+    keys = ("p50_us", "p99_us", "p999_us", "p9999_us", "max_us")
+    out = {"stages": {k: {q: v[q] for q in keys} for k, v in report["stages"].items()},
+           "total": {q: report["total"][q] for q in keys},
+           "wake_lateness": {q: report["wake_lateness"][q] for q in keys},
+           "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
+           "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
+           "first_cycle_s": report["first_cycle_s"], "sched_fifo": args.fifo,
+           "rejects": int(sum(daemon.state.rejects))}
+    if args.plot:
+        _plot(stats, args.plot)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{out['cycles']} cycles, deadline misses {out['deadline_misses']}, RSS "
+          f"{out['rss_mb']} MB, first cycle {out['first_cycle_s']:.2f} s after start")
+    print(f"{'stage':12s} {'p50 us':>8s} {'p99 us':>8s} {'p99.9 us':>9s} {'p99.99 us':>10s} "
+          f"{'max us':>8s}")
+    for name, row in [*out["stages"].items(), ("total", out["total"]),
+                      ("wake late", out["wake_lateness"])]:
+        print(f"{name:12s} {row['p50_us']:8.1f} {row['p99_us']:8.1f} {row['p999_us']:9.1f} "
+              f"{row['p9999_us']:10.1f} {row['max_us']:8.1f}")
+    return 0
+
+
+def _wait_for_inputs(daemon: Any, timeout_s: float = 10.0) -> None:
+    """Until the loopback feeder's beacons and frames arrive (its sessions connect)."""
+    deadline = time.monotonic() + timeout_s
+    beacons = frames = False
+    while time.monotonic() < deadline and not (beacons and frames):
+        b, _ = daemon.v2v.drain()
+        radar, _, _ = daemon.can.drain(time.time())
+        beacons = beacons or bool(b)
+        frames = frames or radar is not None
+        time.sleep(0.01)
+    if not (beacons and frames):
+        raise ConfigError("the loopback inputs did not arrive within 10 s")
+
+
+def _plot(stats: Any, path: Path) -> None:
+    from sim_harness.plots import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, hist in [*stats.stages.items(), ("total", stats.total)]:
+        buckets = hist.buckets()
+        if not buckets:
+            continue
+        edges = [b[0] for b in buckets]
+        counts = [b[1] for b in buckets]
+        total = sum(counts)
+        cdf = [sum(counts[: i + 1]) / total for i in range(len(counts))]
+        ax.step(edges, cdf, where="post", label=name, lw=2 if name == "total" else 1)
+    ax.set_xscale("log")
+    ax.set_xlabel("latency (us)")
+    ax.set_ylabel("fraction of cycles")
+    ax.set_title("onboard: per-stage latency CDF")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def replay_main(args: argparse.Namespace) -> int:
+    import hashlib
+
+    from onboard import daemon_config
+    from onboard.config import DetectorRates
+    from onboard.cycle import initial_state, step
+    from onboard.onnx_scorer import OnnxScorer
+    from onboard.recorder import RecordingError, decode_inputs, encode_outputs, read
+
+    header, rows = read(args.recording)
+    cfg = daemon_config.parse(header["config"])
+    model = Path(header.get("model_path", cfg.model))
+    if hashlib.sha256(model.read_bytes()).hexdigest() != header["model_sha256"]:
+        raise RecordingError(f"{model} is not the model the recording was made with")
+    scorer = OnnxScorer(model, cfg.cycle.window)
+    cycle_cfg = replace(cfg.cycle, rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
+    state = initial_state(header["t0"])
+    for row in rows:
+        state, out = step(state, decode_inputs(row["in"]), cycle_cfg, scorer)
+        replayed = json.dumps(encode_outputs(out))
+        if replayed != json.dumps(row["out"]):
+            print(f"cycle {row['k']}: outputs differ\n  recorded {row['out']}\n  replayed "
+                  f"{json.loads(replayed)}", file=sys.stderr)
+            return 1
+    print(f"{args.recording}: {len(rows)} cycles reproduced bit for bit")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except _errors() as err:
+        print(f"onboard: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

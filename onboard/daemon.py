@@ -1,0 +1,228 @@
+"""The onboard daemon: every 10 ms, V2V and CAN in, the cycle core, the mode command out.
+
+The loop is wiring: drain V2V -> drain CAN -> ``step`` (features, detector, game, policy,
+mode) -> guard and send -> monitor. Deadlines are absolute on the monotonic clock, so the
+loop never drifts; a cycle that ends after its deadline is a counted, flagged miss.
+"""
+
+from __future__ import annotations
+
+import gc
+import hashlib
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from onboard.can_codec import CanCodec, clamp_unit
+from onboard.can_edge import CanEdge, open_bus
+from onboard.config import DetectorRates
+from onboard.cycle import STAGE_DETECT, STAGE_FEATURES, STAGE_SOLVE, initial_state, step
+from onboard.daemon_config import DaemonConfig
+from onboard.messages import CycleInputs, Mode, Reason
+from onboard.onnx_scorer import OnnxScorer
+from onboard.recorder import Recorder
+from onboard.timing import LatencyHistogram
+from onboard.v2v_edge import V2VEdge
+
+log = logging.getLogger(__name__)
+
+STAGES = ("drain_v2v", "drain_can", "features", "detect", "solve", "decide", "encode_send")
+STATE_STARTING, STATE_RUNNING, STATE_DEGRADED, STATE_STOPPING = 0, 1, 2, 3
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (Linux /proc), else since import."""
+    try:
+        with open("/proc/self/stat") as fh:
+            start_ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as fh:
+            uptime_s = float(fh.read().split()[0])
+        return uptime_s - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return time.monotonic() - _IMPORTED
+
+
+_IMPORTED = time.monotonic()
+
+
+def mode_frame_values(out: Any) -> dict[str, float]:
+    """The mode frame from the cycle's outputs, guarded: nothing non-finite or out of range
+    reaches the bus; if anything had to be replaced the frame says FAULT and why."""
+    p_acc, ok_p = clamp_unit(out.p_acc)
+    score, ok_s = clamp_unit(out.detection.score)
+    p_attack, ok_a = clamp_unit(0.0 if out.profile is None else float(out.profile.p_attack))
+    mode, reason = out.mode, out.reason
+    if not (ok_p and ok_s and ok_a):
+        mode, reason = Mode.FAULT, reason | Reason.OUTPUT_GUARD
+    return {"mode": int(mode), "reason": int(reason) & 0xFF, "p_acc": p_acc, "score": score,
+            "p_attack": p_attack}
+
+
+@dataclass
+class LoopStats:
+    stages: dict[str, LatencyHistogram] = field(
+        default_factory=lambda: {name: LatencyHistogram() for name in STAGES})
+    total: LatencyHistogram = field(default_factory=LatencyHistogram)
+    lateness: LatencyHistogram = field(default_factory=LatencyHistogram)
+    cycles: int = 0
+    deadline_misses: int = 0
+    skipped_deadlines: int = 0
+    first_cycle_s: float | None = None
+
+    def report(self) -> dict[str, Any]:
+        return {"stages": {k: h.summary() for k, h in self.stages.items()},
+                "total": self.total.summary(), "wake_lateness": self.lateness.summary(),
+                "cycles": self.cycles, "deadline_misses": self.deadline_misses,
+                "skipped_deadlines": self.skipped_deadlines,
+                "first_cycle_s": self.first_cycle_s}
+
+
+def apply_realtime(priority: int, cpu: int) -> list[str]:
+    """SCHED_FIFO and pinning as configured; what could not be done, in words."""
+    notes = []
+    if cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, ValueError) as err:
+            notes.append(f"cannot pin to CPU {cpu}: {err}")
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except PermissionError:
+            notes.append(f"SCHED_FIFO priority {priority} not permitted: run as root or grant "
+                         "CAP_SYS_NICE (setcap cap_sys_nice+ep on the interpreter); "
+                         "running with the normal scheduler")
+        except OSError as err:
+            notes.append(f"SCHED_FIFO priority {priority} refused: {err}")
+    return notes
+
+
+class Daemon:
+    def __init__(self, cfg: DaemonConfig) -> None:
+        self.cfg = cfg
+        self.scorer = OnnxScorer(cfg.model, cfg.cycle.window)
+        card = self.scorer.card
+        self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
+        self.codec = CanCodec(cfg.can.dbc) if cfg.can.dbc else CanCodec()
+        self.v2v = V2VEdge(cfg.zenoh, cfg.platoon_id,
+                           (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id))
+        try:
+            self.bus = open_bus(cfg.can)
+        except Exception:
+            self.v2v.close()
+            raise
+        self.can = CanEdge(self.bus, self.codec, cfg.can)
+        self.stats = LoopStats()
+        self.stop = threading.Event()
+        t0 = time.time()
+        self.state = initial_state(t0)
+        model_sha = hashlib.sha256(Path(cfg.model).read_bytes()).hexdigest()
+        header = {"config": cfg.source, "model_path": cfg.model, "model_sha256": model_sha,
+                  "t0": t0}
+        self.recorder = (Recorder(Path(cfg.record_path), header, cfg.record_max_cycles)
+                         if cfg.record_path else None)
+        self._closed = False
+
+    def run(self, max_cycles: int | None = None) -> LoopStats:
+        for note in apply_realtime(self.cfg.sched_fifo_priority, self.cfg.cpu):
+            log.warning("%s", note)
+        gc.collect()
+        gc.freeze()  # start-up objects leave the collector's view: no 5 ms full passes
+        period_ns = int(self.cycle_cfg.period_s * 1e9)
+        stats = self.stats
+        stages = [stats.stages[name] for name in STAGES]
+        marks = [0, 0, 0, 0]
+        clock = time.perf_counter_ns
+        mono = time.monotonic_ns
+
+        def probe(stage: int) -> None:
+            marks[stage] = clock()
+
+        start = mono()
+        k = 0
+        cfg, scorer, state = self.cycle_cfg, self.scorer, self.state
+        v2v, can_edge, recorder = self.v2v, self.can, self.recorder
+        status_every = self.cfg.status_every
+        missed_recently = False
+        while not self.stop.is_set() and (max_cycles is None or stats.cycles < max_cycles):
+            deadline = start + k * period_ns
+            wait = deadline - mono()
+            if wait > 0:
+                time.sleep(wait / 1e9)
+            woke = mono()
+            stats.lateness.record(woke - deadline)
+            t0 = clock()
+            now_s = time.time()
+            beacons, v2v_rejects = v2v.drain()
+            t1 = clock()
+            radar, ego, can_rejects = can_edge.drain(now_s)
+            t2 = clock()
+            inputs = CycleInputs(now_s, beacons, radar, ego, None,
+                                 tuple(v2v_rejects + can_rejects))
+            state, out = step(state, inputs, cfg, scorer, probe)
+            t3 = clock()
+            can_edge.send_mode(mode_frame_values(out))
+            if stats.cycles % status_every == 0:
+                can_edge.send_status(self._status(state, out, missed_recently))
+                missed_recently = False
+            t4 = clock()
+            for hist, ns in zip(stages, (t1 - t0, t2 - t1, marks[STAGE_FEATURES] - t2,
+                                         marks[STAGE_DETECT] - marks[STAGE_FEATURES],
+                                         marks[STAGE_SOLVE] - marks[STAGE_DETECT],
+                                         t3 - marks[STAGE_SOLVE], t4 - t3), strict=True):
+                hist.record(ns)
+            stats.total.record(t4 - t0)
+            if stats.first_cycle_s is None:
+                stats.first_cycle_s = process_age_s()
+            if recorder is not None:
+                recorder.add(stats.cycles, inputs, out)
+            stats.cycles += 1
+            end = mono()
+            if end > deadline + period_ns:
+                stats.deadline_misses += 1
+                missed_recently = True
+            k += 1
+            behind = (end - start) // period_ns + 1 - k
+            if behind > 0:  # do not try to catch up with cycles whose time has passed
+                stats.skipped_deadlines += behind
+                k += behind
+        self.state = state
+        return stats
+
+    def _status(self, state: Any, out: Any, missed: bool) -> dict[str, float]:
+        stats = self.stats
+        degraded = out.mode is not Mode.CACC and out.reason & (Reason.BEACON_LOSS
+                                                               | Reason.RADAR_INVALID)
+        return {"state": STATE_DEGRADED if degraded else STATE_RUNNING,
+                "deadline_miss": int(missed), "model_loaded": 1,
+                "beacons_fresh": int(not out.reason & Reason.BEACON_LOSS),
+                "radar_valid": int(out.mode is not Mode.FAULT),
+                "deadline_misses": min(stats.deadline_misses, 65535),
+                "rejects": min(sum(state.rejects), 65535),
+                "cycle_max": min(2550.0, 10.0 * round(stats.total.max_ns / 1e4))}
+
+    def close(self) -> None:
+        """Idempotent: status STOPPING, bus down, sessions closed, recording flushed."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.can.send_status({"state": STATE_STOPPING, "deadline_miss": 0,
+                                  "model_loaded": 1, "beacons_fresh": 0, "radar_valid": 0,
+                                  "deadline_misses": min(self.stats.deadline_misses, 65535),
+                                  "rejects": min(sum(self.state.rejects), 65535),
+                                  "cycle_max": 0})
+        except Exception as err:  # closing goes on whatever the bus says
+            log.warning("could not send the STOPPING status: %s", err)
+        try:
+            if self.recorder is not None:
+                self.recorder.flush()
+        finally:
+            try:
+                self.bus.shutdown()
+            finally:
+                self.v2v.close()

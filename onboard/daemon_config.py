@@ -1,0 +1,153 @@
+"""The daemon's configuration: one TOML file, validated once at start into frozen dataclasses.
+
+    vehicle_id = 3            # this follower; its predecessor and the leader below
+    predecessor_id = 2
+    leader_id = 1
+    platoon_id = 1
+    model = "models/residual_cusum.onnx"    # relative paths: to the config file
+
+    [zenoh]                   # V2V
+    mode = "peer"
+    connect = ["tcp/127.0.0.1:7447"]
+    listen = []
+    config_file = ""          # optional json5 (access control, credentials); flags win
+
+    [can]
+    interface = "zenoh"       # or "socketcan" with channel "vcan0"
+    channel = "vehicle3"
+    bitrate = 500000
+    options = { connect = ["tcp/127.0.0.1:7448"] }
+
+    [game]                    # eq. 2-6 (UtilityConfig)
+    alpha_m = 30.0
+
+    [policy]                  # PolicyConfig: defender, rule, threshold, acc_dwell_s, seed
+    defender = "game"
+
+    [realtime]
+    sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
+    cpu = -1                  # >= 0 pins the loop to that CPU
+
+    [recorder]
+    path = ""                 # a file: record inputs and outputs of the first max_cycles
+    max_cycles = 360000
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from onboard.can_edge import CanConfig
+from onboard.config import (
+    ConfigError,
+    CycleConfig,
+    DecisionRule,
+    DefenderKind,
+    PolicyConfig,
+)
+from onboard.utilities import UtilityConfig, UtilityConfigError
+from onboard.zenoh_config import ZenohConfig, ZenohConfigError, config_from_dict
+
+_TOP = {"vehicle_id", "predecessor_id", "leader_id", "platoon_id", "model", "period_s",
+        "zenoh", "can", "game", "policy", "realtime", "recorder", "status_every"}
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    cycle: CycleConfig
+    platoon_id: int
+    model: str
+    zenoh: ZenohConfig
+    can: CanConfig
+    sched_fifo_priority: int = 0
+    cpu: int = -1
+    record_path: str | None = None
+    record_max_cycles: int = 360_000
+    status_every: int = 10  # cycles between status frames (100 ms)
+    source: str = ""  # the TOML text, kept for recordings
+
+
+def _section(raw: dict[str, Any], name: str, allowed: set[str]) -> dict[str, Any]:
+    section = raw.get(name, {})
+    if not isinstance(section, dict):
+        raise ConfigError(f"[{name}] must be a table")
+    unknown = set(section) - allowed
+    if unknown:
+        raise ConfigError(f"[{name}]: unknown keys {sorted(unknown)}; known: {sorted(allowed)}")
+    return section
+
+
+def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"not valid TOML: {err}") from err
+    unknown = set(raw) - _TOP
+    if unknown:
+        raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(_TOP)}")
+    try:
+        game = _section(raw, "game", {f.name for f in fields(UtilityConfig)})
+        utilities = UtilityConfig(**{k: float(v) for k, v in game.items()})
+        pol = _section(raw, "policy", {f.name for f in fields(PolicyConfig)})
+        if "defender" in pol:
+            pol["defender"] = DefenderKind(pol["defender"])
+        if "rule" in pol:
+            pol["rule"] = DecisionRule(pol["rule"])
+        policy = PolicyConfig(**pol)
+        cycle = CycleConfig(vehicle_id=int(raw.get("vehicle_id", 3)),
+                            predecessor_id=int(raw.get("predecessor_id", 2)),
+                            leader_id=int(raw.get("leader_id", 1)),
+                            period_s=float(raw.get("period_s", 0.01)),
+                            utilities=utilities, policy=policy)
+        zen = config_from_dict(_section(raw, "zenoh", {"mode", "connect", "listen",
+                                                       "config_file", "multicast_scouting"}))
+        if zen.config_file:
+            zen = replace(zen, config_file=str(base_dir / zen.config_file))
+        can_raw = _section(raw, "can", {"interface", "channel", "bitrate", "dbc", "options",
+                                        "max_frames_per_cycle"})
+        options = can_raw.get("options", {})
+        if not isinstance(options, dict):
+            raise ConfigError("[can] options must be a table")
+        can_cfg = CanConfig(interface=str(can_raw.get("interface", "zenoh")),
+                            channel=str(can_raw.get("channel", f"vehicle{cycle.vehicle_id}")),
+                            bitrate=can_raw.get("bitrate", 500_000),
+                            dbc=can_raw.get("dbc"),
+                            max_frames_per_cycle=int(can_raw.get("max_frames_per_cycle", 64)),
+                            options=tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
+                                                 for k, v in options.items())))
+        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu"})
+        rec = _section(raw, "recorder", {"path", "max_cycles"})
+    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
+        raise ConfigError(str(err)) from err
+    model = raw.get("model")
+    if not model:
+        raise ConfigError("model: the path of the ONNX detector is required")
+    model_path = Path(model)
+    if not model_path.is_absolute():
+        model_path = base_dir / model_path
+    priority = int(rt.get("sched_fifo_priority", 0))
+    if not 0 <= priority <= 99:
+        raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
+    record = rec.get("path") or None
+    if record and not Path(record).is_absolute():
+        record = str(base_dir / record)
+    return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
+                        model=str(model_path), zenoh=zen, can=can_cfg,
+                        sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
+                        record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
+                        status_every=int(raw.get("status_every", 10)), source=text)
+
+
+def load(path: Path | str) -> DaemonConfig:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"{path}: {err}") from err
+    try:
+        return parse(text, path.parent)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err

@@ -1,0 +1,193 @@
+"""The daemon as a real subprocess: a real zenoh session on loopback for V2V, a python-can bus
+it shares with the test (the zenoh interface: this kernel has no SocketCAN), the real DBC
+and the real ONNX detector. The test plays the vehicle: beacons, radar and ego frames at
+100 Hz, and reads the mode and status frames that come back."""
+
+from __future__ import annotations
+
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from onboard.beacon_wire import encode_beacon
+from onboard.can_codec import EGO_ID, MODE_ID, RADAR_ID, STATUS_ID, CanCodec, FrameError
+from onboard.messages import Beacon, Reason
+from onboard.v2v_edge import open_publisher
+from onboard.zenoh_config import ZenohConfig, open_session
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "residual_cusum.onnx"
+SPEED = 25.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Rig:
+    """The world around one daemon (vehicle 3)."""
+
+    def __init__(self, tmp: Path) -> None:
+        v2v, can_port = _free_port(), _free_port()
+        self.session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{v2v}",)))
+        self.publishers = {s: open_publisher(self.session, 1, s) for s in (1, 2)}
+        self.bus = can.Bus(interface="zenoh", channel="vehicle3",
+                           listen=[f"tcp/127.0.0.1:{can_port}"])
+        self.codec = CanCodec()
+        self.recording = tmp / "run.jsonl"
+        config = tmp / "daemon.toml"
+        config.write_text(f"""
+vehicle_id = 3
+predecessor_id = 2
+leader_id = 1
+model = "{MODEL}"
+[zenoh]
+connect = ["tcp/127.0.0.1:{v2v}"]
+[can]
+interface = "zenoh"
+channel = "vehicle3"
+options = {{ connect = ["tcp/127.0.0.1:{can_port}"] }}
+[game]
+alpha_m = 30.0
+[recorder]
+path = "{self.recording}"
+""")
+        self.proc = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--config",
+                                      str(config)], stderr=subprocess.PIPE, text=True)
+        self.k = 0
+        self.rng = random.Random(1)
+        self.modes: list[tuple[float, int, int]] = []  # (time, mode, reason)
+        self.statuses: list[dict[str, float]] = []
+        self.bad_frames = 0
+
+    def tick(self, offset_mps: float = 0.0, beacons: bool = True, bad_frame: bool = False,
+             bad_beacon: bool = False) -> None:
+        now = time.time()
+        self.k += 1
+        if beacons:
+            for sender in (1, 2):
+                speed = SPEED + (offset_mps if sender == 2 else 0.0)
+                self.publishers[sender].put(encode_beacon(Beacon(sender, self.k, now,
+                                                                 1000.0 + 0.25 * self.k,
+                                                                 speed, 0.0)))
+        if bad_beacon:
+            self.publishers[2].put(b"\x01short")
+        radar = self.codec.encode(RADAR_ID, {"gap": 2.0 + self.rng.gauss(0, 0.3),
+                                             "rel_speed": self.rng.gauss(0, 0.3),
+                                             "status": 0}, self.k)
+        ego = self.codec.encode(EGO_ID, {"speed": SPEED, "accel": 0.0}, self.k)
+        if bad_frame:
+            radar = radar[:7] + bytes([radar[7] ^ 0x5A])  # a wrong checksum
+        self.bus.send(can.Message(arbitration_id=RADAR_ID, data=radar, is_extended_id=False))
+        self.bus.send(can.Message(arbitration_id=EGO_ID, data=ego, is_extended_id=False))
+        self._read()
+
+    def _read(self) -> None:
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            try:
+                decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+            except FrameError:
+                self.bad_frames += 1
+                continue
+            if decoded.frame_id == MODE_ID:
+                self.modes.append((time.monotonic(), int(decoded.values["mode"]),
+                                   int(decoded.values["reason"])))
+            elif decoded.frame_id == STATUS_ID:
+                self.statuses.append(decoded.values)
+
+    def run(self, seconds: float, **kwargs: bool | float) -> list[tuple[float, int, int]]:
+        start = time.monotonic()
+        first = len(self.modes)
+        k = 0
+        while time.monotonic() - start < seconds:
+            k += 1
+            self.tick(**kwargs)  # type: ignore[arg-type]
+            time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
+        return self.modes[first:]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.bus.shutdown()
+        for pub in self.publishers.values():
+            pub.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def rig(tmp_path: Path):
+    r = Rig(tmp_path)
+    yield r
+    r.close()
+
+
+def test_daemon_end_to_end(rig: Rig) -> None:
+    # start-up: wait for the first mode frames (imports, sessions, model: ~1 s)
+    deadline = time.monotonic() + 20
+    while not rig.modes and time.monotonic() < deadline:
+        rig.run(0.2)
+    assert rig.modes, f"no mode frame from the daemon: {rig.proc.stderr.read()}"
+
+    honest = rig.run(1.5)
+    assert len(honest) > 100  # one mode frame every 10 ms
+    assert [m for _, m, _ in honest[-50:]] == [0] * 50  # CACC
+
+    lost = rig.run(0.6, beacons=False)
+    assert lost[-1][1] == 1 and lost[-1][2] & Reason.BEACON_LOSS  # ACC, fail-safe
+    gone_at = lost[0][0]
+    first_acc = next(t for t, m, r in lost if m == 1 and r & Reason.BEACON_LOSS)
+    assert first_acc - gone_at < 0.3  # timeout 0.1 s (+ the daemon's and our lag)
+
+    back = rig.run(1.0)
+    assert back[-1][1] == 0  # CACC again once beacons are fresh
+
+    # a malformed frame and a malformed beacon: refused, counted; the cycle goes on
+    before = len(rig.modes)
+    rig.run(0.5, bad_frame=True, bad_beacon=True)
+    after = rig.run(0.5)
+    assert len(rig.modes) - before > 80
+    assert after[-1][1] == 0
+    assert rig.statuses[-1]["rejects"] >= 40
+
+    # a falsified predecessor beacon: the detector reports, the game switches to ACC
+    lie = rig.run(1.0, offset_mps=1.5)
+    assert lie[-1][1] == 1 and lie[-1][2] & Reason.POLICY
+    onset = lie[0][0]
+    detected = next(t for t, m, _ in lie if m == 1)
+    assert detected - onset < 0.5
+
+    # SIGTERM: clean exit within 1 s, the recording flushed
+    rig.proc.send_signal(signal.SIGTERM)
+    t0 = time.monotonic()
+    rig.proc.wait(timeout=5)
+    assert time.monotonic() - t0 < 1.0
+    assert rig.proc.returncode == 0, rig.proc.stderr.read()
+    assert rig.statuses and rig.bad_frames == 0
+
+    # and the recording replays through the same core, bit for bit
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "replay", str(rig.recording)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "bit for bit" in done.stdout
+
+
+def test_bad_config_is_refused_with_its_name(tmp_path: Path) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text('model = "nowhere.onnx"\n[zenoh]\nlisten = ["tcp/0.0.0.0:7447"]\n')
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config", str(config)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "every interface" in done.stderr
+    config.write_text('model = "nowhere.onnx"\nvehicle_idd = 3\n')
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config", str(config)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "vehicle_idd" in done.stderr
