@@ -7,7 +7,6 @@ import json
 import logging
 import resource
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import ConfigError
+from onboard.zenoh_config import free_loopback_port
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 DEFAULT_MODEL = MODELS / "residual_cusum.onnx"
@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path,
                    help="live inputs as configured (default: loopback inputs of its own)")
     p.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (default off)")
+    p.add_argument("--spin-us", type=float, default=0.0,
+                   help="busy-wait this long before each deadline (default 0: sleep)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
@@ -79,11 +81,6 @@ def run_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 LOOPBACK_CONFIG = """
 vehicle_id = 3
@@ -98,6 +95,7 @@ channel = "vehicle3"
 options = {{ listen = ["tcp/127.0.0.1:{can}"] }}
 [realtime]
 sched_fifo_priority = {fifo}
+spin_us = {spin}
 """
 
 
@@ -120,9 +118,10 @@ def profile_main(args: argparse.Namespace) -> int:
     if args.config is not None:
         cfg = daemon_config.load(args.config)
     else:
-        v2v_port, can_port = _free_port(), _free_port()
+        v2v_port, can_port = free_loopback_port(), free_loopback_port()
         cfg = daemon_config.parse(LOOPBACK_CONFIG.format(model=args.model, v2v=v2v_port,
-                                                         can=can_port, fifo=args.fifo))
+                                                         can=can_port, fifo=args.fifo,
+                                                         spin=args.spin_us))
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.loopback", "--v2v-connect",
              f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}"],
@@ -148,6 +147,7 @@ def profile_main(args: argparse.Namespace) -> int:
            "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
            "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
            "first_cycle_s": report["first_cycle_s"], "sched_fifo": args.fifo,
+           "spin_us": args.spin_us,
            "rejects": int(sum(daemon.state.rejects))}
     if args.plot:
         _plot(stats, args.plot)

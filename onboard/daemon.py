@@ -133,6 +133,7 @@ class Daemon:
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: no 5 ms full passes
         period_ns = int(self.cycle_cfg.period_s * 1e9)
+        spin_ns = int(self.cfg.spin_us * 1e3)
         stats = self.stats
         stages = [stats.stages[name] for name in STAGES]
         marks = [0, 0, 0, 0]
@@ -150,9 +151,11 @@ class Daemon:
         missed_recently = False
         while not self.stop.is_set() and (max_cycles is None or stats.cycles < max_cycles):
             deadline = start + k * period_ns
-            wait = deadline - mono()
+            wait = deadline - spin_ns - mono()
             if wait > 0:
                 time.sleep(wait / 1e9)
+            while spin_ns and mono() < deadline:
+                pass  # the last stretch busy: a hot core wakes on time and runs faster
             woke = mono()
             stats.lateness.record(woke - deadline)
             t0 = clock()

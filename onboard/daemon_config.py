@@ -27,6 +27,7 @@
     [realtime]
     sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
     cpu = -1                  # >= 0 pins the loop to that CPU
+    spin_us = 0               # > 0 busy-waits the last stretch before each deadline
 
     [recorder]
     path = ""                 # a file: record inputs and outputs of the first max_cycles
@@ -64,6 +65,7 @@ class DaemonConfig:
     can: CanConfig
     sched_fifo_priority: int = 0
     cpu: int = -1
+    spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
     record_path: str | None = None
     record_max_cycles: int = 360_000
     status_every: int = 10  # cycles between status frames (100 ms)
@@ -118,7 +120,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                             max_frames_per_cycle=int(can_raw.get("max_frames_per_cycle", 64)),
                             options=tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
                                                  for k, v in options.items())))
-        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu"})
+        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
     except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
         raise ConfigError(str(err)) from err
@@ -137,6 +139,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
                         model=str(model_path), zenoh=zen, can=can_cfg,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
+                        spin_us=float(rt.get("spin_us", 0.0)),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
                         status_every=int(raw.get("status_every", 10)), source=text)
 

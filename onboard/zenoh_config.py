@@ -67,3 +67,12 @@ def config_from_dict(raw: dict[str, Any]) -> ZenohConfig:
     return ZenohConfig(mode=raw.get("mode", "peer"), connect=tuple(raw.get("connect", ())),
                        listen=tuple(raw.get("listen", ())), config_file=raw.get("config_file"),
                        multicast_scouting=bool(raw.get("multicast_scouting", False)))
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now (for loopback endpoints)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,24 +19,19 @@ from onboard.beacon_wire import encode_beacon
 from onboard.can_codec import EGO_ID, MODE_ID, RADAR_ID, STATUS_ID, CanCodec, FrameError
 from onboard.messages import Beacon, Reason
 from onboard.v2v_edge import open_publisher
-from onboard.zenoh_config import ZenohConfig, open_session
+from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "residual_cusum.onnx"
 SPEED = 25.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 class Rig:
     """The world around one daemon (vehicle 3)."""
 
     def __init__(self, tmp: Path) -> None:
-        v2v, can_port = _free_port(), _free_port()
+        v2v, can_port = free_loopback_port(), free_loopback_port()
         self.session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{v2v}",)))
         self.publishers = {s: open_publisher(self.session, 1, s) for s in (1, 2)}
         self.bus = can.Bus(interface="zenoh", channel="vehicle3",
@@ -191,3 +185,21 @@ def test_bad_config_is_refused_with_its_name(tmp_path: Path) -> None:
     done = subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config", str(config)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "vehicle_idd" in done.stderr
+
+
+def test_profile_brings_up_its_own_loopback_inputs() -> None:
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "profile", "--cycles", "300",
+                           "--json"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    import json
+
+    out = json.loads(done.stdout)
+    assert set(out["stages"]) == {"drain_v2v", "drain_can", "features", "detect", "solve",
+                                  "decide", "encode_send"}
+    for row in (*out["stages"].values(), out["total"]):
+        assert {"p50_us", "p99_us", "p9999_us", "max_us"} <= set(row)
+        assert 0 < row["p50_us"] <= row["p99_us"] <= row["max_us"]
+    assert out["cycles"] == 300
+    assert out["rss_mb"] > 0 and 0 < out["first_cycle_s"] < 30
+    assert out["rejects"] == 0  # honest, well-formed loopback inputs
+    assert isinstance(out["deadline_misses"], int)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import random
-import socket
 import struct
 import time
 
@@ -37,6 +36,7 @@ from onboard.daemon_config import parse
 from onboard.detector import DetectorOutput
 from onboard.messages import Beacon, Mode, Reason, Reject
 from onboard.timing import LatencyHistogram
+from onboard.zenoh_config import free_loopback_port
 
 
 @pytest.fixture(scope="module")
@@ -163,14 +163,9 @@ def test_latency_histogram_quantiles() -> None:
     assert h.count == len(values)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 def test_zenoh_can_bus_carries_frames_between_buses() -> None:
-    port = _free_port()
+    port = free_loopback_port()
     a = can.Bus(interface="zenoh", channel="t1", listen=[f"tcp/127.0.0.1:{port}"])
     b = can.Bus(interface="zenoh", channel="t1", connect=[f"tcp/127.0.0.1:{port}"])
     try:
@@ -213,3 +208,16 @@ def test_config_defaults_are_loopback_safe() -> None:
     assert cfg.zenoh.listen == () and cfg.zenoh.multicast_scouting is False
     assert cfg.can.interface == "zenoh" and cfg.can.channel == "vehicle3"
     assert cfg.cycle.vehicle_id == 3 and cfg.cycle.period_s == 0.01
+
+
+def test_shipped_configs_parse() -> None:
+    from pathlib import Path
+
+    from onboard.daemon_config import load
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    zen = load(root / "vehicle3.toml")
+    assert Path(zen.model).is_file()
+    assert zen.can.interface == "zenoh" and zen.cycle.policy.acc_dwell_s == 1.0
+    vcan = load(root / "vehicle3-vcan.toml")
+    assert vcan.can.interface == "socketcan" and vcan.can.channel == "vcan0"
