@@ -44,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=int, default=6000)
     p.add_argument("--config", type=Path,
                    help="live inputs as configured (default: loopback inputs of its own)")
+    p.add_argument("--recording", type=Path,
+                   help="time the core on a recording's inputs instead (no I/O)")
     p.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (default off)")
     p.add_argument("--spin-us", type=float, default=0.0,
                    help="busy-wait this long before each deadline (default 0: sleep)")
@@ -113,7 +115,15 @@ def rss_mb() -> float:
 def profile_main(args: argparse.Namespace) -> int:
     from onboard import daemon_config
     from onboard.daemon import Daemon
+    from onboard.messages import Reject
 
+    if args.recording is not None:
+        result = profile_recording(args.recording, args.cycles)
+        print(json.dumps(result, indent=2) if args.json else
+              "\n".join(f"{name:10s} p50 {row['p50_us']:7.1f} us  p99 {row['p99_us']:7.1f} us"
+                        for name, row in [*result["stages"].items(),
+                                          ("total", result["total"])]))
+        return 0
     feeder = None
     if args.config is not None:
         cfg = daemon_config.load(args.config)
@@ -148,7 +158,9 @@ def profile_main(args: argparse.Namespace) -> int:
            "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
            "first_cycle_s": report["first_cycle_s"], "sched_fifo": args.fifo,
            "spin_us": args.spin_us,
-           "rejects": int(sum(daemon.state.rejects))}
+           "rejects": int(sum(daemon.state.rejects)),
+           "rejects_by_reason": {Reject(i).name: n for i, n in enumerate(daemon.state.rejects)
+                                 if n}}
     if args.plot:
         _plot(stats, args.plot)
     if args.json:
@@ -205,22 +217,30 @@ def _plot(stats: Any, path: Path) -> None:
     plt.close(fig)
 
 
-def replay_main(args: argparse.Namespace) -> int:
+def _load_recording(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], Any, Any]:
+    """Header, rows, and the cycle config and scorer the recording was made with."""
     import hashlib
 
     from onboard import daemon_config
     from onboard.config import DetectorRates
-    from onboard.cycle import initial_state, step
     from onboard.onnx_scorer import OnnxScorer
-    from onboard.recorder import RecordingError, decode_inputs, encode_outputs, read
+    from onboard.recorder import RecordingError, read
 
-    header, rows = read(args.recording)
+    header, rows = read(path)
     cfg = daemon_config.parse(header["config"])
     model = Path(header.get("model_path", cfg.model))
     if hashlib.sha256(model.read_bytes()).hexdigest() != header["model_sha256"]:
         raise RecordingError(f"{model} is not the model the recording was made with")
     scorer = OnnxScorer(model, cfg.cycle.window)
     cycle_cfg = replace(cfg.cycle, rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
+    return header, rows, cycle_cfg, scorer
+
+
+def replay_main(args: argparse.Namespace) -> int:
+    from onboard.cycle import initial_state, step
+    from onboard.recorder import decode_inputs, encode_outputs
+
+    header, rows, cycle_cfg, scorer = _load_recording(args.recording)
     state = initial_state(header["t0"])
     for row in rows:
         state, out = step(state, decode_inputs(row["in"]), cycle_cfg, scorer)
@@ -231,6 +251,38 @@ def replay_main(args: argparse.Namespace) -> int:
             return 1
     print(f"{args.recording}: {len(rows)} cycles reproduced bit for bit")
     return 0
+
+
+def profile_recording(path: Path, cycles: int) -> dict[str, Any]:
+    """The core's stages on recorded inputs, back to back (no I/O, no deadlines)."""
+    from onboard.cycle import STAGE_DETECT, STAGE_FEATURES, STAGE_SOLVE, initial_state, step
+    from onboard.recorder import decode_inputs
+    from onboard.timing import LatencyHistogram
+
+    header, rows, cycle_cfg, scorer = _load_recording(path)
+    inputs = [decode_inputs(r["in"]) for r in rows[:cycles]]
+    names = ("features", "detect", "solve", "decide")
+    hists = {n: LatencyHistogram() for n in names}
+    total = LatencyHistogram()
+    marks = [0, 0, 0, 0]
+    clock = time.perf_counter_ns
+
+    def probe(stage: int) -> None:
+        marks[stage] = clock()
+
+    state = initial_state(header["t0"])
+    for inp in inputs:
+        t0 = clock()
+        state, _ = step(state, inp, cycle_cfg, scorer, probe)
+        t1 = clock()
+        for name, ns in zip(names, (marks[STAGE_FEATURES] - t0,
+                                    marks[STAGE_DETECT] - marks[STAGE_FEATURES],
+                                    marks[STAGE_SOLVE] - marks[STAGE_DETECT],
+                                    t1 - marks[STAGE_SOLVE]), strict=True):
+            hists[name].record(ns)
+        total.record(t1 - t0)
+    return {"stages": {n: h.summary() for n, h in hists.items()}, "total": total.summary(),
+            "cycles": len(inputs), "recording": str(path)}
 
 
 def main(argv: list[str] | None = None) -> int:

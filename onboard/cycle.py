@@ -34,7 +34,7 @@ from onboard.messages import (
 )
 from onboard.mode import ModeInputs, ModeState, next_mode
 from onboard.policy import wants_acc
-from onboard.spacing import filter_step, spacing_error_m
+from onboard.spacing import filter_step, spacing_error_m, warmed_up
 from onboard.utilities import beta_s, solve_paper_cached
 from onboard.validity import check_beacon, check_ego, check_radar
 
@@ -50,6 +50,7 @@ class CycleState(NamedTuple):
     mode: ModeState
     rejects: tuple[int, ...]  # cumulative, indexed by Reject
     window: WindowState = EMPTY_WINDOW  # the detector's window over the radar cross-check
+    eps_samples: int = 0  # radar samples the spacing filter has taken in
 
 
 class CycleOutputs(NamedTuple):
@@ -115,12 +116,18 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     radar = state.radar
     eps_filt = state.eps_filt_m
+    eps_samples = state.eps_samples
     if inputs.radar is not None:
         reason = check_radar(inputs.radar, validity)
         if reason is None:
-            dt = cfg.period_s if radar is None else inputs.radar.t_s - radar.t_s
+            if radar is None or inputs.radar.t_s - radar.t_s > validity.radar_timeout_s:
+                eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
             raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
-            eps_filt = filter_step(eps_filt, raw, max(dt, 0.0), cfg.spacing.filter_tau_s)
+            # each sample weighs one period: samples that arrive bunched after a delay
+            # carry no more information than samples on time
+            eps_filt = filter_step(eps_filt, raw, cfg.period_s, cfg.spacing.filter_tau_s,
+                                   eps_samples)
+            eps_samples += 1
             radar = inputs.radar
         else:
             rejected.append(reason)
@@ -161,7 +168,12 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     bs: float | None = None
     policy = cfg.policy
     if eps_filt is not None and radar_ok:
-        bs = beta_s(eps_filt, cfg.utilities)
+        # Until the filter has one time constant of samples the spacing error is not yet
+        # known: bs is as with no error (-kc), so only a detector report can lead to ACC.
+        if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
+            bs = beta_s(eps_filt, cfg.utilities)
+        else:
+            bs = -cfg.utilities.k_c
         if policy.defender is DefenderKind.GAME:
             u = cfg.utilities
             profile = solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
@@ -181,7 +193,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         reason = Reason.EGO_INVALID
 
     new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
-                           mode_state, _count(state.rejects, rejected), window)
+                           mode_state, _count(state.rejects, rejected), window, eps_samples)
     outputs = CycleOutputs(mode_state.mode, reason, p_acc, profile, bs, eps_filt, detection,
                            tuple(rejected), features)
     return new_state, outputs

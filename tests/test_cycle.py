@@ -250,3 +250,26 @@ def test_detector_model_never_reports_honest_beacons_and_refuses_live_use() -> N
     assert math.isclose(model.report_probability(1.8), 0.5)
     with pytest.raises(ValueError, match="oracle"):
         model.score(Features(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, None), 0)
+
+
+def test_a_noisy_first_radar_reading_does_not_start_the_game_in_acc() -> None:
+    """Start-up: one reading 0.3 m too close must not hold the filtered error above
+    eps_max for a second (the filter starts as a running mean and is trusted after tau)."""
+    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0), policy=PolicyConfig(seed=3))
+    gaps = [1.7] + [2.0] * 299
+    _, outs = drive(cfg, 300, lambda k: inputs(k, gap_m=gaps[k]))
+    assert all(o.mode is Mode.CACC for o in outs)
+    assert all(o.beta_s == -25.0 for o in outs[:100])  # not yet trusted: as no error
+    assert abs(outs[5].eps_filt_m) < 0.06  # the running mean of 6 readings, not 0.3
+
+
+def test_the_spacing_filter_restarts_after_a_radar_gap() -> None:
+    """A reading after a gap longer than the radar timeout starts the filter afresh (and
+    its warm-up) instead of jumping the old estimate by a time-weighted step."""
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 200, lambda k: inputs(k, gap_m=2.0))
+    assert state.eps_samples == 200
+    late = inputs(260, gap_m=1.5)
+    state, out = step(state, late, cfg, Silent())
+    assert state.eps_samples == 1 and out.eps_filt_m == pytest.approx(0.5)
+    assert out.beta_s == -25.0  # not trusted until warmed up again

@@ -124,6 +124,18 @@ def rig(tmp_path: Path):
     r.close()
 
 
+def _mostly_cacc(frames: list[tuple[float, int, int]]) -> None:
+    """Honest inputs: CACC, and never a detector- or game-driven ACC. This machine's virtual
+    CPU stalls for up to ~85 ms at times (bench/bench_daemon.py measures it), which can age
+    a beacon past its 0.1 s timeout or the radar past its 50 ms: a few fail-safe frames
+    (ACC for beacon loss, FAULT for stale radar) are the right answer then."""
+    decided = [f for f in frames if f[1] != 0 and f[2] & (Reason.POLICY | Reason.DWELL)]
+    assert not decided, f"ACC on honest inputs: {decided}"
+    fail_safe = Reason.BEACON_LOSS | Reason.RADAR_INVALID
+    assert all(m == 0 or r & fail_safe for _, m, r in frames)
+    assert sum(m == 0 for _, m, _ in frames) >= 0.6 * len(frames)
+
+
 def test_daemon_end_to_end(rig: Rig) -> None:
     # start-up: wait for the first mode frames (imports, sessions, model: ~1 s)
     deadline = time.monotonic() + 20
@@ -133,7 +145,7 @@ def test_daemon_end_to_end(rig: Rig) -> None:
 
     honest = rig.run(1.5)
     assert len(honest) > 100  # one mode frame every 10 ms
-    assert [m for _, m, _ in honest[-50:]] == [0] * 50  # CACC
+    _mostly_cacc(honest[-100:])
 
     lost = rig.run(0.6, beacons=False)
     assert lost[-1][1] == 1 and lost[-1][2] & Reason.BEACON_LOSS  # ACC, fail-safe
@@ -142,15 +154,17 @@ def test_daemon_end_to_end(rig: Rig) -> None:
     assert first_acc - gone_at < 0.3  # timeout 0.1 s (+ the daemon's and our lag)
 
     back = rig.run(1.0)
-    assert back[-1][1] == 0  # CACC again once beacons are fresh
+    _mostly_cacc(back[-50:])  # CACC again once beacons are fresh
 
-    # a malformed frame and a malformed beacon: refused, counted; the cycle goes on
+    # malformed frames and beacons (one tick in ten): refused, counted; the cycle goes on
     before = len(rig.modes)
-    rig.run(0.5, bad_frame=True, bad_beacon=True)
-    after = rig.run(0.5)
+    for _ in range(5):
+        rig.run(0.09)
+        rig.run(0.01, bad_frame=True, bad_beacon=True)
+    rig.run(0.5)
     assert len(rig.modes) - before > 80
-    assert after[-1][1] == 0
-    assert rig.statuses[-1]["rejects"] >= 40
+    _mostly_cacc(rig.modes[before:])
+    assert rig.statuses[-1]["rejects"] >= 8
 
     # a falsified predecessor beacon: the detector reports, the game switches to ACC
     lie = rig.run(1.0, offset_mps=1.5)
@@ -172,6 +186,26 @@ def test_daemon_end_to_end(rig: Rig) -> None:
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "bit for bit" in done.stdout
+
+    # the recording's inputs also drive the profiler, core only
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "profile", "--recording",
+                           str(rig.recording), "--json"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    import json
+
+    prof = json.loads(done.stdout)
+    assert prof["cycles"] > 300 and set(prof["stages"]) == {"features", "detect", "solve",
+                                                            "decide"}
+
+    # a recording whose outputs were tampered with does not replay
+    lines = rig.recording.read_text().splitlines()
+    row = json.loads(lines[-1])
+    row["out"][2] = 0.123456
+    rig.recording.write_text("\n".join([*lines[:-1], json.dumps(row)]) + "\n")
+    done = subprocess.run([sys.executable, "-m", "onboard.cli", "replay", str(rig.recording)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and "outputs differ" in done.stderr
 
 
 def test_bad_config_is_refused_with_its_name(tmp_path: Path) -> None:
@@ -201,5 +235,7 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
         assert 0 < row["p50_us"] <= row["p99_us"] <= row["max_us"]
     assert out["cycles"] == 300
     assert out["rss_mb"] > 0 and 0 < out["first_cycle_s"] < 30
-    assert out["rejects"] == 0  # honest, well-formed loopback inputs
+    # honest, well-formed loopback inputs: nothing refused but beacons a machine stall made
+    # stale (see _mostly_cacc)
+    assert set(out["rejects_by_reason"]) <= {"BEACON_STALE"}, out["rejects_by_reason"]
     assert isinstance(out["deadline_misses"], int)
