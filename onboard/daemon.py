@@ -126,6 +126,7 @@ class Daemon:
         self.recorder = (Recorder(Path(cfg.record_path), header, cfg.record_max_cycles)
                          if cfg.record_path else None)
         self._closed = False
+        self._period_max_ns = 0
 
     def run(self, max_cycles: int | None = None) -> LoopStats:
         for note in apply_realtime(self.cfg.sched_fifo_priority, self.cfg.cpu):
@@ -179,6 +180,8 @@ class Daemon:
                                          t3 - marks[STAGE_SOLVE], t4 - t3), strict=True):
                 hist.record(ns)
             stats.total.record(t4 - t0)
+            if t4 - t0 > self._period_max_ns:
+                self._period_max_ns = t4 - t0
             if stats.first_cycle_s is None:
                 stats.first_cycle_s = process_age_s()
             if recorder is not None:
@@ -206,7 +209,12 @@ class Daemon:
                 "radar_valid": int(out.mode is not Mode.FAULT),
                 "deadline_misses": min(stats.deadline_misses, 65535),
                 "rejects": min(sum(state.rejects), 65535),
-                "cycle_max": min(2550.0, 10.0 * round(stats.total.max_ns / 1e4))}
+                "cycle_max": self._take_period_max_us()}
+
+    def _take_period_max_us(self) -> float:
+        """The longest cycle since the last status frame, in the frame's 10 us steps."""
+        longest, self._period_max_ns = self._period_max_ns, 0
+        return min(2550.0, 10.0 * round(longest / 1e4))
 
     def close(self) -> None:
         """Idempotent: status STOPPING, bus down, sessions closed, recording flushed."""
