@@ -59,8 +59,64 @@ class Decoded(NamedTuple):
     counter: int
 
 
+class _Field(NamedTuple):
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    minimum: float | None
+    maximum: float | None
+    integer: bool  # scale 1, offset 0: decode to int as cantools does
+
+
+class CompiledMessage:
+    """One DBC message as shifts and masks, built from cantools' own signal definitions:
+    the per-cycle path, checked against cantools' strict codec in the tests. Little-endian
+    signals only (the DBC has no other); anything else keeps cantools."""
+
+    def __init__(self, message: Any) -> None:
+        self.name = message.name
+        self.length = message.length
+        fields = []
+        for sig in message.signals:
+            if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer:
+                raise ValueError(f"{message.name}.{sig.name}: not a plain little-endian signal")
+            fields.append(_Field(sig.name, sig.start, sig.length, sig.is_signed,
+                                 float(sig.scale), float(sig.offset), sig.minimum, sig.maximum,
+                                 sig.scale == 1 and sig.offset == 0))
+        self.fields = tuple(fields)
+
+    def encode(self, values: dict[str, Any]) -> bytes:
+        word = 0
+        for f in self.fields:
+            value = values[f.name]
+            if (f.minimum is not None and value < f.minimum) or (
+                    f.maximum is not None and value > f.maximum) or value != value:
+                raise CanCodecError(f"{self.name}.{f.name} = {value} outside "
+                                    f"[{f.minimum}, {f.maximum}]")
+            raw = round((value - f.offset) / f.scale)
+            word |= (raw & ((1 << f.length) - 1)) << f.start
+        return word.to_bytes(self.length, "little")
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        word = int.from_bytes(data, "little")
+        out: dict[str, float] = {}
+        for f in self.fields:
+            raw = (word >> f.start) & ((1 << f.length) - 1)
+            if f.signed and raw >> (f.length - 1):
+                raw -= 1 << f.length
+            out[f.name] = raw if f.integer else raw * f.scale + f.offset
+        return out
+
+
 class CanCodec:
-    """Strict cantools codec of the DBC, plus the checksum and counter discipline."""
+    """Strict codec of the DBC (loaded by cantools), plus the checksum and counter discipline.
+
+    Frames are encoded and decoded by :class:`CompiledMessage`, derived from cantools'
+    signal definitions; ``strict_encode``/``strict_decode`` are cantools itself.
+    """
 
     def __init__(self, dbc_path: Path | str = DBC_PATH) -> None:
         import cantools
@@ -73,8 +129,23 @@ class CanCodec:
         for frame_id in (RADAR_ID, EGO_ID, MODE_ID, STATUS_ID):
             if frame_id not in self._messages:
                 raise CanCodecError(f"{dbc_path}: no frame 0x{frame_id:X}")
+        try:
+            self._compiled = {i: CompiledMessage(m) for i, m in self._messages.items()}
+        except ValueError as err:
+            raise CanCodecError(f"{dbc_path}: {err}") from err
 
     def encode(self, frame_id: int, values: dict[str, Any], counter: int) -> bytes:
+        compiled = self._compiled[frame_id]
+        try:
+            data = bytearray(compiled.encode({**values, "counter": counter % COUNTER_MODULO,
+                                              "checksum": 0}))
+        except KeyError as err:
+            raise CanCodecError(f"{compiled.name}: no value for signal {err}") from err
+        data[7] = frame_checksum(frame_id, data)
+        return bytes(data)
+
+    def strict_encode(self, frame_id: int, values: dict[str, Any], counter: int) -> bytes:
+        """The same frame through cantools' strict encoder (the reference)."""
         message = self._messages[frame_id]
         full = {**values, "counter": counter % COUNTER_MODULO, "checksum": 0}
         try:
@@ -83,6 +154,9 @@ class CanCodec:
             raise CanCodecError(f"{message.name}: {err}") from err
         data[7] = frame_checksum(frame_id, data)
         return bytes(data)
+
+    def strict_decode(self, frame_id: int, data: bytes) -> dict[str, Any]:
+        return self._messages[frame_id].decode(data, decode_choices=False, scaling=True)
 
     def decode(self, frame_id: int, data: bytes) -> Decoded:
         message = self._messages.get(frame_id)
@@ -93,14 +167,15 @@ class CanCodec:
                              f"expected {message.length}")
         if data[7] != frame_checksum(frame_id, data):
             raise FrameError(Reject.CAN_BAD_CHECKSUM, f"{message.name}: bad checksum")
-        values = message.decode(data, decode_choices=False, scaling=True)
-        for signal in message.signals:
-            value = values[signal.name]
-            if (signal.minimum is not None and value < signal.minimum) or (
-                    signal.maximum is not None and value > signal.maximum):
+        compiled = self._compiled[frame_id]
+        values = compiled.decode(data)
+        for f in compiled.fields:
+            value = values[f.name]
+            if (f.minimum is not None and value < f.minimum) or (
+                    f.maximum is not None and value > f.maximum):
                 raise FrameError(Reject.CAN_OUT_OF_RANGE,
-                                 f"{message.name}.{signal.name} = {value} outside "
-                                 f"[{signal.minimum}, {signal.maximum}]")
+                                 f"{message.name}.{f.name} = {value} outside "
+                                 f"[{f.minimum}, {f.maximum}]")
         return Decoded(frame_id, values, int(values["counter"]))
 
 

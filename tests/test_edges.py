@@ -221,3 +221,25 @@ def test_shipped_configs_parse() -> None:
     assert zen.can.interface == "zenoh" and zen.cycle.policy.acc_dwell_s == 1.0
     vcan = load(root / "vehicle3-vcan.toml")
     assert vcan.can.interface == "socketcan" and vcan.can.channel == "vcan0"
+
+
+@pytest.mark.parametrize("frame_id", sorted(SAMPLES))
+def test_compiled_codec_equals_cantools_strict(codec: CanCodec, frame_id: int) -> None:
+    """The per-cycle codec is derived from the DBC; cantools' strict codec is the reference."""
+    rng = random.Random(frame_id)
+    message = codec.db.get_message_by_frame_id(frame_id)
+    signals = [s for s in message.signals if s.name not in ("counter", "checksum")]
+    for i in range(2000):
+        values = {}
+        for sig in signals:
+            if sig.scale == 1 and sig.offset == 0:
+                values[sig.name] = rng.randint(int(sig.minimum), int(sig.maximum))
+            else:
+                values[sig.name] = rng.uniform(sig.minimum, sig.maximum)
+        ours = codec.encode(frame_id, values, i)
+        assert ours == codec.strict_encode(frame_id, values, i), values
+        assert codec.decode(frame_id, ours).values == codec.strict_decode(frame_id, ours)
+    with pytest.raises(CanCodecError):
+        codec.strict_encode(frame_id, {**values, signals[0].name: signals[0].maximum + 1}, 0)
+    with pytest.raises(CanCodecError):
+        codec.encode(frame_id, {**values, signals[0].name: signals[0].maximum + 1}, 0)
