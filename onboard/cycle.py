@@ -106,6 +106,54 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
 STAGE_FEATURES, STAGE_DETECT, STAGE_SOLVE = 1, 2, 3
 
 
+def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+                rejected: list[Reject]) -> tuple[RadarSample | None, float | None, int]:
+    """The newest valid radar sample and the filtered spacing error it updates."""
+    radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
+    if inputs.radar is None:
+        return radar, eps_filt, eps_samples
+    reason = check_radar(inputs.radar, cfg.validity)
+    if reason is not None:
+        rejected.append(reason)
+        return radar, eps_filt, eps_samples
+    if radar is None or inputs.radar.t_s - radar.t_s > cfg.validity.radar_timeout_s:
+        eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
+    raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
+    # each sample weighs one period: samples that arrive bunched after a delay carry no
+    # more information than samples on time
+    eps_filt = filter_step(eps_filt, raw, cfg.period_s, cfg.spacing.filter_tau_s, eps_samples)
+    return inputs.radar, eps_filt, eps_samples + 1
+
+
+def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+              rejected: list[Reject]) -> EgoSample | None:
+    if inputs.ego is None:
+        return state.ego
+    reason = check_ego(inputs.ego, cfg.validity)
+    if reason is not None:
+        rejected.append(reason)
+        return state.ego
+    return inputs.ego
+
+
+def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleConfig
+           ) -> tuple[float | None, Profile | None]:
+    """bs of eq. 6 and, for the game defender, the selected equilibrium."""
+    if eps_filt is None or not radar_ok:
+        return None, None
+    # Until the filter has one time constant of samples the spacing error is not yet known:
+    # bs is as with no error (-kc), so only a detector report can lead to ACC.
+    if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
+        bs = beta_s(eps_filt, cfg.utilities)
+    else:
+        bs = -cfg.utilities.k_c
+    if cfg.policy.defender is not DefenderKind.GAME:
+        return bs, None
+    u = cfg.utilities
+    return bs, solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
+                                  cfg.rates.tpr, cfg.rates.fpr)
+
+
 def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer,
          probe: Callable[[int], None] | None = None) -> tuple[CycleState, CycleOutputs]:
     now = inputs.now_s
@@ -113,31 +161,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     rejected: list[Reject] = list(inputs.edge_rejects)
 
     pred, leader = _accept_beacons(state, inputs, cfg, rejected)
-
-    radar = state.radar
-    eps_filt = state.eps_filt_m
-    eps_samples = state.eps_samples
-    if inputs.radar is not None:
-        reason = check_radar(inputs.radar, validity)
-        if reason is None:
-            if radar is None or inputs.radar.t_s - radar.t_s > validity.radar_timeout_s:
-                eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
-            raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
-            # each sample weighs one period: samples that arrive bunched after a delay
-            # carry no more information than samples on time
-            eps_filt = filter_step(eps_filt, raw, cfg.period_s, cfg.spacing.filter_tau_s,
-                                   eps_samples)
-            eps_samples += 1
-            radar = inputs.radar
-        else:
-            rejected.append(reason)
-    ego = state.ego
-    if inputs.ego is not None:
-        reason = check_ego(inputs.ego, validity)
-        if reason is None:
-            ego = inputs.ego
-        else:
-            rejected.append(reason)
+    radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected)
+    ego = _take_ego(state, inputs, cfg, rejected)
 
     radar_ok = radar is not None and now - radar.t_s <= validity.radar_timeout_s
     ego_ok = ego is not None and now - ego.t_s <= validity.radar_timeout_s
@@ -164,23 +189,10 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         probe(STAGE_DETECT)
     last_report_s = now if detection.report else state.last_report_s
 
-    profile: Profile | None = None
-    bs: float | None = None
-    policy = cfg.policy
-    if eps_filt is not None and radar_ok:
-        # Until the filter has one time constant of samples the spacing error is not yet
-        # known: bs is as with no error (-kc), so only a detector report can lead to ACC.
-        if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
-            bs = beta_s(eps_filt, cfg.utilities)
-        else:
-            bs = -cfg.utilities.k_c
-        if policy.defender is DefenderKind.GAME:
-            u = cfg.utilities
-            profile = solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
-                                         cfg.rates.tpr, cfg.rates.fpr)
-
+    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg)
     if probe is not None:
         probe(STAGE_SOLVE)
+    policy = cfg.policy
     wish, p_acc = False, 0.0
     if policy.defender is not DefenderKind.GAME or profile is not None:
         wish, p_acc = wants_acc(policy, detection.report, profile, now, last_report_s,
