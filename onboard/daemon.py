@@ -8,7 +8,6 @@ loop never drifts; a cycle that ends after its deadline is a counted, flagged mi
 from __future__ import annotations
 
 import gc
-import hashlib
 import logging
 import os
 import threading
@@ -120,9 +119,9 @@ class Daemon:
         self.stop = threading.Event()
         t0 = time.time()
         self.state = initial_state(t0)
-        model_sha = hashlib.sha256(Path(cfg.model).read_bytes()).hexdigest()
-        header = {"config": cfg.source, "model_path": cfg.model, "model_sha256": model_sha,
-                  "t0": t0}
+        # the card's sha256 is the model's: OnnxScorer has checked them against each other
+        header = {"config": cfg.source, "model_path": cfg.model,
+                  "model_sha256": card.model_sha256, "t0": t0}
         self.recorder = (Recorder(Path(cfg.record_path), header, cfg.record_max_cycles)
                          if cfg.record_path else None)
         self._closed = False
