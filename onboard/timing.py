@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 _SUB_BUCKET_BITS = 5  # 32 linear sub-buckets per power of two: <= 3.2% relative error
 
 
@@ -64,6 +62,3 @@ class LatencyHistogram:
     def buckets(self) -> list[tuple[float, int]]:
         """(upper edge in us, count) of the non-empty buckets, for plots."""
         return [(self._upper(i) / 1e3, c) for i, c in enumerate(self._counts) if c]
-
-    def as_dict(self) -> dict[str, Any]:
-        return {**self.summary(), "buckets": self.buckets()}

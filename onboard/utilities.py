@@ -76,12 +76,6 @@ def paper_game(alpha_d: Number, alpha_f: Number, alpha_m: Number, beta_t: Number
     return Game(u_def, u_att, tpr, fpr)
 
 
-def game_for_spacing_error(eps_radar_m: float, cfg: UtilityConfig, tpr: float, fpr: float
-                           ) -> Game:
-    return paper_game(cfg.alpha_d, cfg.alpha_f, cfg.alpha_m, cfg.beta_t,
-                      beta_s(eps_radar_m, cfg), tpr, fpr)
-
-
 FIGURE1 = {"alpha_d": 5, "alpha_f": 9, "alpha_m": 12, "beta_t": 15, "beta_s": 10,
            "tpr": Fraction(65, 100), "fpr": Fraction(15, 100)}
 

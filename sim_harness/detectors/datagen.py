@@ -11,9 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -171,7 +171,3 @@ def stderr_progress(done: int, total: int) -> None:
     end = "\n" if done == total else ""
     print(f"\r  runs [{'#' * filled}{'.' * (width - filled)}] {done}/{total}", end=end,
           file=sys.stderr, flush=True)
-
-
-def with_attack(specs: Iterable[RunSpec], **changes: object) -> list[RunSpec]:
-    return [replace(s, **changes) for s in specs]  # type: ignore[arg-type]
