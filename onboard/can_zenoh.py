@@ -25,14 +25,18 @@ class ZenohBus(can.BusABC):
     def __init__(self, channel: str = "can0", connect: list[str] | tuple[str, ...] = (),
                  listen: list[str] | tuple[str, ...] = (), mode: str = "peer",
                  ring_size: int = 4096, receive_own_messages: bool = False,
-                 **kwargs: Any) -> None:
+                 session: Any = None, **kwargs: Any) -> None:
+        """``session``: an open zenoh session to carry the frames (in-process users such as
+        the live harness share theirs); it stays open at shutdown. Otherwise one of its own
+        from ``mode``, ``connect`` and ``listen``."""
         import zenoh
 
         self.channel_info = f"zenoh can/{channel}"
         self._token = os.urandom(8)
         self._own = receive_own_messages
-        self._session = open_session(ZenohConfig(mode=mode, connect=tuple(connect),
-                                                 listen=tuple(listen)))
+        self._owns_session = session is None
+        self._session = session if session is not None else open_session(
+            ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
         key = f"can/{channel}"
         self._publisher = self._session.declare_publisher(key)
         self._subscriber = self._session.declare_subscriber(
@@ -72,4 +76,5 @@ class ZenohBus(can.BusABC):
             self._subscriber.undeclare()
             self._publisher.undeclare()
         finally:
-            self._session.close()
+            if self._owns_session:
+                self._session.close()

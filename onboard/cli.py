@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run the daemon until SIGTERM or SIGINT")
     r.add_argument("--config", type=Path, required=True, help="the daemon's TOML file")
     r.add_argument("--cycles", type=int, help="stop after this many cycles")
+    r.add_argument("--stats-json", type=Path, metavar="FILE",
+                   help="at exit, write the loop's latency figures and reject counts here")
     r.set_defaults(func=run_main)
     p = sub.add_parser("profile", help="run N cycles and report per-stage latency")
     p.add_argument("--cycles", type=int, default=6000)
@@ -77,10 +79,30 @@ def run_main(args: argparse.Namespace) -> int:
         stats = daemon.run(args.cycles)
     finally:
         daemon.close()
-    report = stats.report()
-    print(f"onboard: {report['cycles']} cycles, {report['deadline_misses']} deadline misses, "
-          f"total p99 {report['total']['p99_us']:.0f} us", file=sys.stderr)
+    summary = loop_summary(stats, daemon.state)
+    if args.stats_json is not None:
+        tmp = args.stats_json.with_suffix(args.stats_json.suffix + ".tmp")
+        tmp.write_text(json.dumps(summary, indent=2))
+        tmp.replace(args.stats_json)  # whole or not at all, for whoever waits on it
+    print(f"onboard: {summary['cycles']} cycles, {summary['deadline_misses']} deadline misses, "
+          f"total p99 {summary['total']['p99_us']:.0f} us", file=sys.stderr)
     return 0
+
+
+def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
+    """The figures ``onboard profile --json`` prints and ``run --stats-json`` writes."""
+    from onboard.messages import Reject
+
+    report = stats.report()
+    keys = ("p50_us", "p99_us", "p999_us", "p9999_us", "max_us")
+    return {"stages": {k: {q: v[q] for q in keys} for k, v in report["stages"].items()},
+            "total": {q: report["total"][q] for q in keys},
+            "wake_lateness": {q: report["wake_lateness"][q] for q in keys},
+            "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
+            "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
+            "first_cycle_s": report["first_cycle_s"],
+            "rejects": int(sum(state.rejects)),
+            "rejects_by_reason": {Reject(i).name: n for i, n in enumerate(state.rejects) if n}}
 
 
 
@@ -115,7 +137,6 @@ def rss_mb() -> float:
 def profile_main(args: argparse.Namespace) -> int:
     from onboard import daemon_config
     from onboard.daemon import Daemon
-    from onboard.messages import Reject
 
     if args.recording is not None:
         result = profile_recording(args.recording, args.cycles)
@@ -149,18 +170,8 @@ def profile_main(args: argparse.Namespace) -> int:
         if feeder is not None:
             feeder.terminate()
             feeder.wait(timeout=5)
-    report = stats.report()
-    keys = ("p50_us", "p99_us", "p999_us", "p9999_us", "max_us")
-    out = {"stages": {k: {q: v[q] for q in keys} for k, v in report["stages"].items()},
-           "total": {q: report["total"][q] for q in keys},
-           "wake_lateness": {q: report["wake_lateness"][q] for q in keys},
-           "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
-           "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
-           "first_cycle_s": report["first_cycle_s"], "sched_fifo": args.fifo,
-           "spin_us": args.spin_us,
-           "rejects": int(sum(daemon.state.rejects)),
-           "rejects_by_reason": {Reject(i).name: n for i, n in enumerate(daemon.state.rejects)
-                                 if n}}
+    out = {**loop_summary(stats, daemon.state), "sched_fifo": args.fifo,
+           "spin_us": args.spin_us}
     if args.plot:
         _plot(stats, args.plot)
     if args.json:

@@ -108,7 +108,8 @@ class Daemon:
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc) if cfg.can.dbc else CanCodec()
         self.v2v = V2VEdge(cfg.zenoh, cfg.platoon_id,
-                           (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id))
+                           (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id),
+                           receiver_id=self.cycle_cfg.vehicle_id, key_template=cfg.beacon_key)
         try:
             self.bus = open_bus(cfg.can)
         except Exception:

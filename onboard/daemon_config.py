@@ -11,6 +11,8 @@
     connect = ["tcp/127.0.0.1:7447"]
     listen = []
     config_file = ""          # optional json5 (access control, credentials); flags win
+    beacon_key = "platoon/{platoon}/v2v/{sender}"   # where beacons are heard; a rig's
+                              # radio medium uses "platoon/{platoon}/rx/{receiver}/v2v/{sender}"
 
     [can]
     interface = "zenoh"       # or "socketcan" with channel "vcan0"
@@ -23,6 +25,11 @@
 
     [policy]                  # PolicyConfig: defender, rule, threshold, acc_dwell_s, seed
     defender = "game"
+
+    [validity]                # ValidityConfig: time-outs and plausibility limits
+    beacon_timeout_s = 0.1    # no fresh predecessor/leader beacon this long -> ACC
+    radar_timeout_s = 0.05    # no fresh radar frame this long -> FAULT
+    fault_recovery_s = 0.2
 
     [realtime]
     sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
@@ -48,12 +55,15 @@ from onboard.config import (
     DecisionRule,
     DefenderKind,
     PolicyConfig,
+    ValidityConfig,
 )
 from onboard.utilities import UtilityConfig, UtilityConfigError
+from onboard.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_beacon_key
 from onboard.zenoh_config import ZenohConfig, ZenohConfigError, config_from_dict
 
 _TOP = {"vehicle_id", "predecessor_id", "leader_id", "platoon_id", "model", "period_s",
-        "zenoh", "can", "game", "policy", "realtime", "recorder", "status_every"}
+        "zenoh", "can", "game", "policy", "validity", "realtime", "recorder",
+        "status_every"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +73,7 @@ class DaemonConfig:
     model: str
     zenoh: ZenohConfig
     can: CanConfig
+    beacon_key: str = DEFAULT_BEACON_KEY
     sched_fifo_priority: int = 0
     cpu: int = -1
     spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
@@ -99,13 +110,17 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
         if "rule" in pol:
             pol["rule"] = DecisionRule(pol["rule"])
         policy = PolicyConfig(**pol)
+        val = _section(raw, "validity", {f.name for f in fields(ValidityConfig)})
+        validity = ValidityConfig(**{k: float(v) for k, v in val.items()})
         cycle = CycleConfig(vehicle_id=int(raw.get("vehicle_id", 3)),
                             predecessor_id=int(raw.get("predecessor_id", 2)),
                             leader_id=int(raw.get("leader_id", 1)),
                             period_s=float(raw.get("period_s", 0.01)),
-                            utilities=utilities, policy=policy)
-        zen = config_from_dict(_section(raw, "zenoh", {"mode", "connect", "listen",
-                                                       "config_file", "multicast_scouting"}))
+                            utilities=utilities, policy=policy, validity=validity)
+        zen_raw = dict(_section(raw, "zenoh", {"mode", "connect", "listen", "config_file",
+                                               "multicast_scouting", "beacon_key"}))
+        key = check_beacon_key(str(zen_raw.pop("beacon_key", DEFAULT_BEACON_KEY)))
+        zen = config_from_dict(zen_raw)
         if zen.config_file:
             zen = replace(zen, config_file=str(base_dir / zen.config_file))
         can_raw = _section(raw, "can", {"interface", "channel", "bitrate", "dbc", "options",
@@ -122,7 +137,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                                                  for k, v in options.items())))
         rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
-    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
+    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError, BeaconKeyError) as err:
         raise ConfigError(str(err)) from err
     model = raw.get("model")
     if not model:
@@ -137,7 +152,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     if record and not Path(record).is_absolute():
         record = str(base_dir / record)
     return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
-                        model=str(model_path), zenoh=zen, can=can_cfg,
+                        model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
                         spin_us=float(rt.get("spin_us", 0.0)),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),

@@ -10,20 +10,49 @@ from onboard.can_edge import RateLimitedLog
 from onboard.messages import Beacon, Reject
 from onboard.zenoh_config import ZenohConfig, open_session
 
+# Where a sender's beacons are heard. A car hears the sender's own key; a rig with a
+# simulated radio medium (sim_harness.live) delivers to one key per receiver instead.
+DEFAULT_BEACON_KEY = "platoon/{platoon}/v2v/{sender}"
+_FIELDS = ("platoon", "sender", "receiver")
 
-def beacon_key(platoon_id: int, sender_id: int) -> str:
-    return f"platoon/{platoon_id}/v2v/{sender_id}"
+
+class BeaconKeyError(ValueError):
+    pass
+
+
+def check_beacon_key(template: str) -> str:
+    """The template must name ``{sender}`` and may name ``{platoon}`` and ``{receiver}``."""
+    import string
+
+    try:
+        names = {f for _, f, _, _ in string.Formatter().parse(template) if f is not None}
+    except ValueError as err:
+        raise BeaconKeyError(f"beacon key {template!r}: {err}") from None
+    if "sender" not in names or not names <= set(_FIELDS):
+        raise BeaconKeyError(f"beacon key {template!r} must contain {{sender}} and only "
+                             "{platoon}, {sender} and {receiver}")
+    if any(c in template for c in "*$?#") or template.startswith("/") or template.endswith("/"):
+        raise BeaconKeyError(f"beacon key {template!r} is not one zenoh key expression")
+    return template
+
+
+def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
+               template: str = DEFAULT_BEACON_KEY) -> str:
+    return template.format(platoon=platoon_id, sender=sender_id, receiver=receiver_id)
 
 
 class V2VEdge:
     def __init__(self, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
-                 ring_size: int = 64) -> None:
+                 ring_size: int = 64, receiver_id: int = 0,
+                 key_template: str = DEFAULT_BEACON_KEY) -> None:
         import zenoh
 
+        check_beacon_key(key_template)
+        self.keys = [beacon_key(platoon_id, s, receiver_id, key_template)
+                     for s in sorted(set(senders))]
         self.session = open_session(cfg)
         self._subscribers = [self.session.declare_subscriber(
-            beacon_key(platoon_id, s), zenoh.handlers.RingChannel(ring_size))
-            for s in sorted(set(senders))]
+            key, zenoh.handlers.RingChannel(ring_size)) for key in self.keys]
         self._log = RateLimitedLog()
 
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:

@@ -10,6 +10,7 @@ ACC on the radar); the engines lag; a collision ends the run.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -108,29 +109,58 @@ class RunResult:
     trace: Trace | None
 
 
+class Disturbances(NamedTuple):
+    """Everything random about a world, drawn once from its seed, step by step."""
+
+    v_ref_mps: list[float]  # the leader's reference speed and acceleration
+    a_ref_mps2: list[float]
+    gap_noise_m: list[list[float]]  # [step][vehicle index] radar noise
+    rel_noise_mps: list[list[float]]
+
+
+def disturbances(world: WorldConfig, seed: int) -> Disturbances:
+    """The same draws for a seed in virtual time and in a live run."""
+    n_steps = int(world.max_time_s / world.dt_s) + 1
+    rng = np.random.default_rng(seed)
+    merges = sample_merges(world.traffic, world.max_time_s, rng)
+    t_grid = np.arange(n_steps) * world.dt_s
+    v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2, merges)
+    shape = (n_steps, world.n_vehicles)
+    return Disturbances(v_ref.tolist(), a_ref.tolist(),
+                        (rng.standard_normal(shape) * world.radar_gap_sd_m).tolist(),
+                        (rng.standard_normal(shape) * world.radar_rel_speed_sd_mps).tolist())
+
+
+def initial_positions(world: WorldConfig) -> list[float]:
+    """Front bumpers at rest, the leader (index 0) at 0 m, the initial gap between each."""
+    return [-(world.vehicle.length_m + world.initial_gap_m) * i for i in range(world.n_vehicles)]
+
+
+def follower_command(world: WorldConfig, mode: Mode, v_mps: float, radar_gap_m: float,
+                     radar_rel_mps: float, pred: Beacon, lead: Beacon) -> float:
+    """What a follower's controller commands in its mode: CACC on the beacons it received,
+    ACC on its radar (the fault state falls back to ACC as well)."""
+    if mode is Mode.CACC:
+        return cacc_accel(world.cacc.coefficients, v_mps, radar_gap_m, world.cacc.desired_gap_m,
+                          pred.speed_mps, pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
+    return acc_accel(world.acc, v_mps, radar_gap_m, radar_rel_mps)
+
+
 def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: int,
         record: bool = True) -> RunResult:
     """One run; ``seed`` fixes radar noise, traffic, detector and decision draws."""
     dt = world.dt_s
     n = world.n_vehicles
     n_steps = int(world.max_time_s / dt) + 1
-    rng = np.random.default_rng(seed)
-    merges = sample_merges(world.traffic, world.max_time_s, rng)
-    t_grid = np.arange(n_steps) * dt
-    v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2, merges)
-    v_ref_list, a_ref_list = v_ref.tolist(), a_ref.tolist()
-    gap_noise = (rng.standard_normal((n_steps, n)) * world.radar_gap_sd_m).tolist()
-    rel_noise = (rng.standard_normal((n_steps, n)) * world.radar_rel_speed_sd_mps).tolist()
+    v_ref_list, a_ref_list, gap_noise, rel_noise = disturbances(world, seed)
 
     params = world.vehicle
     alpha = engine_alpha(dt, params.engine_tau_s)
     length = params.length_m
-    coefficients = world.cacc.coefficients
     desired_gap = world.cacc.desired_gap_m
-    acc_gains = world.acc
 
     # vehicle i (1-based id i + 1); positions are front bumpers, leader ahead
-    x = [-(length + world.initial_gap_m) * i for i in range(n)]
+    x = initial_positions(world)
     v = [0.0] * n
     a = [0.0] * n
     u_prev = [0.0] * n
@@ -214,13 +244,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
                 modes[i] = out.mode
                 if vid == target:
                     outputs_target = out
-            if modes[i] is Mode.CACC:
-                command = cacc_accel(coefficients, v[i], radar_gap, desired_gap,
-                                     pred_beacon.speed_mps, pred_beacon.accel_mps2,
-                                     leader_beacon.speed_mps, leader_beacon.accel_mps2)
-            else:  # ACC, and the fault state falls back to ACC as well
-                command = acc_accel(acc_gains, v[i], radar_gap, radar_rel)
-            u[i] = command
+            u[i] = follower_command(world, modes[i], v[i], radar_gap, radar_rel, pred_beacon,
+                                    leader_beacon)
             if modes[i] is not Mode.CACC:
                 # A member that leaves CACC splits the platoon: those behind it follow it
                 # as their leader until it rejoins (as a split manoeuvre in Plexe would).

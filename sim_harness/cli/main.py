@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim_harness.cli import detector_cmd, game_cmd, scenario_cmd
+from sim_harness.cli import detector_cmd, game_cmd, live_cmd, scenario_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,6 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_cmd.add_parsers(sub)
     game_cmd.add_parser(sub)
     detector_cmd.add_parser(sub)
+    live_cmd.add_parsers(sub)
     return parser
 
 

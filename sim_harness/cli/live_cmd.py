@@ -1,0 +1,138 @@
+"""``platoon-sim demo`` (the live S1 run) and ``platoon-sim router`` (a zenoh router)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from sim_harness.cli.args import add_detector_argument, detector_model_from_args, vehicle_ids
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "demo", help="the live S1 run: daemons as processes, the attacker dropped in",
+        description="Runs S1 in real time: the platoon simulated at 10 ms, the defended "
+        "follower's daemon as a real `onboard run` process (beacons over zenoh, sensor and "
+        "mode frames over its CAN bus: vcan0 where the kernel has it, else CAN over zenoh), "
+        "and `platoon-attack` started while the platoon drives. Once per defender, beside "
+        "the same scenario in virtual time.")
+    p.add_argument("--defenders", default="none,game",
+                   help="comma-separated, of none, rule, game, game_am10 (default none,game)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--all", action="store_true",
+                   help="one daemon per follower (vehicles 2, 3, 4), each with its own bus")
+    p.add_argument("--defend", type=vehicle_ids, metavar="IDS",
+                   help="which followers run a daemon (default 3; --all: 2,3,4)")
+    p.add_argument("--distance-m", type=float, help="end of the run (default: S1's 1000 m)")
+    p.add_argument("--onset-m", type=float, help="attack onset, m driven (default 500)")
+    p.add_argument("--attach-m", type=float, default=300.0,
+                   help="start the injector when the target has driven this far (default 300)")
+    p.add_argument("--router", metavar="ENDPOINT",
+                   help="every session a client of this zenoh router (e.g. "
+                   "tcp/127.0.0.1:7447 from `platoon-sim router`)")
+    p.add_argument("--with-router", action="store_true",
+                   help="start a router of our own on loopback and use it")
+    p.add_argument("--can", choices=("auto", "zenoh", "vcan"), default="auto",
+                   help="auto: vcan0 where present, else CAN frames over zenoh")
+    p.add_argument("--timeouts", choices=("rig", "vehicle"), default="rig",
+                   help="the daemons' input time-outs: rig (0.3 s, for hosts that stall; "
+                   "default) or vehicle (the defaults: beacons 0.1 s, radar 0.05 s)")
+    p.add_argument("--heartbeat-timeout-s", type=float, default=0.3,
+                   help="a vehicle whose daemon is silent this long drives ACC (default 0.3)")
+    add_detector_argument(p)
+    p.set_defaults(detector="residual_cusum")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="DIR", default="out/demo",
+                   help="write demo.png here (default out/demo; '' for none)")
+    p.add_argument("--workdir", type=Path, help="daemon configs, logs and stats (default: tmp)")
+    p.set_defaults(func=demo_main)
+
+    r = sub.add_parser("router", help="a zenoh router on one endpoint, until Ctrl-C",
+                       description="Opens a zenoh session in router mode (the router code of "
+                       "zenohd, through the Python bindings) listening on the endpoint.")
+    r.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
+    r.add_argument("--zenoh-config", metavar="FILE", help="json5 (access control, auth)")
+    r.set_defaults(func=router_main)
+
+
+def demo_main(args: argparse.Namespace) -> int:
+    from sim_harness.live.demo import DemoConfig, Router, plot, run_demo, summary
+    from sim_harness.live.harness import LiveError
+
+    defended = args.defend or ((2, 3, 4) if args.all else (3,))
+    if 3 not in defended:
+        raise SystemExit("platoon-sim demo: the attacked vehicle 3 must run a daemon")
+    model = detector_model_from_args(args)
+    if model is None:
+        raise SystemExit("platoon-sim demo: the daemon needs an ONNX detector "
+                         "(--detector residual_cusum, paper_dnn or a path)")
+    say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    router = None
+    try:
+        if args.with_router:
+            router = Router()
+            say(f"zenoh router on {router.endpoint}")
+        cfg = DemoConfig(defenders=tuple(d.strip() for d in args.defenders.split(",") if d),
+                         seed=args.seed, defended=defended, attach_m=args.attach_m,
+                         onset_m=args.onset_m, distance_m=args.distance_m,
+                         model=Path(model), can=args.can,
+                         rig_timeouts=args.timeouts == "rig",
+                         heartbeat_timeout_s=args.heartbeat_timeout_s,
+                         router=router.endpoint if router else args.router)
+        say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
+            f"{args.onset_m or 500:.0f} m driven; the run takes about a minute per defender")
+        outs = run_demo(cfg, say, args.workdir)
+    except LiveError as err:
+        print(f"platoon-sim demo: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if router is not None:
+            router.close()
+    table = {name: summary(name, out) for name, out in outs.items()}
+    if args.plot:
+        plot(outs, Path(args.plot) / "demo.png", 3)
+    if args.json:
+        print(json.dumps(table, indent=2))
+        return 0
+    print(f"\n{'defender':9s} {'min gap m':>9s} {'collided':>8s} {'1st ACC s':>9s} "
+          f"{'daemon p99 us':>13s} | virtual time: {'min gap m':>9s} {'collided':>8s}")
+    for name, s in table.items():
+        first = "-" if s["first_acc_s"] is None else f"{s['first_acc_s']:.2f}"
+        p99 = "-" if s["cycle_p99_us"] is None else f"{s['cycle_p99_us']:.0f}"
+        v = s["virtual"]
+        print(f"{name:9s} {s['min_gap_m']:9.2f} {('yes' if s['collided'] else 'no'):>8s} "
+              f"{first:>9s} {p99:>13s} | {'':14s}{v['min_gap_m']:9.2f} "
+              f"{('yes' if v['collided'] else 'no'):>8s}")
+    print("(1st ACC: seconds from the first falsified beacon to the first ACC command)")
+    for name, s in table.items():
+        stages = s["daemon"]["stages"] or {}
+        if stages:
+            print(f"{name} daemon, per stage p50/p99 us: " + ", ".join(
+                f"{k} {v['p50_us']:.0f}/{v['p99_us']:.0f}" for k, v in stages.items()))
+    if args.plot:
+        print(f"plot: {Path(args.plot) / 'demo.png'}")
+    return 0
+
+
+def router_main(args: argparse.Namespace) -> int:
+    from onboard.zenoh_config import ZenohConfig, ZenohConfigError, open_session
+
+    try:
+        session = open_session(ZenohConfig(mode="router", listen=tuple(args.listen),
+                                           config_file=args.zenoh_config))
+    except ZenohConfigError as err:
+        print(f"platoon-sim router: {err}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    print(f"zenoh router listening on {', '.join(args.listen)}", flush=True)
+    try:
+        done.wait()
+    finally:
+        session.close()
+    return 0

@@ -1,0 +1,1 @@
+"""Live runs: the platoon world in real time around real daemon processes."""

@@ -1,0 +1,137 @@
+"""The daemons of a live run: one real ``onboard run`` process per defended follower."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from onboard.zenoh_config import free_loopback_port
+from sim_harness.live.radio import RX_TEMPLATE
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_MODEL = ROOT / "models" / "residual_cusum.onnx"
+
+
+@dataclass(frozen=True, slots=True)
+class Transport:
+    """How the daemons reach the run: zenoh mode and endpoints, and the CAN interface.
+
+    ``can_interface`` "zenoh" carries each follower's bus over zenoh (channel
+    ``vehicle<id>``, through the same endpoints); "socketcan" puts follower i on
+    ``can_channels[i]`` (vcan0, ...)."""
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    can_interface: str = "zenoh"
+    can_channels: tuple[tuple[int, str], ...] = ()  # (vehicle id, channel) for socketcan
+
+    def channel(self, vehicle_id: int) -> str:
+        if self.can_interface == "zenoh":
+            return f"vehicle{vehicle_id}"
+        for vid, name in self.can_channels:
+            if vid == vehicle_id:
+                return name
+        raise ValueError(f"no CAN channel given for vehicle {vehicle_id}")
+
+
+# The daemon's input time-outs in a rig. A vehicle ECU keeps the defaults (beacons 0.1 s,
+# radar 0.05 s), but a rig on a shared VM does not run its vCPUs for 40-120 ms about once a
+# second (bench/bench_daemon.py measures it; so does the live harness's late-step count):
+# with the defaults every such stall trips the radar fault, and a run would measure the
+# host rather than the defence. Every rig time-out stays well under the ~6 s an attack
+# needs to close the gap. ``platoon-sim demo --timeouts vehicle`` uses the defaults.
+RIG_VALIDITY = (("beacon_timeout_s", 0.3), ("radar_timeout_s", 0.3), ("fault_recovery_s", 0.2))
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonSpec:
+    vehicle_id: int
+    defender: str = "game"  # game, rule or none (onboard.config.DefenderKind)
+    alpha_m: float = 30.0
+    rule: str = "sample"
+    acc_dwell_s: float = 0.0
+    seed: int = 0
+    model: Path = DEFAULT_MODEL
+    record: bool = False
+    validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
+
+
+def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
+    quote = json.dumps
+    listen = [f"tcp/127.0.0.1:{free_loopback_port()}"] if transport.mode == "peer" else []
+    lines = [f"vehicle_id = {spec.vehicle_id}", f"predecessor_id = {spec.vehicle_id - 1}",
+             "leader_id = 1", "platoon_id = 1", f"model = {quote(str(spec.model))}",
+             "[zenoh]", f"mode = {quote(transport.mode)}",
+             f"connect = {quote(list(transport.connect))}",
+             # a peer listens (on loopback) so that peers joining later, as an injector
+             # does, can reach it directly: zenoh peers do not route for each other
+             f"listen = {quote(listen)}",
+             f"beacon_key = {quote(RX_TEMPLATE)}",
+             "[can]", f"interface = {quote(transport.can_interface)}",
+             f"channel = {quote(transport.channel(spec.vehicle_id))}"]
+    if transport.can_interface == "zenoh":
+        lines.append(f"options = {{ connect = {quote(list(transport.connect))}, "
+                     f"mode = {quote(transport.mode)} }}")
+    lines += ["[game]", f"alpha_m = {spec.alpha_m}", "[policy]",
+              f"defender = {quote(spec.defender)}", f"rule = {quote(spec.rule)}",
+              f"acc_dwell_s = {spec.acc_dwell_s}", f"seed = {spec.seed}"]
+    if spec.validity:
+        lines += ["[validity]", *(f"{k} = {v}" for k, v in spec.validity)]
+    if spec.record:
+        lines += ["[recorder]", f"path = {quote(str(workdir / f'vehicle{spec.vehicle_id}.jsonl'))}"]
+    return "\n".join(lines) + "\n"
+
+
+class DaemonProcess:
+    def __init__(self, spec: DaemonSpec, transport: Transport, workdir: Path) -> None:
+        self.spec = spec
+        self.killed = False
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.config = workdir / f"vehicle{spec.vehicle_id}.toml"
+        self.config.write_text(config_text(spec, transport, workdir))
+        self.stats_path = workdir / f"vehicle{spec.vehicle_id}.stats.json"
+        self.log_path = workdir / f"vehicle{spec.vehicle_id}.log"
+        self.stats_path.unlink(missing_ok=True)
+        self._log = self.log_path.open("w")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "onboard.cli", "run", "--config", str(self.config),
+             "--stats-json", str(self.stats_path)],
+            stdout=self._log, stderr=subprocess.STDOUT, env=env)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL: no goodbye on the bus, no stats; the vehicle must notice by itself."""
+        self.killed = True
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self, timeout_s: float = 10.0) -> dict[str, Any] | None:
+        """SIGTERM and wait; the loop's figures if it wrote them."""
+        if self.alive:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        self._log.close()
+        try:
+            return json.loads(self.stats_path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    def log_tail(self, lines: int = 20) -> str:
+        try:
+            return "\n".join(self.log_path.read_text().splitlines()[-lines:])
+        except OSError:
+            return ""

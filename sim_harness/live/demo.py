@@ -1,0 +1,197 @@
+"""The live S1 demo: the platoon in real time, the daemon(s) as real processes, the injector
+dropped in while the platoon drives, beside the same scenario in virtual time."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from onboard.messages import Mode
+from onboard.zenoh_config import free_loopback_port
+from sim_harness.live.daemons import DEFAULT_MODEL, RIG_VALIDITY, DaemonSpec
+from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
+from sim_harness.live.rig import LiveRig
+from sim_harness.scenarios import defence_for, scenario
+from sim_harness.world import RunResult, initial_positions, run
+
+# defender name -> (daemon policy, am, the virtual-time baseline it is compared with)
+DEFENDERS = {"none": ("none", 30.0, "none"), "rule": ("rule", 30.0, "rule"),
+             "game": ("game", 30.0, "game_am30"), "game_am10": ("game", 10.0, "game_am10")}
+
+
+@dataclass(frozen=True, slots=True)
+class DemoConfig:
+    scenario: str = "S1"
+    defenders: tuple[str, ...] = ("none", "game")
+    seed: int = 0
+    defended: tuple[int, ...] = (3,)
+    link: tuple[int, int] = (2, 3)
+    attach_m: float = 300.0  # the injector process starts when the target has driven this
+    onset_m: float | None = None  # default: the scenario's (500 m driven for S1)
+    distance_m: float | None = None  # default: the scenario's
+    model: Path = DEFAULT_MODEL
+    router: str | None = None  # a zenoh router endpoint; None: peer-to-peer
+    can: str = "auto"  # auto (vcan if present), zenoh, vcan
+    heartbeat_timeout_s: float = 0.3
+    rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
+
+
+def vcan_channels(defended: tuple[int, ...]) -> dict[int, str] | None:
+    """vcan0 for one daemon, vcan0.. for several, where the kernel has them."""
+    names = {vid: f"vcan{i}" for i, vid in enumerate(defended)}
+    if all(Path(f"/sys/class/net/{n}").exists() for n in names.values()):
+        return names
+    return None
+
+
+def _first_acc(result: RunResult) -> float | None:
+    return result.first_acc_after_onset_s
+
+
+def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
+                 ) -> dict[str, Any]:
+    policy, alpha_m, baseline = DEFENDERS[name]
+    sc = scenario(cfg.scenario)
+    world = sc.world if cfg.distance_m is None else replace(sc.world, distance_m=cfg.distance_m)
+    onset_m = sc.attack.onset_m if cfg.onset_m is None else cfg.onset_m
+    sender, receiver = cfg.link
+    start = initial_positions(world)[receiver - 1]
+    channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
+    if cfg.can == "vcan" and channels is None:
+        raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
+    specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
+                        validity=RIG_VALIDITY if cfg.rig_timeouts else ())
+             for v in cfg.defended]
+    live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
+                          heartbeat_timeout_s=cfg.heartbeat_timeout_s)
+    injector_args = ["--link", f"{sender}:{receiver}", "--seed", str(cfg.seed), "boiling-frog",
+                     "--onset-m", f"{start + onset_m:.3f}"]
+    attached = {"proc": None}
+
+    def on_step(view: StepView) -> None:
+        if attached["proc"] is None and view.distance_m[receiver - 1] >= cfg.attach_m:
+            say(f"  t={view.t_s:5.1f} s: vehicle {receiver} at {view.distance_m[receiver - 1]:.0f}"
+                f" m driven, injector started (boiling frog from {onset_m:.0f} m)")
+            attached["proc"] = rig.start_injector(injector_args)
+
+    rig = LiveRig(live_cfg, workdir / name, specs, router=cfg.router,
+                  can_interface="zenoh" if channels is None else "socketcan",
+                  can_channels=channels)
+    with rig:
+        say(f"{name}: daemon{'s' if len(specs) > 1 else ''} of vehicle"
+            f"{'s' if len(specs) > 1 else ''} {', '.join(map(str, cfg.defended))} started "
+            f"({'vcan' if channels else 'zenoh CAN'}, "
+            f"{'router ' + cfg.router if cfg.router else 'peer-to-peer'})")
+        result = rig.run(on_step)
+        stats = rig.stop_daemons()
+    virtual = run(sc.world if cfg.distance_m is None else world,
+                  replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
+                  defence_for(baseline, seed=cfg.seed, defended=cfg.defended,
+                              detector_model=str(cfg.model)), cfg.seed, record=True)
+    daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
+    say(f"  {'collided' if result.collided else 'no collision'}, min gap "
+        f"{result.min_gap_m:.2f} m (virtual time {virtual.min_gap_m:.2f} m)")
+    return {"result": result, "virtual": virtual, "daemon": daemon, "stats": stats}
+
+
+def summary(name: str, out: dict[str, Any]) -> dict[str, Any]:
+    r: LiveResult = out["result"]
+    vr: RunResult = out["virtual"]
+    d = out["daemon"] or {}
+    collision_after = (None if r.collision_time_s is None or r.onset_s is None
+                       else round(r.collision_time_s - r.onset_s, 3))
+    return {
+        "min_gap_m": round(r.min_gap_m, 4), "collided": r.collided,
+        "first_acc_s": None if r.first_acc_after_onset_s is None
+        else round(r.first_acc_after_onset_s, 3),
+        "cycle_p99_us": d.get("total", {}).get("p99_us"),
+        "onset_s": r.onset_s, "collision_after_onset_s": collision_after,
+        "acc_fraction_pre_onset": round(r.acc_fraction_pre_onset, 4),
+        "virtual": {"min_gap_m": round(vr.min_gap_m, 4), "collided": vr.collided,
+                    "first_acc_s": _first_acc(vr),
+                    "collision_after_onset_s": None if vr.collision_time_s is None
+                    or vr.onset_time_s is None
+                    else round(vr.collision_time_s - vr.onset_time_s, 3)},
+        "daemon": {"stages": d.get("stages"), "total": d.get("total"),
+                   "wake_lateness": d.get("wake_lateness"), "cycles": d.get("cycles"),
+                   "deadline_misses": d.get("deadline_misses"),
+                   "rejects_by_reason": d.get("rejects_by_reason")},
+        "harness": {"late_steps": r.late_steps, "max_lag_s": round(r.max_lag_s, 4),
+                    "startup_s": round(r.startup_s, 2),
+                    "heartbeat_gaps": r.to_dict()["heartbeat_gaps"],
+                    "links": r.to_dict()["links"]},
+    }
+
+
+def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
+    from sim_harness.plots import _pyplot
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 1]})
+    colours = {"none": "tab:red", "rule": "tab:orange", "game": "tab:blue",
+               "game_am10": "tab:green"}
+    for i, (name, out) in enumerate(outs.items()):
+        r: LiveResult = out["result"]
+        vr: RunResult = out["virtual"]
+        c = colours.get(name, f"C{i}")
+        axes[0].plot(r.t_s, r.gap_m[:, receiver - 2], color=c, lw=1.5, label=f"{name}, live")
+        if vr.trace is not None:
+            axes[0].plot(vr.trace.t_s, vr.trace.gap_m[:, receiver - 2], color=c, lw=1,
+                         ls="--", label=f"{name}, virtual time")
+        if r.onset_s is not None:
+            axes[0].axvline(r.onset_s, color=c, lw=0.8, ls=":")
+        in_acc = r.mode[:, receiver - 2] != int(Mode.CACC)
+        axes[1].fill_between(r.t_s, i, i + 0.8 * in_acc, step="post", color=c, alpha=0.7,
+                             label=name)
+    axes[0].set_ylabel(f"gap of vehicle {receiver} (m)")
+    axes[0].set_ylim(bottom=0)
+    axes[0].grid(alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=2)
+    axes[0].set_title("live S1: daemons as processes, injector dropped in (dotted: onset)")
+    axes[1].set_yticks([i + 0.4 for i in range(len(outs))], list(outs))
+    axes[1].set_ylabel("in ACC")
+    axes[1].set_xlabel("time (s)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+class Router:
+    """``platoon-sim router`` as a child process, on a free loopback port."""
+
+    def __init__(self) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+        self.proc = subprocess.Popen([sys.executable, "-m", "sim_harness.cli.main", "router",
+                                      "--listen", self.endpoint],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline() if self.proc.stdout else ""
+        if "listening" not in line:
+            self.close()
+            raise LiveError(f"the zenoh router did not start: {line.strip()}")
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(timeout=10)
+
+
+def run_demo(cfg: DemoConfig, say: Any = print, workdir: Path | None = None
+             ) -> dict[str, dict[str, Any]]:
+    """Each defender in turn; the raw outputs (``summary`` makes them JSON)."""
+    if workdir is None:
+        workdir = Path(tempfile.mkdtemp(prefix="platoon-demo-"))
+    outs = {}
+    for name in cfg.defenders:
+        if name not in DEFENDERS:
+            raise LiveError(f"unknown defender {name!r}; known: {', '.join(DEFENDERS)}")
+        t0 = time.monotonic()
+        outs[name] = run_defender(cfg, name, workdir, say)
+        say(f"  ({time.monotonic() - t0:.0f} s wall)")
+    return outs

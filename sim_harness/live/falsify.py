@@ -1,0 +1,162 @@
+"""What a live injector does to each genuine beacon on its link: pure, seeded, no I/O.
+
+One ``Falsifier`` per attached injector. It sees every genuine beacon of the link (from the
+medium's tap) and, optionally, the receiver's own beacons from the air (its position, for an
+onset by distance and for the intelligent attacker's view of the gap). For each genuine
+beacon it returns the beacon to deliver instead, or None (suppressed).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from onboard.config import DetectorRates
+from onboard.messages import Beacon
+from onboard.spacing import filter_step
+from onboard.utilities import UtilityConfig
+from sim_harness.attack import (
+    KMH,
+    AttackConfig,
+    AttackKind,
+    attack_probability,
+    attacks_this_step,
+    boiling_frog_offset_mps,
+)
+
+
+class Falsification(StrEnum):
+    BOILING_FROG = "boiling-frog"  # eq. 1 on the speed field, greedy or intelligent
+    OFFSET = "offset"  # a constant speed offset
+    ACCEL = "accel"  # a constant offset on the acceleration field
+    POSITION = "position"  # a constant shift of the position field
+    REPLAY = "replay"  # each beacon replaced by the genuine one of delay_s ago, unchanged
+    SUPPRESS = "suppress"  # nothing delivered
+
+
+@dataclass(frozen=True, slots=True)
+class FalsifierConfig:
+    kind: Falsification = Falsification.BOILING_FROG
+    strategy: AttackKind = AttackKind.GREEDY  # boiling frog: greedy or intelligent
+    gamma: float = 0.001  # per beacon
+    vmax_mps: float = 10.0 * KMH
+    speed_offset_mps: float = 2.0
+    accel_offset_mps2: float = 1.0
+    position_shift_m: float = -3.0
+    replay_delay_s: float = 1.0
+    onset_s: float | None = None  # seconds after attaching; with onset_m, whichever first
+    onset_m: float | None = None  # when the receiver's route position reaches this
+    vehicle_length_m: float = 4.0  # for the gap the intelligent attacker estimates
+    desired_gap_m: float = 2.0
+    spacing_tau_s: float = 1.0
+    utilities: UtilityConfig = field(default_factory=lambda: UtilityConfig(alpha_m=30.0))
+    rates: DetectorRates = field(default_factory=DetectorRates)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.strategy not in (AttackKind.GREEDY, AttackKind.INTELLIGENT):
+            raise ValueError(f"strategy must be greedy or intelligent, not {self.strategy!r}")
+        if not 0.0 < self.gamma <= 1.0 or self.vmax_mps <= 0.0:
+            raise ValueError("gamma must be in (0, 1] and vmax > 0")
+        if self.replay_delay_s <= 0.0:
+            raise ValueError(f"replay delay must be > 0 s, got {self.replay_delay_s}")
+        if self.onset_s is not None and self.onset_s < 0.0:
+            raise ValueError(f"onset must be >= 0 s, got {self.onset_s}")
+
+    @property
+    def needs_receiver_position(self) -> bool:
+        return self.onset_m is not None or self.strategy is AttackKind.INTELLIGENT
+
+
+@dataclass(slots=True)
+class FalsifierStatus:
+    onset_wall_s: float | None = None  # the time of the first falsified beacon
+    onset_receiver_m: float | None = None
+    seen: int = 0
+    falsified: int = 0
+    suppressed: int = 0
+    offset_mps: float = 0.0
+    p_attack: float = 0.0
+
+
+class Falsifier:
+    def __init__(self, cfg: FalsifierConfig, attached_s: float) -> None:
+        self.cfg = cfg
+        self.attached_s = attached_s
+        self.status = FalsifierStatus()
+        self._receiver_m: float | None = None
+        self._eps_m: float | None = None
+        self._last_eps_s: float | None = None
+        self._attacked = 0  # beacons falsified so far (eq. 1's step count)
+        self._history: deque[Beacon] = deque()
+        self._attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
+                                    utilities=cfg.utilities, rates=cfg.rates,
+                                    seed=cfg.seed)
+
+    def observe_receiver(self, beacon: Beacon) -> None:
+        """The attacked vehicle's own broadcast, heard from the air."""
+        self._receiver_m = beacon.position_m
+
+    def _started(self, now_s: float) -> bool:
+        cfg = self.cfg
+        if self.status.onset_wall_s is not None:
+            return True
+        by_time = cfg.onset_s is not None and now_s - self.attached_s >= cfg.onset_s
+        by_distance = (cfg.onset_m is not None and self._receiver_m is not None
+                       and self._receiver_m >= cfg.onset_m)
+        if by_time or by_distance or (cfg.onset_s is None and cfg.onset_m is None):
+            self.status.onset_wall_s = now_s
+            self.status.onset_receiver_m = self._receiver_m
+            return True
+        return False
+
+    def _update_eps(self, genuine: Beacon) -> None:
+        if self._receiver_m is None:
+            return
+        gap = genuine.position_m - self.cfg.vehicle_length_m - self._receiver_m
+        dt = 0.01 if self._last_eps_s is None else max(genuine.sent_s - self._last_eps_s, 1e-3)
+        self._eps_m = filter_step(self._eps_m, self.cfg.desired_gap_m - gap, dt,
+                                  self.cfg.spacing_tau_s)
+        self._last_eps_s = genuine.sent_s
+
+    def falsify(self, genuine: Beacon, now_s: float) -> Beacon | None:
+        cfg, status = self.cfg, self.status
+        status.seen += 1
+        if cfg.kind is Falsification.REPLAY:
+            self._history.append(genuine)
+        if cfg.strategy is AttackKind.INTELLIGENT:
+            self._update_eps(genuine)
+        if not self._started(now_s):
+            return genuine
+        kind = cfg.kind
+        if kind is Falsification.SUPPRESS:
+            status.suppressed += 1
+            return None
+        if kind is Falsification.REPLAY:
+            while len(self._history) > 1 and self._history[1].sent_s <= now_s - cfg.replay_delay_s:
+                self._history.popleft()
+            old = self._history[0]
+            if old.sent_s > now_s - cfg.replay_delay_s:  # not delay_s of history yet
+                status.suppressed += 1
+                return None
+            status.falsified += 1
+            return old
+        if kind is Falsification.BOILING_FROG:
+            p = attack_probability(self._attack, self._eps_m if self._eps_m is not None
+                                   else 0.0)
+            status.p_attack = p
+            if not attacks_this_step(self._attack, p, status.seen):
+                return genuine
+            self._attacked += 1
+            offset = boiling_frog_offset_mps(self._attacked, cfg.gamma, cfg.vmax_mps)
+            status.offset_mps = offset
+            status.falsified += 1
+            return genuine._replace(speed_mps=genuine.speed_mps + offset)
+        status.falsified += 1
+        if kind is Falsification.OFFSET:
+            status.offset_mps = cfg.speed_offset_mps
+            return genuine._replace(speed_mps=genuine.speed_mps + cfg.speed_offset_mps)
+        if kind is Falsification.ACCEL:
+            return genuine._replace(accel_mps2=genuine.accel_mps2 + cfg.accel_offset_mps2)
+        return genuine._replace(position_m=genuine.position_m + cfg.position_shift_m)

@@ -1,0 +1,208 @@
+"""``platoon-attack``: falsify the live beacons of one V2V link, attaching and detaching at will.
+
+    platoon-attack --connect tcp/127.0.0.1:7447 --link 2:3 boiling-frog --onset-m 486
+
+It joins the run's zenoh network, declares its liveliness token on the link (the radio
+medium then hands it the link's genuine beacons and stops delivering them), and publishes
+what the receiver gets instead. Stopping it (Ctrl-C, SIGTERM, or killing it) removes the
+token, and the medium restores the genuine stream. It prints what it does as it goes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from dataclasses import replace
+from typing import Any
+
+from onboard.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
+from onboard.config import DetectorRates
+from onboard.utilities import UtilityConfig
+from onboard.zenoh_config import ZenohConfig, ZenohConfigError, free_loopback_port, open_session
+from sim_harness.attack import KMH, AttackKind
+from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
+from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, tap_key
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="platoon-attack", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
+                   help="zenoh endpoint of the run (the harness or a router), repeatable")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer",
+                   help="peer (default) or client of a router")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="as a peer, listen here (default: a free port on 127.0.0.1) so the "
+                   "receivers' sessions can reach it directly")
+    p.add_argument("--zenoh-config", metavar="FILE", help="json5 session config (credentials)")
+    p.add_argument("--platoon", type=int, default=1)
+    p.add_argument("--link", default="2:3", help="SENDER:RECEIVER (default 2:3, the paper's)")
+    p.add_argument("--duration-s", type=float, help="detach after this long (default: never)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true", help="only the attach, onset and exit lines")
+    p.add_argument("--vehicle-length-m", type=float, default=4.0)
+    sub = p.add_subparsers(dest="attack", required=True, metavar="ATTACK")
+
+    def onset(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--onset-s", type=float, help="start this long after attaching")
+        q.add_argument("--onset-m", type=float,
+                       help="start when the receiver's route position reaches this "
+                       "(with neither: at once)")
+
+    q = sub.add_parser("boiling-frog", help="eq. 1: a speed offset growing gamma*Vmax a beacon")
+    q.add_argument("--gamma", type=float, default=0.001)
+    q.add_argument("--vmax-kmh", type=float, default=10.0)
+    q.add_argument("--strategy", choices=("greedy", "intelligent"), default="greedy",
+                   help="greedy attacks every beacon; intelligent with the game's P(a)")
+    q.add_argument("--alpha-m", type=float, default=30.0,
+                   help="the defender's am the intelligent attacker assumes")
+    q.add_argument("--tpr", type=float, default=DetectorRates().tpr)
+    q.add_argument("--fpr", type=float, default=DetectorRates().fpr)
+    onset(q)
+    q = sub.add_parser("offset", help="a constant speed offset")
+    q.add_argument("--speed-mps", type=float, default=2.0)
+    onset(q)
+    q = sub.add_parser("accel", help="a constant offset on the acceleration field")
+    q.add_argument("--accel-mps2", type=float, default=1.0)
+    onset(q)
+    q = sub.add_parser("position", help="a constant shift of the position field")
+    q.add_argument("--shift-m", type=float, default=-3.0)
+    onset(q)
+    q = sub.add_parser("replay", help="deliver the genuine beacons of DELAY seconds ago")
+    q.add_argument("--delay-s", type=float, default=1.0)
+    onset(q)
+    q = sub.add_parser("suppress", help="deliver nothing (jamming)")
+    onset(q)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> FalsifierConfig:
+    cfg = FalsifierConfig(kind=Falsification(args.attack), onset_s=args.onset_s,
+                          onset_m=args.onset_m, vehicle_length_m=args.vehicle_length_m,
+                          seed=args.seed)
+    if cfg.kind is Falsification.BOILING_FROG:
+        cfg = replace(cfg, gamma=args.gamma, vmax_mps=args.vmax_kmh * KMH,
+                      strategy=AttackKind(args.strategy),
+                      utilities=UtilityConfig(alpha_m=args.alpha_m),
+                      rates=DetectorRates(args.tpr, args.fpr))
+    elif cfg.kind is Falsification.OFFSET:
+        cfg = replace(cfg, speed_offset_mps=args.speed_mps)
+    elif cfg.kind is Falsification.ACCEL:
+        cfg = replace(cfg, accel_offset_mps2=args.accel_mps2)
+    elif cfg.kind is Falsification.POSITION:
+        cfg = replace(cfg, position_shift_m=args.shift_m)
+    elif cfg.kind is Falsification.REPLAY:
+        cfg = replace(cfg, replay_delay_s=args.delay_s)
+    return cfg
+
+
+class Injector:
+    """The I/O around one Falsifier: tap in, rx out, the token, progress lines."""
+
+    def __init__(self, session: Any, platoon: int, link: tuple[int, int],
+                 cfg: FalsifierConfig, say: Any = print) -> None:
+        import zenoh
+
+        self.sender, self.receiver = link
+        self.say = say
+        self.falsifier = Falsifier(cfg, time.time())
+        self.malformed = 0
+        self._out = session.declare_publisher(rx_key(platoon, self.receiver, self.sender))
+        self._tap = session.declare_subscriber(tap_key(platoon, *link),
+                                               zenoh.handlers.RingChannel(256))
+        self._air = (session.declare_subscriber(air_key(platoon, self.receiver),
+                                                zenoh.handlers.RingChannel(16))
+                     if cfg.needs_receiver_position else None)
+        # declared last: the medium diverts the link only once we can take its beacons
+        self._token = session.liveliness().declare_token(injector_key(platoon, *link))
+
+    def pump(self) -> int:
+        """Everything waiting on the tap, falsified and sent on; how many beacons."""
+        if self._air is not None:
+            while (sample := self._air.try_recv()) is not None:
+                try:
+                    self.falsifier.observe_receiver(decode_beacon(sample.payload.to_bytes()))
+                except BeaconFormatError:
+                    self.malformed += 1
+        n = 0
+        while (sample := self._tap.try_recv()) is not None:
+            try:
+                genuine = decode_beacon(sample.payload.to_bytes())
+            except BeaconFormatError:
+                self.malformed += 1
+                continue
+            was_started = self.falsifier.status.onset_wall_s is not None
+            out = self.falsifier.falsify(genuine, time.time())
+            if out is not None:
+                self._out.put(encode_beacon(out))
+            if not was_started and self.falsifier.status.onset_wall_s is not None:
+                where = self.falsifier.status.onset_receiver_m
+                self.say(f"platoon-attack: onset on {self.sender}->{self.receiver}"
+                         + ("" if where is None else f", receiver at {where:.1f} m"))
+            n += 1
+        return n
+
+    def detach(self) -> None:
+        self._token.undeclare()  # first: the medium stops handing us the link
+        for entity in (self._tap, self._air, self._out):
+            if entity is not None:
+                entity.undeclare()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        link = parse_link(args.link)
+        cfg = config_from_args(args)
+        listen = tuple(args.listen or ())
+        if args.mode == "peer" and not listen:
+            listen = (f"tcp/127.0.0.1:{free_loopback_port()}",)
+        session = open_session(ZenohConfig(mode=args.mode, connect=tuple(args.connect),
+                                           listen=listen, config_file=args.zenoh_config))
+    except (ValueError, ZenohConfigError) as err:
+        print(f"platoon-attack: {err}", file=sys.stderr)
+        return 2
+    stop = False
+
+    def on_signal(*_: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+
+    injector = Injector(session, args.platoon, link, cfg, say)
+    say(f"platoon-attack: attached to {link[0]}->{link[1]} ({cfg.kind.value}"
+        + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "") + ")")
+    started = time.monotonic()
+    next_report = started + 1.0
+    try:
+        while not stop:
+            injector.pump()
+            now = time.monotonic()
+            if args.duration_s is not None and now - started >= args.duration_s:
+                break
+            if now >= next_report and not args.quiet:
+                st = injector.falsifier.status
+                if st.onset_wall_s is not None:
+                    say(f"platoon-attack: offset {st.offset_mps:+.2f} m/s, "
+                        f"{st.falsified} falsified, {st.suppressed} suppressed, "
+                        f"{st.seen} seen")
+                next_report = now + 1.0
+            time.sleep(0.001)
+    finally:
+        injector.detach()
+        session.close()
+    st = injector.falsifier.status
+    say(f"platoon-attack: detached from {link[0]}->{link[1]}: {st.seen} beacons seen, "
+        f"{st.falsified} falsified, {st.suppressed} suppressed, {injector.malformed} malformed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""A live rig on one machine: the harness's zenoh session, the followers' CAN buses, the
+daemon processes, and injector processes started and stopped while the run goes on.
+
+    with LiveRig(LiveConfig(world), workdir, specs=[DaemonSpec(3)]) as rig:
+        result = rig.run(on_step)
+
+Peer-to-peer by default: the harness listens on one loopback port and every daemon and
+injector connects to it. With ``router`` (a zenoh router's endpoint, e.g. the one
+``platoon-sim router`` opens) every session is a client of the router instead, which is how
+a rig spreads vehicles over several machines (see the README).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
+from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
+from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, StepView
+
+
+class LiveRig:
+    def __init__(self, cfg: LiveConfig, workdir: Path, specs: list[DaemonSpec],
+                 router: str | None = None, can_interface: str = "zenoh",
+                 can_channels: dict[int, str] | None = None) -> None:
+        import can
+
+        if sorted(s.vehicle_id for s in specs) != sorted(cfg.defended):
+            raise LiveError("one daemon spec per defended vehicle")
+        self.cfg = cfg
+        self.workdir = workdir
+        workdir.mkdir(parents=True, exist_ok=True)
+        if router is None:
+            self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+            self.session = open_session(ZenohConfig(listen=(self.endpoint,)))
+            self.transport_mode = "peer"
+        else:
+            self.endpoint = router
+            self.session = open_session(ZenohConfig(mode="client", connect=(router,)))
+            self.transport_mode = "client"
+        self.daemons: dict[int, DaemonProcess] = {}
+        self.injectors: list[subprocess.Popen[str]] = []
+        self.buses: dict[int, Any] = {}
+        self.world: LiveWorld | None = None
+        try:
+            channels = can_channels or {}
+            for vid in cfg.defended:
+                if can_interface == "zenoh":
+                    self.buses[vid] = can.Bus(interface="zenoh", channel=f"vehicle{vid}",
+                                              session=self.session)
+                else:
+                    self.buses[vid] = can.Bus(interface=can_interface, channel=channels[vid])
+            self.world = LiveWorld(cfg, self.session, self.buses)
+            transport = Transport(self.transport_mode, (self.endpoint,), can_interface,
+                                  tuple(sorted(channels.items())))
+            for spec in specs:
+                self.daemons[spec.vehicle_id] = DaemonProcess(spec, transport, workdir)
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> LiveRig:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def run(self, on_step: Any = None) -> LiveResult:
+        assert self.world is not None
+
+        def hook(view: StepView) -> None:
+            for vid, d in self.daemons.items():
+                if not d.alive and not d.killed:
+                    raise LiveError(f"the daemon of vehicle {vid} exited "
+                                    f"(rc {d.proc.returncode}):\n{d.log_tail()}")
+            if on_step is not None:
+                on_step(view)
+
+        try:
+            return self.world.run(hook)
+        except LiveError as err:
+            tails = "\n".join(f"--- vehicle {v}:\n{d.log_tail()}" for v, d in
+                              self.daemons.items())
+            raise LiveError(f"{err}\n{tails}") from err
+
+    def start_injector(self, args: list[str], quiet: bool = True) -> subprocess.Popen[str]:
+        """``platoon-attack`` with these arguments (after --connect and --mode)."""
+        cmd = [sys.executable, "-m", "sim_harness.live.injector", "--connect", self.endpoint,
+               "--mode", self.transport_mode, *(["--quiet"] if quiet else []), *args]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        self.injectors.append(proc)
+        return proc
+
+    def wait_attached(self, link: tuple[int, int], attached: bool = True,
+                      timeout_s: float = 15.0) -> None:
+        assert self.world is not None
+        deadline = time.monotonic() + timeout_s
+        while (link in self.world.medium.diverted()) != attached:
+            if time.monotonic() > deadline:
+                raise LiveError(f"the injector did not {'attach to' if attached else 'leave'}"
+                                f" link {link[0]}:{link[1]} within {timeout_s:.0f} s")
+            time.sleep(0.01)
+
+    def kill_daemon(self, vehicle_id: int) -> None:
+        self.daemons[vehicle_id].kill()
+
+    def stop_daemons(self) -> dict[int, dict[str, Any] | None]:
+        return {vid: d.stop() for vid, d in self.daemons.items()}
+
+    def close(self) -> None:
+        for proc in self.injectors:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+        for d in self.daemons.values():
+            d.stop()
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+        for bus in self.buses.values():
+            bus.shutdown()
+        self.buses = {}
+        if self.session is not None:
+            self.session.close()
+            self.session = None
