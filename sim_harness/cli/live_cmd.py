@@ -62,6 +62,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 def demo_main(args: argparse.Namespace) -> int:
     from sim_harness.live.demo import DemoConfig, Router, plot, run_demo, summary
     from sim_harness.live.harness import LiveError
+    from sim_harness.plots import PlotUnavailable
 
     defended = args.defend or ((2, 3, 4) if args.all else (3,))
     if 3 not in defended:
@@ -94,7 +95,11 @@ def demo_main(args: argparse.Namespace) -> int:
             router.close()
     table = {name: summary(name, out) for name, out in outs.items()}
     if args.plot:
-        plot(outs, Path(args.plot) / "demo.png", 3)
+        try:
+            plot(outs, Path(args.plot) / "demo.png", 3)
+        except PlotUnavailable as err:
+            say(f"no plot: {err}")
+            args.plot = ""
     if args.json:
         print(json.dumps(table, indent=2))
         return 0
