@@ -22,6 +22,7 @@ DEFAULT_MODEL = MODELS / "residual_cusum.onnx"
 
 
 def _errors() -> tuple[type[Exception], ...]:
+    from onboard.beacon_wire import KeyFileError
     from onboard.can_codec import CanCodecError
     from onboard.can_edge import CanEdgeError
     from onboard.model_card import ModelCardError
@@ -29,7 +30,7 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.zenoh_config import ZenohConfigError
 
     return (ConfigError, CanCodecError, CanEdgeError, ModelCardError, RecordingError,
-            ZenohConfigError)
+            ZenohConfigError, KeyFileError)
 
 
 def build_parser() -> argparse.ArgumentParser:

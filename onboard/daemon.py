@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from onboard.beacon_wire import load_keys
 from onboard.can_codec import CanCodec, clamp_unit
 from onboard.can_edge import CanEdge, open_bus
 from onboard.config import DetectorRates
@@ -107,9 +108,11 @@ class Daemon:
         card = self.scorer.card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc) if cfg.can.dbc else CanCodec()
+        keys = load_keys(cfg.beacon_keys_path) if cfg.beacon_keys_path else None
         self.v2v = V2VEdge(cfg.zenoh, cfg.platoon_id,
                            (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id),
-                           receiver_id=self.cycle_cfg.vehicle_id, key_template=cfg.beacon_key)
+                           receiver_id=self.cycle_cfg.vehicle_id, key_template=cfg.beacon_key,
+                           beacon_keys=keys)
         try:
             self.bus = open_bus(cfg.can)
         except Exception:

@@ -31,6 +31,10 @@
     radar_timeout_s = 0.05    # no fresh radar frame this long -> FAULT
     fault_recovery_s = 0.2
 
+    [auth]
+    beacon_keys = ""          # a TOML file of [keys] sender id = hex key: every beacon heard
+                              # must carry a valid HMAC tag from its sender (0600, secrets)
+
     [realtime]
     sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
     cpu = -1                  # >= 0 pins the loop to that CPU
@@ -62,7 +66,7 @@ from onboard.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_beacon_ke
 from onboard.zenoh_config import ZenohConfig, ZenohConfigError, config_from_dict
 
 _TOP = {"vehicle_id", "predecessor_id", "leader_id", "platoon_id", "model", "period_s",
-        "zenoh", "can", "game", "policy", "validity", "realtime", "recorder",
+        "zenoh", "can", "game", "policy", "validity", "auth", "realtime", "recorder",
         "status_every"}
 
 
@@ -74,6 +78,7 @@ class DaemonConfig:
     zenoh: ZenohConfig
     can: CanConfig
     beacon_key: str = DEFAULT_BEACON_KEY
+    beacon_keys_path: str | None = None  # authenticated beacons only, keys from this file
     sched_fifo_priority: int = 0
     cpu: int = -1
     spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
@@ -135,6 +140,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                             max_frames_per_cycle=int(can_raw.get("max_frames_per_cycle", 64)),
                             options=tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
                                                  for k, v in options.items())))
+        auth = _section(raw, "auth", {"beacon_keys"})
         rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
     except (ValueError, TypeError, UtilityConfigError, ZenohConfigError, BeaconKeyError) as err:
@@ -148,11 +154,15 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     priority = int(rt.get("sched_fifo_priority", 0))
     if not 0 <= priority <= 99:
         raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
+    keys_path = auth.get("beacon_keys") or None
+    if keys_path and not Path(keys_path).is_absolute():
+        keys_path = str(base_dir / keys_path)
     record = rec.get("path") or None
     if record and not Path(record).is_absolute():
         record = str(base_dir / record)
     return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
                         model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key,
+                        beacon_keys_path=keys_path,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
                         spin_us=float(rt.get("spin_us", 0.0)),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),

@@ -79,6 +79,7 @@ class Reject(IntEnum):
     CAN_BAD_CHECKSUM = 14
     CAN_COUNTER_JUMP = 15
     CAN_OUT_OF_RANGE = 16
+    BEACON_UNAUTHENTICATED = 17  # no tag, an unknown sender's, or a tag that does not verify
 
 
 N_REJECT_REASONS = len(Reject)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from onboard.beacon_wire import BeaconFormatError, decode_beacon
+from onboard.beacon_wire import BeaconAuthError, BeaconFormatError, KeyFileError, decode_beacon
 from onboard.can_edge import RateLimitedLog
 from onboard.messages import Beacon, Reject
 from onboard.zenoh_config import ZenohConfig, open_session
@@ -44,10 +44,17 @@ def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
 class V2VEdge:
     def __init__(self, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
                  ring_size: int = 64, receiver_id: int = 0,
-                 key_template: str = DEFAULT_BEACON_KEY) -> None:
+                 key_template: str = DEFAULT_BEACON_KEY,
+                 beacon_keys: dict[int, bytes] | None = None) -> None:
         import zenoh
 
         check_beacon_key(key_template)
+        self.beacon_keys = beacon_keys
+        if beacon_keys is not None:
+            missing = set(senders) - set(beacon_keys)
+            if missing:
+                raise KeyFileError(f"no beacon key for senders {sorted(missing)}: every "
+                                   "sender heard must have one")
         self.keys = [beacon_key(platoon_id, s, receiver_id, key_template)
                      for s in sorted(set(senders))]
         self.session = open_session(cfg)
@@ -58,10 +65,14 @@ class V2VEdge:
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:
         beacons: list[Beacon] = []
         rejects: list[Reject] = []
+        keys = self.beacon_keys
         for sub in self._subscribers:
             while (sample := sub.try_recv()) is not None:
                 try:
-                    beacons.append(decode_beacon(sample.payload.to_bytes()))
+                    beacons.append(decode_beacon(sample.payload.to_bytes(), keys))
+                except BeaconAuthError as err:
+                    rejects.append(Reject.BEACON_UNAUTHENTICATED)
+                    self._log.warning("auth", "beacon on %s rejected: %s", sample.key_expr, err)
                 except BeaconFormatError as err:
                     rejects.append(Reject.BEACON_MALFORMED)
                     self._log.warning("malformed", "beacon on %s rejected: %s",

@@ -60,6 +60,7 @@ class DaemonSpec:
     model: Path = DEFAULT_MODEL
     record: bool = False
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
+    beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
 
 
 def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
@@ -83,6 +84,8 @@ def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
               f"acc_dwell_s = {spec.acc_dwell_s}", f"seed = {spec.seed}"]
     if spec.validity:
         lines += ["[validity]", *(f"{k} = {v}" for k, v in spec.validity)]
+    if spec.beacon_keys is not None:
+        lines += ["[auth]", f"beacon_keys = {quote(str(spec.beacon_keys))}"]
     if spec.record:
         lines += ["[recorder]", f"path = {quote(str(workdir / f'vehicle{spec.vehicle_id}.jsonl'))}"]
     return "\n".join(lines) + "\n"

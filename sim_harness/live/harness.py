@@ -87,6 +87,7 @@ class LinkStats:
     genuine: int = 0
     falsified: int = 0  # not byte-equal to the beacon transmitted with that sequence number
     stale: int = 0  # a genuine beacon older than the newest one delivered (a replay)
+    unauthentic: int = 0  # malformed, or a tag that does not verify (with beacon keys)
     first_falsified_s: float | None = None  # scenario time
     # (scenario time, genuine?) of each delivery, for the attach/detach checks
     deliveries: list[tuple[float, bool]] = field(default_factory=list)
@@ -142,7 +143,7 @@ class LiveResult:
                 "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
                 "startup_s": self.startup_s,
                 "links": {f"{s}:{r}": {"genuine": ls.genuine, "falsified": ls.falsified,
-                                       "stale": ls.stale}
+                                       "stale": ls.stale, "unauthentic": ls.unauthentic}
                           for (s, r), ls in self.links.items()},
                 "heartbeat_gaps": {str(v): g for v, g in self.heartbeat_gaps.items()},
                 "mode_frames": {str(v): n for v, n in self.mode_frames.items()},
@@ -164,7 +165,10 @@ class StepView:
 class LiveWorld:
     """One live run. ``buses``: vehicle id -> an open python-can bus to its daemon."""
 
-    def __init__(self, cfg: LiveConfig, session: Any, buses: dict[int, Any]) -> None:
+    def __init__(self, cfg: LiveConfig, session: Any, buses: dict[int, Any],
+                 beacon_keys: dict[int, bytes] | None = None) -> None:
+        """``beacon_keys``: every vehicle signs its beacons, and a simulated vehicle, like
+        its daemon, takes only beacons whose tag verifies."""
         import zenoh
 
         self.cfg = cfg
@@ -185,13 +189,15 @@ class LiveWorld:
                                                               for i in range(1, n + 1)}
         self._newest_seq: dict[tuple[int, int], int] = {}
         self._received: dict[tuple[int, int], Beacon] = {}
+        self.beacon_keys = beacon_keys
         self.stop = False
         self.step_work = LatencyHistogram()  # the harness's own work per step
 
     # --- the edges -----------------------------------------------------------------
     def _transmit(self, beacons: list[Beacon]) -> None:
+        keys = self.beacon_keys
         for b in beacons:
-            payload = encode_beacon(b)
+            payload = encode_beacon(b, None if keys is None else keys[b.sender_id])
             self._genuine[b.sender_id].append((b.seq, payload))
             self.medium.transmit(b.sender_id, payload)
 
@@ -201,9 +207,10 @@ class LiveWorld:
             while (sample := sub.try_recv()) is not None:
                 payload = sample.payload.to_bytes()
                 try:
-                    beacon = decode_beacon(payload)
-                except BeaconFormatError:
+                    beacon = decode_beacon(payload, self.beacon_keys)
+                except BeaconFormatError:  # malformed or not authentic: not used
                     beacon = None
+                    stats.unauthentic += 1
                 genuine = beacon is not None and any(
                     seq == beacon.seq and sent == payload
                     for seq, sent in reversed(self._genuine[link[0]]))

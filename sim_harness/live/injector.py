@@ -17,7 +17,13 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from onboard.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
+from onboard.beacon_wire import (
+    BeaconFormatError,
+    KeyFileError,
+    decode_beacon,
+    encode_beacon,
+    load_keys,
+)
 from onboard.config import DetectorRates
 from onboard.utilities import UtilityConfig
 from onboard.zenoh_config import ZenohConfig, ZenohConfigError, free_loopback_port, open_session
@@ -37,6 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="as a peer, listen here (default: a free port on 127.0.0.1) so the "
                    "receivers' sessions can reach it directly")
     p.add_argument("--zenoh-config", metavar="FILE", help="json5 session config (credentials)")
+    p.add_argument("--keys", metavar="FILE",
+                   help="beacon keys (an insider): sign what it sends as the sender would; "
+                   "without, its beacons carry no valid tag")
     p.add_argument("--platoon", type=int, default=1)
     p.add_argument("--link", default="2:3", help="SENDER:RECEIVER (default 2:3, the paper's)")
     p.add_argument("--duration-s", type=float, help="detach after this long (default: never)")
@@ -102,10 +111,12 @@ class Injector:
     """The I/O around one Falsifier: tap in, rx out, the token, progress lines."""
 
     def __init__(self, session: Any, platoon: int, link: tuple[int, int],
-                 cfg: FalsifierConfig, say: Any = print) -> None:
+                 cfg: FalsifierConfig, say: Any = print,
+                 keys: dict[int, bytes] | None = None) -> None:
         import zenoh
 
         self.sender, self.receiver = link
+        self.keys = keys
         self.say = say
         self.falsifier = Falsifier(cfg, time.time())
         self.malformed = 0
@@ -127,16 +138,17 @@ class Injector:
                 except BeaconFormatError:
                     self.malformed += 1
         n = 0
+        key = None if self.keys is None else self.keys.get(self.sender)
         while (sample := self._tap.try_recv()) is not None:
             try:
-                genuine = decode_beacon(sample.payload.to_bytes())
+                genuine = decode_beacon(sample.payload.to_bytes())  # read, not verified
             except BeaconFormatError:
                 self.malformed += 1
                 continue
             was_started = self.falsifier.status.onset_wall_s is not None
             out = self.falsifier.falsify(genuine, time.time())
             if out is not None:
-                self._out.put(encode_beacon(out))
+                self._out.put(encode_beacon(out, key))
             if not was_started and self.falsifier.status.onset_wall_s is not None:
                 where = self.falsifier.status.onset_receiver_m
                 self.say(f"platoon-attack: onset on {self.sender}->{self.receiver}"
@@ -156,12 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link = parse_link(args.link)
         cfg = config_from_args(args)
+        keys = None if args.keys is None else load_keys(args.keys)
         listen = tuple(args.listen or ())
         if args.mode == "peer" and not listen:
             listen = (f"tcp/127.0.0.1:{free_loopback_port()}",)
         session = open_session(ZenohConfig(mode=args.mode, connect=tuple(args.connect),
                                            listen=listen, config_file=args.zenoh_config))
-    except (ValueError, ZenohConfigError) as err:
+    except (ValueError, ZenohConfigError, KeyFileError) as err:
         print(f"platoon-attack: {err}", file=sys.stderr)
         return 2
     stop = False
@@ -176,9 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     def say(line: str) -> None:
         print(line, flush=True)
 
-    injector = Injector(session, args.platoon, link, cfg, say)
+    injector = Injector(session, args.platoon, link, cfg, say, keys)
     say(f"platoon-attack: attached to {link[0]}->{link[1]} ({cfg.kind.value}"
-        + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "") + ")")
+        + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "")
+        + (", signing as the sender" if keys else "") + ")")
     started = time.monotonic()
     next_report = started + 1.0
     try:

@@ -27,14 +27,28 @@ from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorl
 class LiveRig:
     def __init__(self, cfg: LiveConfig, workdir: Path, specs: list[DaemonSpec],
                  router: str | None = None, can_interface: str = "zenoh",
-                 can_channels: dict[int, str] | None = None) -> None:
+                 can_channels: dict[int, str] | None = None, auth: bool = False) -> None:
+        """``auth``: fresh beacon keys for every vehicle (``keys_path``); the harness signs,
+        the daemons and simulated vehicles take only beacons that verify."""
+        import os
+        from dataclasses import replace
+
         import can
+
+        from onboard.beacon_wire import write_keys
 
         if sorted(s.vehicle_id for s in specs) != sorted(cfg.defended):
             raise LiveError("one daemon spec per defended vehicle")
         self.cfg = cfg
         self.workdir = workdir
         workdir.mkdir(parents=True, exist_ok=True)
+        self.keys_path: Path | None = None
+        keys = None
+        if auth:
+            keys = {v: os.urandom(32) for v in range(1, cfg.world.n_vehicles + 1)}
+            self.keys_path = workdir / "beacon-keys.toml"
+            write_keys(str(self.keys_path), keys)
+            specs = [replace(s, beacon_keys=self.keys_path) for s in specs]
         if router is None:
             self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
             self.session = open_session(ZenohConfig(listen=(self.endpoint,)))
@@ -55,7 +69,7 @@ class LiveRig:
                                               session=self.session)
                 else:
                     self.buses[vid] = can.Bus(interface=can_interface, channel=channels[vid])
-            self.world = LiveWorld(cfg, self.session, self.buses)
+            self.world = LiveWorld(cfg, self.session, self.buses, keys)
             transport = Transport(self.transport_mode, (self.endpoint,), can_interface,
                                   tuple(sorted(channels.items())))
             for spec in specs:
