@@ -129,7 +129,6 @@ mkdir -p /host
 # cache=loose: the guest caches what it read (imports stat and read thousands of files)
 O9P=trans=virtio,version=9p2000.L,cache=loose,msize=524288
 mount -t 9p -o "$O9P,ro" hostroot /host || poweroff -f
-mount -t 9p -o "$O9P" work "/host@WORK@" || poweroff -f
 mount -t proc proc /host/proc
 mount -t sysfs sysfs /host/sys
 mount -t devtmpfs devtmpfs /host/dev
@@ -138,6 +137,9 @@ mount -t devpts devpts /host/dev/pts
 mount -t tmpfs tmpfs /host/dev/shm
 mount -t tmpfs tmpfs /host/tmp
 mount -t tmpfs tmpfs /host/run
+# the repository last: it may lie under /tmp, now a tmpfs of the guest's
+mkdir -p "/host@WORK@" 2>/dev/null
+mount -t 9p -o "$O9P" work "/host@WORK@" || poweroff -f
 ip link set lo up
 for v in @VCANS@; do
   ip link add dev "$v" type vcan 2>/dev/null || chroot /host /sbin/ip link add dev "$v" type vcan

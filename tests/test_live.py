@@ -160,3 +160,47 @@ def test_three_daemons_through_a_router(tmp_path: Path) -> None:
     assert (result.mode[pre, i[3]] == int(Mode.CACC)).mean() > 0.95
     assert result.first_acc_after_onset_s is not None and result.first_acc_after_onset_s < 3.0
     assert not result.collided
+
+
+def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: Path) -> None:
+    """Authenticated beacons: an injector without the keys replaces vehicle 2's beacons to
+    vehicle 3 with forgeries the daemon refuses and counts (vehicle 3 loses its predecessor
+    and drives ACC for beacon loss); an insider that signs as vehicle 2 is accepted, and only
+    the detector and the game stand between it and the gap."""
+    from onboard.messages import Reason
+
+    cfg = short_world(300.0)
+    procs: dict[str, subprocess.Popen[str]] = {}
+    windows: dict[str, list[float]] = {}
+    with LiveRig(cfg, tmp_path, [DaemonSpec(3, defender="game")], auth=True) as rig:
+        assert rig.keys_path is not None
+
+        def on_step(view: StepView) -> None:
+            t = view.t_s
+            if "outsider" not in procs and t >= 3.0:
+                procs["outsider"] = rig.start_injector(["--link", "2:3", "offset",
+                                                        "--speed-mps", "1.5"])
+                windows["outsider"] = [t]
+            elif "outsider" in procs and t >= 7.0 and len(windows["outsider"]) == 1:
+                procs["outsider"].terminate()
+                windows["outsider"].append(t)
+            elif "insider" not in procs and t >= 10.0:
+                procs["insider"] = rig.start_injector(["--link", "2:3", "--keys",
+                                                       str(rig.keys_path), "offset",
+                                                       "--speed-mps", "1.5"])
+                windows["insider"] = [t]
+
+        result = rig.run(on_step)
+        stats = rig.stop_daemons()[3]
+    assert stats is not None
+    assert stats["rejects_by_reason"].get("BEACON_UNAUTHENTICATED", 0) > 100, stats
+    link = result.links[(2, 3)]
+    assert link.unauthentic > 100 and link.falsified > 100
+    t, reason = result.t_s, result.target_reason
+    start, end = windows["outsider"]
+    out = reason[(t > start + 2.0) & (t < end)]  # the injector needs ~1 s to start
+    assert (out & int(Reason.BEACON_LOSS)).any() and not (out & int(Reason.POLICY)).any()
+    ins = reason[t > windows["insider"][0] + 3.0]
+    assert len(ins) > 100 and (ins & int(Reason.POLICY)).any()
+    assert not (ins & int(Reason.BEACON_LOSS)).all()  # its beacons were taken
+    assert not result.collided
