@@ -94,7 +94,12 @@ class CanEdge:
             if msg is None:
                 break
             if msg.arbitration_id in (MODE_ID, STATUS_ID):
-                continue  # our own frames, looped back by some interfaces
+                # no interface we open loops our own frames back (socketcan, virtual and
+                # zenoh all leave them out): another node is sending with our ids
+                rejects.append(Reject.CAN_FOREIGN_OWN_ID)
+                self._log.warning("own-id", "CAN frame 0x%X with this daemon's own id from "
+                                  "another node", msg.arbitration_id)
+                continue
             try:
                 decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
             except FrameError as err:

@@ -71,10 +71,12 @@ class ValidityConfig:
     max_abs_accel_mps2: float = 15.0
     max_gap_m: float = 250.0
     max_abs_rel_speed_mps: float = 70.0
+    max_abs_position_m: float = 1.0e7  # a route coordinate beyond 10,000 km is not a car's
 
     def __post_init__(self) -> None:
         for name in ("beacon_timeout_s", "radar_timeout_s", "fault_recovery_s", "max_speed_mps",
-                     "max_abs_accel_mps2", "max_gap_m", "max_abs_rel_speed_mps"):
+                     "max_abs_accel_mps2", "max_gap_m", "max_abs_rel_speed_mps",
+                     "max_abs_position_m"):
             value = getattr(self, name)
             _require(math.isfinite(value) and value > 0, f"{name} must be > 0, got {value!r}")
 

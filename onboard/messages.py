@@ -80,6 +80,7 @@ class Reject(IntEnum):
     CAN_COUNTER_JUMP = 15
     CAN_OUT_OF_RANGE = 16
     BEACON_UNAUTHENTICATED = 17  # no tag, an unknown sender's, or a tag that does not verify
+    CAN_FOREIGN_OWN_ID = 18  # one of the daemon's own frame ids, sent by another node
 
 
 N_REJECT_REASONS = len(Reject)

@@ -41,6 +41,25 @@ def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
     return template.format(platoon=platoon_id, sender=sender_id, receiver=receiver_id)
 
 
+def decode_payloads(payloads: list[bytes], keys: dict[int, bytes] | None,
+                    log: RateLimitedLog | None = None) -> tuple[list[Beacon], list[Reject]]:
+    """Each payload becomes a beacon or exactly one reject (the edge's half of validity)."""
+    beacons: list[Beacon] = []
+    rejects: list[Reject] = []
+    for payload in payloads:
+        try:
+            beacons.append(decode_beacon(payload, keys))
+        except BeaconAuthError as err:
+            rejects.append(Reject.BEACON_UNAUTHENTICATED)
+            if log is not None:
+                log.warning("auth", "beacon rejected: %s", err)
+        except BeaconFormatError as err:
+            rejects.append(Reject.BEACON_MALFORMED)
+            if log is not None:
+                log.warning("malformed", "beacon rejected: %s", err)
+    return beacons, rejects
+
+
 class V2VEdge:
     def __init__(self, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
                  ring_size: int = 64, receiver_id: int = 0,
@@ -63,20 +82,11 @@ class V2VEdge:
         self._log = RateLimitedLog()
 
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:
-        beacons: list[Beacon] = []
-        rejects: list[Reject] = []
-        keys = self.beacon_keys
+        payloads: list[bytes] = []
         for sub in self._subscribers:
             while (sample := sub.try_recv()) is not None:
-                try:
-                    beacons.append(decode_beacon(sample.payload.to_bytes(), keys))
-                except BeaconAuthError as err:
-                    rejects.append(Reject.BEACON_UNAUTHENTICATED)
-                    self._log.warning("auth", "beacon on %s rejected: %s", sample.key_expr, err)
-                except BeaconFormatError as err:
-                    rejects.append(Reject.BEACON_MALFORMED)
-                    self._log.warning("malformed", "beacon on %s rejected: %s",
-                                      sample.key_expr, err)
+                payloads.append(sample.payload.to_bytes())
+        beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log)
         return tuple(beacons), rejects
 
     def close(self) -> None:

@@ -17,7 +17,8 @@ def check_beacon(beacon: Beacon, now_s: float, last_seq: int | None, cfg: Validi
     if not all(math.isfinite(v) for v in values):
         return Reject.BEACON_NOT_FINITE
     if not (0.0 <= beacon.speed_mps <= cfg.max_speed_mps
-            and abs(beacon.accel_mps2) <= cfg.max_abs_accel_mps2):
+            and abs(beacon.accel_mps2) <= cfg.max_abs_accel_mps2
+            and abs(beacon.position_m) <= cfg.max_abs_position_m):
         return Reject.BEACON_OUT_OF_RANGE
     if last_seq is not None and beacon.seq <= last_seq:
         return Reject.BEACON_REPLAYED
