@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cycles", type=int, help="stop after this many cycles")
     r.add_argument("--stats-json", type=Path, metavar="FILE",
                    help="at exit, write the loop's latency figures and reject counts here")
+    r.add_argument("--fault-stall-ms", type=float, default=0.0, metavar="MS",
+                   help="fault injection for tests and rigs: each SIGUSR1 makes the next "
+                   "cycle this much slower (default 0: SIGUSR1 is not handled)")
     r.set_defaults(func=run_main)
     p = sub.add_parser("profile", help="run N cycles and report per-stage latency")
     p.add_argument("--cycles", type=int, default=6000)
@@ -76,6 +79,9 @@ def run_main(args: argparse.Namespace) -> int:
 
     daemon = Daemon(daemon_config.load(args.config))
     _install_stop(daemon)
+    if args.fault_stall_ms > 0:
+        daemon.stall_s = args.fault_stall_ms / 1e3
+        signal.signal(signal.SIGUSR1, lambda *_: daemon.stall_request.set())
     try:
         stats = daemon.run(args.cycles)
     finally:

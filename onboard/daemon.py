@@ -130,6 +130,9 @@ class Daemon:
                          if cfg.record_path else None)
         self._closed = False
         self._period_max_ns = 0
+        # fault injection (off unless asked for): a set event makes one cycle this slow
+        self.stall_request = threading.Event()
+        self.stall_s = 0.0
 
     def run(self, max_cycles: int | None = None) -> LoopStats:
         for note in apply_realtime(self.cfg.sched_fifo_priority, self.cfg.cpu):
@@ -171,6 +174,9 @@ class Daemon:
             inputs = CycleInputs(now_s, beacons, radar, ego, None,
                                  tuple(v2v_rejects + can_rejects))
             state, out = step(state, inputs, cfg, scorer, probe)
+            if self.stall_request.is_set():  # an injected slow cycle (onboard run --fault-stall-ms)
+                self.stall_request.clear()
+                time.sleep(self.stall_s)
             t3 = clock()
             can_edge.send_mode(mode_frame_values(out))
             if stats.cycles % status_every == 0:

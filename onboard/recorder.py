@@ -1,7 +1,11 @@
 """Per-cycle recordings (inputs and outputs, bounded) and their exact replay.
 
-JSON lines: a header (format, the daemon's TOML, the model's sha256), then one line a cycle.
-Floats are written by repr, so a replay compares outputs exactly, bit for bit.
+JSON lines: a header (format, the daemon's TOML, the model's sha256), then one line a
+cycle, then a trailer with the counts at a clean shutdown. Each cycle's line is written to
+the file as the cycle ends (one write, no buffer in the process), so a daemon killed with
+SIGKILL, or a host that loses power after the kernel wrote back, loses nothing it had
+recorded; a recording without its trailer was cut short and still replays. Floats are
+written by repr, so a replay compares outputs exactly, bit for bit.
 """
 
 from __future__ import annotations
@@ -45,33 +49,51 @@ def encode_outputs(out: CycleOutputs) -> list[Any]:
 
 
 class Recorder:
-    """Keeps the first ``max_cycles`` cycles in memory; ``flush`` writes them out."""
+    """Writes the first ``max_cycles`` cycles through to ``path`` as they happen."""
 
     def __init__(self, path: Path, header: dict[str, Any], max_cycles: int) -> None:
+        import os
+
         self.path = path
         self.header = {"format": FORMAT, "version": VERSION, **header}
         self.max_cycles = max_cycles
-        self.rows: list[str] = []
+        self.written = 0
         self.dropped = 0
+        try:
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+                                           | os.O_APPEND, 0o644)
+        except OSError as err:
+            raise RecordingError(f"cannot record to {path}: {err}") from err
+        self._write(json.dumps(self.header))
+
+    def _write(self, line: str) -> None:
+        import os
+
+        if self._fd is not None:
+            os.write(self._fd, (line + "\n").encode())
 
     def add(self, cycle: int, inputs: CycleInputs, outputs: CycleOutputs) -> None:
-        if len(self.rows) >= self.max_cycles:
+        if self.written >= self.max_cycles:
             self.dropped += 1
             return
-        self.rows.append(json.dumps({"k": cycle, "in": encode_inputs(inputs),
-                                     "out": encode_outputs(outputs)}))
+        self._write(json.dumps({"k": cycle, "in": encode_inputs(inputs),
+                                "out": encode_outputs(outputs)}))
+        self.written += 1
 
     def flush(self) -> None:
-        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
-        with tmp.open("w") as fh:
-            fh.write(json.dumps({**self.header, "cycles": len(self.rows),
-                                 "dropped": self.dropped}) + "\n")
-            for row in self.rows:
-                fh.write(row + "\n")
-        tmp.replace(self.path)
+        """The trailer (a clean end), and the file closed; idempotent."""
+        import os
+
+        if self._fd is None:
+            return
+        self._write(json.dumps({"end": True, "cycles": self.written, "dropped": self.dropped}))
+        os.fsync(self._fd)
+        os.close(self._fd)
+        self._fd = None
 
 
 def read(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Header and cycle rows; ``header["complete"]`` says whether the trailer was there."""
     try:
         fh: TextIO = path.open()
     except OSError as err:
@@ -84,9 +106,14 @@ def read(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         if header.get("format") != FORMAT or header.get("version") != VERSION:
             raise RecordingError(f"{path}: not a {FORMAT} v{VERSION} file")
         rows = []
+        header["complete"] = False
         for n, line in enumerate(fh, start=2):
             try:
-                rows.append(json.loads(line))
+                row = json.loads(line)
             except json.JSONDecodeError as err:
                 raise RecordingError(f"{path}:{n}: {err}") from err
+            if row.get("end"):
+                header.update(complete=True, cycles=row["cycles"], dropped=row["dropped"])
+                break
+            rows.append(row)
     return header, rows

@@ -216,9 +216,10 @@ def test_daemon_end_to_end(rig: Rig) -> None:
 
     # a recording whose outputs were tampered with does not replay
     lines = rig.recording.read_text().splitlines()
-    row = json.loads(lines[-1])
+    assert json.loads(lines[-1]).get("end")  # a clean shutdown writes the trailer
+    row = json.loads(lines[-2])
     row["out"][2] = 0.123456
-    rig.recording.write_text("\n".join([*lines[:-1], json.dumps(row)]) + "\n")
+    rig.recording.write_text("\n".join([*lines[:-2], json.dumps(row), lines[-1]]) + "\n")
     done = subprocess.run([sys.executable, "-m", "onboard.cli", "replay", str(rig.recording)],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 1 and "outputs differ" in done.stderr

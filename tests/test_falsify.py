@@ -50,6 +50,17 @@ def test_replay_delivers_the_beacon_of_delay_ago_and_suppress_nothing() -> None:
     assert s.falsify(genuine(1), 10.0) is None and s.status.suppressed == 1
 
 
+def test_random_and_burst_loss() -> None:
+    d = Falsifier(FalsifierConfig(kind=Falsification.DROP, loss_p=0.3, seed=4), 0.0)
+    kept = [d.falsify(genuine(k), 10.0) for k in range(1, 2001)]
+    assert 0.25 < kept.count(None) / 2000 < 0.35
+    assert all(b == genuine(k) for k, b in enumerate(kept, start=1) if b is not None)
+    f = Falsifier(FalsifierConfig(kind=Falsification.BURST, burst_s=0.5, period_s=2.0), 0.0)
+    out = [f.falsify(genuine(k), 0.01 * k) for k in range(400)]  # 4 s
+    lost = [k for k, b in enumerate(out) if b is None]
+    assert len(lost) == 100 and lost[:3] == [0, 1, 2] and 200 in lost and 150 not in lost
+
+
 def test_intelligent_attacker_eases_off_once_the_gap_error_is_large() -> None:
     cfg = FalsifierConfig(strategy=AttackKind.INTELLIGENT)
     f = Falsifier(cfg, 0.0)

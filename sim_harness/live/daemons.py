@@ -61,6 +61,7 @@ class DaemonSpec:
     record: bool = False
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
     beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
+    fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
 
 
 def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
@@ -94,18 +95,22 @@ def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
 class DaemonProcess:
     def __init__(self, spec: DaemonSpec, transport: Transport, workdir: Path) -> None:
         self.spec = spec
+        self.transport = transport
+        self.workdir = workdir
         self.killed = False
         workdir.mkdir(parents=True, exist_ok=True)
         self.config = workdir / f"vehicle{spec.vehicle_id}.toml"
         self.config.write_text(config_text(spec, transport, workdir))
         self.stats_path = workdir / f"vehicle{spec.vehicle_id}.stats.json"
         self.log_path = workdir / f"vehicle{spec.vehicle_id}.log"
+        self.recording = (workdir / f"vehicle{spec.vehicle_id}.jsonl") if spec.record else None
         self.stats_path.unlink(missing_ok=True)
-        self._log = self.log_path.open("w")
+        self._log = self.log_path.open("a")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "onboard.cli", "run", "--config", str(self.config),
-             "--stats-json", str(self.stats_path)],
+             "--stats-json", str(self.stats_path),
+             *(["--fault-stall-ms", str(spec.fault_stall_ms)] if spec.fault_stall_ms else [])],
             stdout=self._log, stderr=subprocess.STDOUT, env=env)
 
     @property
@@ -132,6 +137,10 @@ class DaemonProcess:
             return json.loads(self.stats_path.read_text())
         except (OSError, ValueError):
             return None
+
+    def stall(self) -> None:
+        """One slow cycle (needs ``fault_stall_ms``)."""
+        self.proc.send_signal(signal.SIGUSR1)
 
     def log_tail(self, lines: int = 20) -> str:
         try:

@@ -166,8 +166,8 @@ def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
 class Router:
     """``platoon-sim router`` as a child process, on a free loopback port."""
 
-    def __init__(self) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    def __init__(self, endpoint: str | None = None) -> None:
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_loopback_port()}"
         self.proc = subprocess.Popen([sys.executable, "-m", "sim_harness.cli.main", "router",
                                       "--listen", self.endpoint],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

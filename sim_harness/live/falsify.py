@@ -14,6 +14,7 @@ from enum import StrEnum
 
 from onboard.config import DetectorRates
 from onboard.messages import Beacon
+from onboard.rng import STREAM_ATTACKER, uniform
 from onboard.spacing import filter_step
 from onboard.utilities import UtilityConfig
 from sim_harness.attack import (
@@ -33,6 +34,8 @@ class Falsification(StrEnum):
     POSITION = "position"  # a constant shift of the position field
     REPLAY = "replay"  # each beacon replaced by the genuine one of delay_s ago, unchanged
     SUPPRESS = "suppress"  # nothing delivered
+    DROP = "drop"  # each beacon lost with probability loss_p (seeded): a bad channel
+    BURST = "burst"  # nothing delivered for burst_s out of every period_s: fading
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +48,9 @@ class FalsifierConfig:
     accel_offset_mps2: float = 1.0
     position_shift_m: float = -3.0
     replay_delay_s: float = 1.0
+    loss_p: float = 0.3
+    burst_s: float = 0.5
+    period_s: float = 3.0
     onset_s: float | None = None  # seconds after attaching; with onset_m, whichever first
     onset_m: float | None = None  # when the receiver's route position reaches this
     vehicle_length_m: float = 4.0  # for the gap the intelligent attacker estimates
@@ -59,6 +65,10 @@ class FalsifierConfig:
             raise ValueError(f"strategy must be greedy or intelligent, not {self.strategy!r}")
         if not 0.0 < self.gamma <= 1.0 or self.vmax_mps <= 0.0:
             raise ValueError("gamma must be in (0, 1] and vmax > 0")
+        if not 0.0 <= self.loss_p <= 1.0:
+            raise ValueError(f"loss probability must be in [0, 1], got {self.loss_p}")
+        if not 0.0 < self.burst_s <= self.period_s:
+            raise ValueError("bursts need 0 < burst_s <= period_s")
         if self.replay_delay_s <= 0.0:
             raise ValueError(f"replay delay must be > 0 s, got {self.replay_delay_s}")
         if self.onset_s is not None and self.onset_s < 0.0:
@@ -111,6 +121,10 @@ class Falsifier:
             return True
         return False
 
+    def _onset_s(self, now_s: float) -> float:
+        onset = self.status.onset_wall_s
+        return now_s if onset is None else onset
+
     def _update_eps(self, genuine: Beacon) -> None:
         if self._receiver_m is None:
             return
@@ -130,9 +144,15 @@ class Falsifier:
         if not self._started(now_s):
             return genuine
         kind = cfg.kind
-        if kind is Falsification.SUPPRESS:
+        if kind is Falsification.SUPPRESS or (
+                kind is Falsification.DROP
+                and uniform(cfg.seed, status.seen, STREAM_ATTACKER) < cfg.loss_p) or (
+                kind is Falsification.BURST
+                and (now_s - self._onset_s(now_s)) % cfg.period_s < cfg.burst_s):
             status.suppressed += 1
             return None
+        if kind in (Falsification.DROP, Falsification.BURST):
+            return genuine
         if kind is Falsification.REPLAY:
             while len(self._history) > 1 and self._history[1].sent_s <= now_s - cfg.replay_delay_s:
                 self._history.popleft()

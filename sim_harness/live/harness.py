@@ -190,6 +190,11 @@ class LiveWorld:
         self._newest_seq: dict[tuple[int, int], int] = {}
         self._received: dict[tuple[int, int], Beacon] = {}
         self.beacon_keys = beacon_keys
+        # fault injection on the CAN side, set by an on_step hook: vehicle id -> scenario
+        # time until which its sensor frames are not sent; vehicle id -> junk frames a step
+        self.can_silent_until: dict[int, float] = {}
+        self.can_flood_per_step: dict[int, int] = {}
+        self._now_t = 0.0
         self.stop = False
         self.step_work = LatencyHistogram()  # the harness's own work per step
 
@@ -266,6 +271,12 @@ class LiveWorld:
         import can
 
         for vid, veh in self.vehicles.items():
+            flood = self.can_flood_per_step.get(vid, 0)
+            for _ in range(flood):  # an unknown id at full bus load: the daemon must cope
+                veh.bus.send(can.Message(arbitration_id=0x7FF, data=bytes(8),
+                                         is_extended_id=False))
+            if self._now_t < self.can_silent_until.get(vid, -1.0):
+                continue
             i = vid - 1
             radar = self.codec.encode(RADAR_ID, {
                 "gap": min(max(gaps[i - 1] + gap_noise[i], 0.0), 655.0),
@@ -422,6 +433,7 @@ class LiveWorld:
                                  tuple(modes)))
 
             # --- out to the daemons: the sensors now, the beacons of this state
+            self._now_t = t
             self._send_sensors(x, v, a, gaps, gap_noise[k], rel_noise[k])
             seq += 1
             wall = time.time()

@@ -84,6 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
     onset(q)
     q = sub.add_parser("suppress", help="deliver nothing (jamming)")
     onset(q)
+    q = sub.add_parser("drop", help="lose each beacon with probability P (a bad channel)")
+    q.add_argument("--p", type=float, default=0.3)
+    onset(q)
+    q = sub.add_parser("burst", help="deliver nothing for BURST s out of every PERIOD s")
+    q.add_argument("--burst-s", type=float, default=0.5)
+    q.add_argument("--period-s", type=float, default=3.0)
+    onset(q)
     return p
 
 
@@ -104,6 +111,10 @@ def config_from_args(args: argparse.Namespace) -> FalsifierConfig:
         cfg = replace(cfg, position_shift_m=args.shift_m)
     elif cfg.kind is Falsification.REPLAY:
         cfg = replace(cfg, replay_delay_s=args.delay_s)
+    elif cfg.kind is Falsification.DROP:
+        cfg = replace(cfg, loss_p=args.p)
+    elif cfg.kind is Falsification.BURST:
+        cfg = replace(cfg, burst_s=args.burst_s, period_s=args.period_s)
     return cfg
 
 

@@ -58,6 +58,7 @@ class LiveRig:
             self.session = open_session(ZenohConfig(mode="client", connect=(router,)))
             self.transport_mode = "client"
         self.daemons: dict[int, DaemonProcess] = {}
+        self.retired: list[DaemonProcess] = []  # killed or replaced
         self.injectors: list[subprocess.Popen[str]] = []
         self.buses: dict[int, Any] = {}
         self.world: LiveWorld | None = None
@@ -124,6 +125,20 @@ class LiveRig:
 
     def kill_daemon(self, vehicle_id: int) -> None:
         self.daemons[vehicle_id].kill()
+
+    def restart_daemon(self, vehicle_id: int, record_as: str | None = None) -> DaemonProcess:
+        """A fresh process for a vehicle whose daemon was killed or stopped (its recording,
+        if any, goes to ``record_as`` so the first one's is kept)."""
+        from dataclasses import replace
+
+        old = self.daemons[vehicle_id]
+        if old.alive:
+            old.stop()
+        workdir = old.workdir / (record_as or "restarted")
+        new = DaemonProcess(replace(old.spec), old.transport, workdir)
+        self.retired.append(old)
+        self.daemons[vehicle_id] = new
+        return new
 
     def stop_daemons(self) -> dict[int, dict[str, Any] | None]:
         return {vid: d.stop() for vid, d in self.daemons.items()}
