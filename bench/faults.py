@@ -55,15 +55,30 @@ def settled_after(t: np.ndarray, mode: np.ndarray, t0: float, hold_s: float = 0.
 
 
 def fault_row(name: str, what: str, r: LiveResult, begin: float, end: float,
-              safe_from: float | None = None) -> dict[str, Any]:
+              safe_from: float | None = None, expect: int | None = None) -> dict[str, Any]:
+    """``expect``: the Reason bits the safe mode must carry (0: the heartbeat, no daemon
+    to give one; None: no safe mode is expected, the fault must be ridden out)."""
     t, mode, reason = r.t_s, r.mode[:, 1], r.target_reason
     during = (t >= begin) & (t < end + 0.3)
     reasons = sorted({Reason(int(x)).name or "NONE" for x in np.unique(reason[during])
-                      if x}) or ["NONE"]
-    safe = first_after(t, mode != CACC, begin)
+                      if x})
+    lost = [g for g in r.heartbeat_gaps.get(3, []) if g[0] is not None
+            and begin <= g[0] <= end + 1.0]
+    if lost:
+        reasons.append("HEARTBEAT_LOST")
+    reasons = reasons or ["NONE"]
+    if expect is None:
+        safe = None
+    elif expect == 0:
+        safe = next((g[0] for g in r.heartbeat_gaps.get(3, []) if g[0] is not None
+                     and g[0] >= begin), None)
+    else:
+        safe = first_after(t, (mode != CACC) & ((reason & expect) != 0), begin)
     back = settled_after(t, mode, end)
     ref = begin if safe_from is None else safe_from
     return {"fault": name, "what": what, "begin_s": round(begin, 3), "end_s": round(end, 3),
+            "safe_mode_reason": None if expect is None else
+            ("HEARTBEAT_LOST" if expect == 0 else Reason(expect).name),
             "acc_fraction_during": round(float((mode[(t >= begin) & (t < end)] != CACC).mean()),
                                          3) if ((t >= begin) & (t < end)).any() else None,
             "reasons": reasons,
@@ -71,9 +86,15 @@ def fault_row(name: str, what: str, r: LiveResult, begin: float, end: float,
             "time_to_recover_s": None if back is None else round(back - end, 3)}
 
 
-def last_delivery_before(r: LiveResult, t0: float) -> float:
-    times = [t for t, genuine in r.links[(2, 3)].deliveries if genuine and t <= t0 + 0.05]
-    return times[-1] if times else t0
+def injector_onset(proc: subprocess.Popen[str], start_wall_s: float) -> float:
+    """Scenario time of the injector's onset, from the line it prints."""
+    import re
+
+    out, _ = proc.communicate(timeout=30)
+    m = re.search(r"onset on .*wall clock (\d+\.\d+)", out)
+    if m is None:
+        raise RuntimeError(f"the injector printed no onset:\n{out}")
+    return float(m.group(1)) - start_wall_s
 
 
 def check_recording(path: Path | None) -> dict[str, Any]:
@@ -110,8 +131,8 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                 begin, end = plan[name]
                 if name not in injectors and t >= begin - 1.5:  # it takes ~1 s to start
                     injectors[name] = rig.start_injector(["--link", "2:3", "--seed", "5",
-                                                          "--quiet", *args,
-                                                          "--onset-s", "1.5"])
+                                                          *args, "--onset-s", "1.5"],
+                                                         quiet=True)
                 elif name in injectors and t >= end and f"{name}-end" not in marks:
                     injectors[name].terminate()
                     marks[f"{name}-end"] = t
@@ -143,10 +164,11 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                        ("delay", "every beacon 0.3 s late (platoon-attack replay)")):
         begin = plan[name][0]
         end = marks.get(f"{name}-end", plan[name][1])
-        rows.append(fault_row(name, what, result, begin, end,
-                              safe_from=last_delivery_before(result, begin)))
+        onset = injector_onset(injectors[name], result.start_wall_s)
+        rows.append(fault_row(name, what, result, min(begin, onset), end, safe_from=onset,
+                              expect=None if name == "drop" else int(Reason.BEACON_LOSS)))
     rows.append(fault_row("can_silence", "no radar or ego frames for 1 s", result,
-                          *plan["silence"]))
+                          *plan["silence"], expect=int(Reason.RADAR_INVALID)))
     rows.append(fault_row("can_flood", "40 junk frames every 10 ms beside the sensors "
                           "(~4,000 frames/s, a 500 kbit/s bus full) for 3 s", result,
                           *plan["flood"]))
@@ -154,12 +176,19 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                           result, marks["stall"], marks["stall"] + 0.2))
     lost = result.heartbeat_gaps[3]
     kill_row = fault_row("daemon_kill", "SIGKILL of the daemon, a new one started 2 s later",
-                         result, marks["kill"], marks["restart"])
+                         result, marks["kill"], marks["restart"], expect=0)
     kill_row["heartbeat_lost_after_kill_s"] = (round(lost[0][0] - marks["kill"], 3)
                                                if lost else None)
     kill_row["heartbeat_timeout_s"] = cfg.heartbeat_timeout_s
     rows.append(kill_row)
-    extra = {"killed_daemon_recording": check_recording(first.recording),
+    quiet = np.ones(len(result.t_s), bool)
+    for b, e in [*plan.values(), (marks["stall"], marks["stall"] + 0.2)]:
+        quiet &= ~((result.t_s > b - 2.0) & (result.t_s < e + 2.0))
+    quiet &= result.t_s > 1.0
+    extra = {"acc_fraction_quiet": round(float((result.mode[quiet, 1] != CACC).mean()), 4),
+             "quiet_reasons": sorted({Reason(int(x)).name for x in
+                                      np.unique(result.target_reason[quiet]) if x}),
+             "killed_daemon_recording": check_recording(first.recording),
              "restarted_daemon_recording": check_recording(second.recording),
              "restarted_daemon_cycles": None if stats is None else stats["cycles"],
              "collided": result.collided, "min_gap_m": round(result.min_gap_m, 3),
@@ -189,7 +218,7 @@ def run_router(workdir: Path) -> dict[str, Any]:
         router.close()
     row = fault_row("router_restart", "the zenoh router killed, restarted 1 s later on the "
                     "same endpoint (every session its client)", result, marks["kill"],
-                    marks["restart"])
+                    marks["restart"], expect=0)
     after = [t for t, g in result.links[(2, 3)].deliveries if g and t > marks["restart"]]
     row["beacons_back_after_restart_s"] = (round(after[0] - marks["restart"], 3) if after
                                            else None)
@@ -213,7 +242,7 @@ def main() -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f"{'fault':15s} {'to safe s':>9s} {'recover s':>9s} {'ACC during':>10s}  reasons")
+    print(f"{'fault':15s} {'to safe s':>9s} {'recover s':>9s} {'ACC during':>10s}  reasons seen")
     for r in rows:
         safe = "-" if r["time_to_safe_s"] is None else f"{r['time_to_safe_s']:.3f}"
         back = "-" if r["time_to_recover_s"] is None else f"{r['time_to_recover_s']:.3f}"

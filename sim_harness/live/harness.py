@@ -128,6 +128,7 @@ class LiveResult:
     late_steps: int  # steps that started more than one period late (caught up)
     max_lag_s: float
     startup_s: float  # from the first beacon to every daemon in CACC
+    start_wall_s: float  # time.time() at scenario time 0 (medium events are wall times)
     t_s: np.ndarray  # per step
     gap_m: np.ndarray  # (steps, followers) true gaps
     mode: np.ndarray  # (steps, followers) the mode each follower drove in
@@ -366,6 +367,7 @@ class LiveWorld:
         late = 0
         max_lag = 0.0
         start_ns = time.monotonic_ns()
+        start_wall = time.time()
         k = 0
         t = 0.0
         while k < n_steps and not self.stop:
@@ -457,7 +459,7 @@ class LiveWorld:
             heartbeat_gaps={v: veh.heartbeat_gaps for v, veh in self.vehicles.items()},
             mode_frames={v: veh.frames for v, veh in self.vehicles.items()},
             mode_frames_rejected={v: veh.rejected for v, veh in self.vehicles.items()},
-            late_steps=late, max_lag_s=max_lag, startup_s=startup_s,
+            late_steps=late, max_lag_s=max_lag, startup_s=startup_s, start_wall_s=start_wall,
             t_s=np.asarray(rows_t), gap_m=np.asarray(rows_gap).reshape(-1, n - 1),
             mode=np.asarray(rows_mode, dtype=int).reshape(-1, n - 1),
             received_offset_mps=np.asarray(rows_offset),

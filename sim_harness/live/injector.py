@@ -163,7 +163,8 @@ class Injector:
             if not was_started and self.falsifier.status.onset_wall_s is not None:
                 where = self.falsifier.status.onset_receiver_m
                 self.say(f"platoon-attack: onset on {self.sender}->{self.receiver}"
-                         + ("" if where is None else f", receiver at {where:.1f} m"))
+                         + ("" if where is None else f", receiver at {where:.1f} m")
+                         + f", wall clock {self.falsifier.status.onset_wall_s:.3f}")
             n += 1
         return n
 
