@@ -115,13 +115,14 @@ def main() -> int:
     stage_plot(daemon, out / "daemon_stages.png")
 
     n, f = daemon["normal"], daemon["sched_fifo"]
+    took_s = sum(d.get("_wall_s", 0) for d in (daemon, detector, solver, sim, fuzz, faults))
     lines = [
         "# Performance report",
         "",
         f"`python bench/report.py{' --quick' if args.quick else ''}`, "
         f"{time.strftime('%Y-%m-%d')}, on {platform.machine()} with {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, {platform.platform()}; "
-        f"{(time.monotonic() - t0) / 60:.0f} minutes. Every figure's JSON is beside this file.",
+        f"Python {platform.python_version()}, {platform.platform()}; the benchmarks took "
+        f"{took_s / 60:.0f} minutes. Every figure's JSON is beside this file.",
         "",
         "## The daemon under live loopback inputs (`bench/bench_daemon.py`)",
         "",
@@ -226,8 +227,10 @@ def main() -> int:
           for r in faults["faults"]],
         "",
         f"Between the faults the vehicle was in ACC {faults['acc_fraction_quiet']:.1%} of the "
-        f"time ({', '.join(faults['quiet_reasons']) or 'never'}): with the vehicle radar "
-        "time-out of 50 ms, this host's stalls trip the radar fault now and then. "
+        "time" + (f" ({', '.join(faults['quiet_reasons'])}: with the vehicle radar time-out "
+                  "of 50 ms, this host's stalls trip the radar fault now and then). "
+                  if faults["acc_fraction_quiet"] else ". ")
+        + "Times vary from run to run by the host's stalls and the processes' start-up. "
         f"Collided: {faults['collided']}. The killed daemon's recording: "
         f"{faults['killed_daemon_recording'].get('rows')} cycles, contiguous "
         f"{faults['killed_daemon_recording'].get('contiguous')}, replays bit for bit "

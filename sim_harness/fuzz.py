@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
+import can
+
 from onboard.beacon_wire import BEACON_SIZE, beacon_tag, encode_beacon
 from onboard.can_codec import (
     EGO_ID,
@@ -33,6 +35,7 @@ from onboard.can_codec import (
     RADAR_ID,
     STATUS_ID,
     CanCodec,
+    CanCodecError,
     frame_checksum,
 )
 from onboard.can_edge import CanConfig, CanEdge
@@ -97,8 +100,6 @@ class FuzzReport:
 class FuzzRig:
     def __init__(self, seed: int, scorer: object | None = None,
                  keys: dict[int, bytes] | None = None) -> None:
-        import can
-
         from onboard.onnx_scorer import OnnxScorer
 
         self.rng = random.Random(seed)
@@ -254,10 +255,6 @@ class FuzzRig:
     def cycle(self, frame_kinds: list[str], beacon_kinds: list[str],
               extra_frames: list[tuple[int, bytes]] = (), extra_payloads: list[bytes] = ()
               ) -> None:
-        import can
-
-        from onboard.can_codec import CanCodecError
-
         rep = self.report
         now = self.t0 + self.k * 0.01
         counter = self.k % 16
@@ -364,10 +361,8 @@ class FuzzRig:
         """Drain what is still queued (quiet cycles), then count the rejects by reason."""
         while self.pending:
             self.cycle([], [])
-        from onboard.messages import Reject as R
-
-        self.report.counted = Counter({R(i).name: n for i, n in enumerate(self.state.rejects)
-                                       if n})
+        self.report.counted = Counter({Reject(i).name: n
+                                       for i, n in enumerate(self.state.rejects) if n})
         return self.report
 
     def close(self) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -92,8 +93,6 @@ class RadioMedium:
             f"platoon/{platoon}/injector/**", self._on_token, history=True)
 
     def _on_token(self, sample: Any) -> None:
-        import time
-
         import zenoh
 
         parts = str(sample.key_expr).split("/")

@@ -12,13 +12,16 @@ a rig spreads vehicles over several machines (see the README).
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from onboard.beacon_wire import write_keys
 from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, StepView
@@ -30,12 +33,7 @@ class LiveRig:
                  can_channels: dict[int, str] | None = None, auth: bool = False) -> None:
         """``auth``: fresh beacon keys for every vehicle (``keys_path``); the harness signs,
         the daemons and simulated vehicles take only beacons that verify."""
-        import os
-        from dataclasses import replace
-
         import can
-
-        from onboard.beacon_wire import write_keys
 
         if sorted(s.vehicle_id for s in specs) != sorted(cfg.defended):
             raise LiveError("one daemon spec per defended vehicle")
@@ -129,8 +127,6 @@ class LiveRig:
     def restart_daemon(self, vehicle_id: int, record_as: str | None = None) -> DaemonProcess:
         """A fresh process for a vehicle whose daemon was killed or stopped (its recording,
         if any, goes to ``record_as`` so the first one's is kept)."""
-        from dataclasses import replace
-
         old = self.daemons[vehicle_id]
         if old.alive:
             old.stop()
