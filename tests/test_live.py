@@ -37,8 +37,9 @@ def windows(result: LiveResult, start_wall: float, events: list) -> list[float]:
 def test_injector_attaches_and_detaches_three_times(tmp_path: Path) -> None:
     """SIGTERM, SIGKILL and its own --duration-s: each time the receiver gets the falsified
     beacon instead of the genuine one while attached, and the genuine stream after."""
-    cfg = short_world(300.0)
-    plan = [(3.0, 5.5, "term"), (8.0, 10.5, "kill"), (13.0, None, "duration")]
+    cfg = short_world(350.0)
+    # each injector needs ~1 s to start (more on a loaded host): windows of 3.5 s
+    plan = [(3.0, 6.5, "term"), (9.0, 12.5, "kill"), (15.0, None, "duration")]
     procs: list[subprocess.Popen[str] | None] = [None, None, None]
     start_wall: list[float] = []
 
