@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
 import struct
+import tomllib
 from collections.abc import Mapping
+from pathlib import Path
 
 from onboard.messages import Beacon
 
@@ -81,9 +84,6 @@ class KeyFileError(ValueError):
 
 def load_keys(path: str) -> dict[int, bytes]:
     """A TOML file of ``[keys]`` sender id = hex key (at least 16 bytes each)."""
-    import tomllib
-    from pathlib import Path
-
     try:
         raw = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as err:
@@ -106,8 +106,6 @@ def load_keys(path: str) -> dict[int, bytes]:
 
 def write_keys(path: str, keys: Mapping[int, bytes]) -> None:
     """Owner-only permissions: these are secrets."""
-    import os
-
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as fh:
         fh.write("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n' for s, k in sorted(keys.items())))

@@ -62,7 +62,7 @@ from onboard.config import (
     ValidityConfig,
 )
 from onboard.utilities import UtilityConfig, UtilityConfigError
-from onboard.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_beacon_key
+from onboard.v2v_edge import DEFAULT_BEACON_KEY, check_beacon_key
 from onboard.zenoh_config import ZenohConfig, ZenohConfigError, config_from_dict
 
 _TOP = {"vehicle_id", "predecessor_id", "leader_id", "platoon_id", "model", "period_s",
@@ -143,7 +143,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
         auth = _section(raw, "auth", {"beacon_keys"})
         rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
-    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError, BeaconKeyError) as err:
+    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
         raise ConfigError(str(err)) from err
     model = raw.get("model")
     if not model:

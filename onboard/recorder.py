@@ -11,6 +11,7 @@ written by repr, so a replay compares outputs exactly, bit for bit.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -52,8 +53,6 @@ class Recorder:
     """Writes the first ``max_cycles`` cycles through to ``path`` as they happen."""
 
     def __init__(self, path: Path, header: dict[str, Any], max_cycles: int) -> None:
-        import os
-
         self.path = path
         self.header = {"format": FORMAT, "version": VERSION, **header}
         self.max_cycles = max_cycles
@@ -67,8 +66,6 @@ class Recorder:
         self._write(json.dumps(self.header))
 
     def _write(self, line: str) -> None:
-        import os
-
         if self._fd is not None:
             os.write(self._fd, (line + "\n").encode())
 
@@ -82,8 +79,6 @@ class Recorder:
 
     def flush(self) -> None:
         """The trailer (a clean end), and the file closed; idempotent."""
-        import os
-
         if self._fd is None:
             return
         self._write(json.dumps({"end": True, "cycles": self.written, "dropped": self.dropped}))

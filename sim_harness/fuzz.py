@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import random
-import struct
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -28,7 +27,7 @@ from typing import NamedTuple
 
 import can
 
-from onboard.beacon_wire import BEACON_SIZE, beacon_tag, encode_beacon
+from onboard.beacon_wire import BEACON_SIZE, encode_beacon
 from onboard.can_codec import (
     EGO_ID,
     MODE_ID,
@@ -71,6 +70,14 @@ BEACON_CLASSES = ("random", "truncated", "oversized", "wrong_version", "unsigned
 # classes that replace the cycle's genuine radar or ego frame (checked by the core, which
 # sees only the newest frame of a drain, so never while a flood is still queued)
 VALUE_CLASSES = ("radar_out_of_range", "radar_fault", "ego_out_of_range")
+
+
+def classify_payload(data: bytes) -> Payload:
+    """Random bytes as a beacon: malformed unless 56 bytes of version 1; then, with keys,
+    unauthenticated (a tag that verifies by chance has odds of 2^-128)."""
+    if len(data) != BEACON_SIZE or data[0] != 1:
+        return Payload(data, Reject.BEACON_MALFORMED)
+    return Payload(data, Reject.BEACON_UNAUTHENTICATED)
 
 
 @dataclass
@@ -200,10 +207,8 @@ class FuzzRig:
         b = self._beacon(sender, now)
         signed = encode_beacon(b, keys[sender])
         if kind == "random":
-            data = bytes(rng.randrange(256) for _ in range(rng.choice((0, 8, 55, 56, 57, 90))))
-            if len(data) != BEACON_SIZE or data[0] != 1:
-                return Payload(data, Reject.BEACON_MALFORMED)
-            return Payload(data, Reject.BEACON_UNAUTHENTICATED)  # a 2^-128 tag aside
+            return classify_payload(bytes(rng.randrange(256) for _ in range(
+                rng.choice((0, 8, 55, 56, 57, 90)))))
         if kind == "truncated":
             return Payload(signed[:rng.randrange(BEACON_SIZE)], Reject.BEACON_MALFORMED)
         if kind == "oversized":
@@ -223,7 +228,7 @@ class FuzzRig:
             field_name = rng.choice(("sent_s", "position_m", "speed_mps", "accel_mps2"))
             bad = b._replace(**{field_name: rng.choice((math.nan, math.inf, -math.inf))},
                              seq=seq + 1)
-            return Payload(self._signed_raw(bad), Reject.BEACON_NOT_FINITE)
+            return Payload(encode_beacon(bad, keys[sender]), Reject.BEACON_NOT_FINITE)
         if kind == "absurd":
             bad = rng.choice((b._replace(speed_mps=-1.0), b._replace(speed_mps=1e6),
                               b._replace(accel_mps2=50.0), b._replace(position_m=1e12)))
@@ -244,12 +249,6 @@ class FuzzRig:
             other = b._replace(sender_id=4)
             return Payload(encode_beacon(other, keys[4]), Reject.BEACON_UNKNOWN_SENDER)
         raise ValueError(f"unknown beacon class {kind!r}")
-
-    def _signed_raw(self, b: Beacon) -> bytes:
-        """A beacon with non-finite fields, signed (struct packs NaN and inf as they are)."""
-        body = struct.pack("<BBHIdddd", 1, 1, b.sender_id, b.seq, b.sent_s, b.position_m,
-                           b.speed_mps, b.accel_mps2)
-        return body + beacon_tag(self.keys[b.sender_id], body)
 
     # --- one cycle -------------------------------------------------------------------
     def cycle(self, frame_kinds: list[str], beacon_kinds: list[str],
@@ -300,10 +299,7 @@ class FuzzRig:
             self.genuine_beacons[(sender, b.seq)] = b
             payloads.append(Payload(encode_beacon(b, self.keys[sender]), None))
         payloads += [self.payload_of(kind, now) for kind in beacon_kinds]
-        for data in extra_payloads:
-            expected = (Reject.BEACON_MALFORMED if len(data) != BEACON_SIZE or data[0] != 1
-                        else Reject.BEACON_UNAUTHENTICATED)
-            payloads.append(Payload(data, expected))
+        payloads += [classify_payload(data) for data in extra_payloads]
         for p in payloads:
             if p.expected is not None:
                 rep.expected[p.expected.name] += 1

@@ -136,12 +136,14 @@ def initial_positions(world: WorldConfig) -> list[float]:
     return [-(world.vehicle.length_m + world.initial_gap_m) * i for i in range(world.n_vehicles)]
 
 
-def follower_command(world: WorldConfig, mode: Mode, v_mps: float, radar_gap_m: float,
-                     radar_rel_mps: float, pred: Beacon, lead: Beacon) -> float:
+def follower_command(world: WorldConfig, coefficients: tuple[float, float, float, float, float],
+                     mode: Mode, v_mps: float, radar_gap_m: float, radar_rel_mps: float,
+                     pred: Beacon, lead: Beacon) -> float:
     """What a follower's controller commands in its mode: CACC on the beacons it received,
-    ACC on its radar (the fault state falls back to ACC as well)."""
+    ACC on its radar (the fault state falls back to ACC as well). ``coefficients``:
+    ``world.cacc.coefficients``, computed once per run by the caller."""
     if mode is Mode.CACC:
-        return cacc_accel(world.cacc.coefficients, v_mps, radar_gap_m, world.cacc.desired_gap_m,
+        return cacc_accel(coefficients, v_mps, radar_gap_m, world.cacc.desired_gap_m,
                           pred.speed_mps, pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
     return acc_accel(world.acc, v_mps, radar_gap_m, radar_rel_mps)
 
@@ -158,6 +160,7 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     alpha = engine_alpha(dt, params.engine_tau_s)
     length = params.length_m
     desired_gap = world.cacc.desired_gap_m
+    coefficients = world.cacc.coefficients
 
     # vehicle i (1-based id i + 1); positions are front bumpers, leader ahead
     x = initial_positions(world)
@@ -244,8 +247,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
                 modes[i] = out.mode
                 if vid == target:
                     outputs_target = out
-            u[i] = follower_command(world, modes[i], v[i], radar_gap, radar_rel, pred_beacon,
-                                    leader_beacon)
+            u[i] = follower_command(world, coefficients, modes[i], v[i], radar_gap, radar_rel,
+                                    pred_beacon, leader_beacon)
             if modes[i] is not Mode.CACC:
                 # A member that leaves CACC splits the platoon: those behind it follow it
                 # as their leader until it rejoins (as a split manoeuvre in Plexe would).

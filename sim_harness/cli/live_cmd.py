@@ -93,7 +93,7 @@ def demo_main(args: argparse.Namespace) -> int:
     finally:
         if router is not None:
             router.close()
-    table = {name: summary(name, out) for name, out in outs.items()}
+    table = {name: summary(out) for name, out in outs.items()}
     if args.plot:
         try:
             plot(outs, Path(args.plot) / "demo.png", 3)

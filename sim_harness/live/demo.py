@@ -49,10 +49,6 @@ def vcan_channels(defended: tuple[int, ...]) -> dict[int, str] | None:
     return None
 
 
-def _first_acc(result: RunResult) -> float | None:
-    return result.first_acc_after_onset_s
-
-
 def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
     policy, alpha_m, baseline = DEFENDERS[name]
@@ -99,8 +95,9 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     return {"result": result, "virtual": virtual, "daemon": daemon, "stats": stats}
 
 
-def summary(name: str, out: dict[str, Any]) -> dict[str, Any]:
+def summary(out: dict[str, Any]) -> dict[str, Any]:
     r: LiveResult = out["result"]
+    live = r.to_dict()
     vr: RunResult = out["virtual"]
     d = out["daemon"] or {}
     collision_after = (None if r.collision_time_s is None or r.onset_s is None
@@ -113,7 +110,7 @@ def summary(name: str, out: dict[str, Any]) -> dict[str, Any]:
         "onset_s": r.onset_s, "collision_after_onset_s": collision_after,
         "acc_fraction_pre_onset": round(r.acc_fraction_pre_onset, 4),
         "virtual": {"min_gap_m": round(vr.min_gap_m, 4), "collided": vr.collided,
-                    "first_acc_s": _first_acc(vr),
+                    "first_acc_s": vr.first_acc_after_onset_s,
                     "collision_after_onset_s": None if vr.collision_time_s is None
                     or vr.onset_time_s is None
                     else round(vr.collision_time_s - vr.onset_time_s, 3)},
@@ -123,8 +120,7 @@ def summary(name: str, out: dict[str, Any]) -> dict[str, Any]:
                    "rejects_by_reason": d.get("rejects_by_reason")},
         "harness": {"late_steps": r.late_steps, "max_lag_s": round(r.max_lag_s, 4),
                     "startup_s": round(r.startup_s, 2),
-                    "heartbeat_gaps": r.to_dict()["heartbeat_gaps"],
-                    "links": r.to_dict()["links"]},
+                    "heartbeat_gaps": live["heartbeat_gaps"], "links": live["links"]},
     }
 
 

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import can
 import numpy as np
 
 from onboard.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
@@ -52,6 +52,7 @@ log = logging.getLogger(__name__)
 
 STATE_STOPPING = 3  # GUARD_STATUS.state
 _NO_BEACON = Beacon(0, 0, 0.0, 0.0, 0.0, 0.0)  # ACC reads no beacon
+GENUINE_KEPT = 256  # transmitted beacons remembered per vehicle, to judge deliveries
 
 
 class LiveError(RuntimeError):
@@ -186,7 +187,8 @@ class LiveWorld:
         self.links = {link: LinkStats() for link in self._rx}
         self.vehicles = {v: VehicleLink(v, buses[v]) for v in cfg.defended}
         self.codec = CanCodec()
-        self._genuine: dict[int, deque[tuple[int, bytes]]] = {i: deque(maxlen=256)
+        # what each vehicle transmitted, by sequence number, the last GENUINE_KEPT of them
+        self._genuine: dict[int, dict[int, bytes]] = {i: {}
                                                               for i in range(1, n + 1)}
         self._newest_seq: dict[tuple[int, int], int] = {}
         self._received: dict[tuple[int, int], Beacon] = {}
@@ -204,7 +206,9 @@ class LiveWorld:
         keys = self.beacon_keys
         for b in beacons:
             payload = encode_beacon(b, None if keys is None else keys[b.sender_id])
-            self._genuine[b.sender_id].append((b.seq, payload))
+            sent = self._genuine[b.sender_id]
+            sent[b.seq] = payload
+            sent.pop(b.seq - GENUINE_KEPT, None)
             self.medium.transmit(b.sender_id, payload)
 
     def _drain_beacons(self, t_s: float, counting: bool) -> None:
@@ -217,9 +221,8 @@ class LiveWorld:
                 except BeaconFormatError:  # malformed or not authentic: not used
                     beacon = None
                     stats.unauthentic += 1
-                genuine = beacon is not None and any(
-                    seq == beacon.seq and sent == payload
-                    for seq, sent in reversed(self._genuine[link[0]]))
+                genuine = (beacon is not None
+                           and self._genuine[link[0]].get(beacon.seq) == payload)
                 if beacon is not None:
                     self._received[link] = beacon  # the vehicle's CACC reads what came in
                 if not counting:
@@ -269,8 +272,6 @@ class LiveWorld:
 
     def _send_sensors(self, x: list[float], v: list[float], a: list[float],
                       gaps: list[float], gap_noise: list[float], rel_noise: list[float]) -> None:
-        import can
-
         for vid, veh in self.vehicles.items():
             flood = self.can_flood_per_step.get(vid, 0)
             for _ in range(flood):  # an unknown id at full bus load: the daemon must cope
@@ -305,6 +306,7 @@ class LiveWorld:
         params = world.vehicle
         alpha = engine_alpha(dt, params.engine_tau_s)
         length = params.length_m
+        coefficients = world.cacc.coefficients
         v_ref, a_ref, gap_noise, rel_noise = disturbances(world, cfg.seed)
         n_steps = len(v_ref)
         x = initial_positions(world)
@@ -405,7 +407,7 @@ class LiveWorld:
                 modes[i] = mode
                 radar_gap = gaps[i - 1] + gap_noise[k][i]
                 radar_rel = (v[i - 1] - v[i]) + rel_noise[k][i]
-                u[i] = follower_command(world, mode, v[i], radar_gap, radar_rel,
+                u[i] = follower_command(world, coefficients, mode, v[i], radar_gap, radar_rel,
                                         pred or _NO_BEACON, lead or _NO_BEACON)
                 if mode is not Mode.CACC:
                     head = i
