@@ -1,6 +1,9 @@
 """The daemon under live loopback inputs: per-stage and total latency, wake-up lateness,
-deadline misses, RSS and start-up, with and without SCHED_FIFO; and, in the same run, how
-long this machine itself stalls a spinning thread (the floor under any latency figure).
+deadline misses, RSS and start-up: with the normal scheduler, with SCHED_FIFO, and with
+SCHED_FIFO, the loop pinned to its own CPU (the zenoh threads on the others) and memory
+locked. In the same run, the floor under any latency figure on this machine: how long it
+stalls a spinning thread, and how much slower the same code runs right after a 10 ms sleep
+than back to back (a guest whose idle vCPU the host deschedules comes back to cold caches).
 
     python bench/bench_daemon.py [--cycles 60000] [--json] [--out out/bench_daemon.json]
 
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -36,10 +40,58 @@ def machine_stalls(seconds: float = 10.0) -> dict[str, float]:
             "longest_us": float(a.max()) if len(a) else 0.0}
 
 
-def profile(cycles: int, fifo: int) -> dict:
+def wake_penalty(samples: int = 600) -> dict[str, float]:
+    """The cycle core with the real ONNX detector, and one system call, timed back to back
+    and right after a 10 ms sleep (as the daemon runs them)."""
+    from dataclasses import replace
+
+    from onboard.cli import DEFAULT_MODEL
+    from onboard.config import CycleConfig, DetectorRates
+    from onboard.cycle import initial_state, step
+    from onboard.messages import Beacon, CycleInputs, EgoSample, RadarSample
+    from onboard.onnx_scorer import OnnxScorer
+
+    scorer = OnnxScorer(DEFAULT_MODEL)
+    cfg = replace(CycleConfig(), rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
+    noise = np.random.default_rng(0).normal(0, 0.3, 2 * samples)
+    state = initial_state(0.0)
+    k = 0
+
+    def core() -> None:
+        nonlocal state, k
+        t = k * 0.01
+        state, _ = step(state, CycleInputs(t, (Beacon(2, k + 1, t, 100.0, 25.0, 0.0),
+                                                Beacon(1, k + 1, t, 200.0, 25.0, 0.0)),
+                                           RadarSample(2.0 + float(noise[k]), 0.0, True, t),
+                                           EgoSample(25.0, 0.0, t)), cfg, scorer)
+        k += 1
+
+    out: dict[str, float] = {}
+    for name, fn in (("core", core), ("syscall", os.getppid)):
+        for label, sleep_s in (("back_to_back", 0.0), ("after_sleep", 0.01)):
+            ns = []
+            for _ in range(samples):
+                if sleep_s:
+                    time.sleep(sleep_s)
+                t0 = time.perf_counter_ns()
+                fn()
+                ns.append(time.perf_counter_ns() - t0)
+            out[f"{name}_{label}_p50_us"] = float(np.percentile(ns[50:], 50)) / 1e3
+        out[f"{name}_slowdown"] = (out[f"{name}_after_sleep_p50_us"]
+                                   / out[f"{name}_back_to_back_p50_us"])
+    return out
+
+
+RUNS = {"normal": {}, "sched_fifo": {"fifo": True},
+        "sched_fifo_pinned": {"fifo": True, "pinned": True}}
+
+
+def profile(cycles: int, fifo: int, pinned: bool = False) -> dict:
     cmd = [sys.executable, "-m", "onboard.cli", "profile", "--cycles", str(cycles), "--json"]
     if fifo:
         cmd += ["--fifo", str(fifo)]
+    if pinned:  # the last CPU for the loop, the rest for the zenoh threads and the feeder
+        cmd += ["--cpu", str(max(os.sched_getaffinity(0))), "--lock-memory"]
     done = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(done.stdout)
 
@@ -51,9 +103,12 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("out/bench_daemon.json"))
     args = parser.parse_args()
-    report = {"cycles": args.cycles, "stalls_before": machine_stalls()}
-    report["normal"] = profile(args.cycles, 0)
-    report["sched_fifo"] = profile(args.cycles, args.fifo_priority)
+    report = {"cycles": args.cycles, "stalls_before": machine_stalls(),
+              "wake_penalty": wake_penalty()}
+    for key, run in RUNS.items():
+        print(f"bench_daemon: {key}, {args.cycles} cycles ...", file=sys.stderr, flush=True)
+        report[key] = profile(args.cycles, args.fifo_priority if run.get("fifo") else 0,
+                              bool(run.get("pinned")))
     report["stalls_after"] = machine_stalls()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
@@ -64,7 +119,11 @@ def main() -> int:
         s = report[key]
         print(f"machine, {key}: {s['stalls_over_1ms']} stalls > 1 ms in {s['seconds']:.0f} s, "
               f"longest {s['longest_us'] / 1e3:.1f} ms")
-    for key in ("normal", "sched_fifo"):
+    w = report["wake_penalty"]
+    print(f"machine: the cycle core takes {w['core_back_to_back_p50_us']:.1f} us back to back, "
+          f"{w['core_after_sleep_p50_us']:.1f} us after a 10 ms sleep "
+          f"({w['core_slowdown']:.1f}x); a system call {w['syscall_slowdown']:.1f}x")
+    for key in RUNS:
         r = report[key]
         t, w = r["total"], r["wake_lateness"]
         print(f"{key:10s}: total p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, p99.99 "

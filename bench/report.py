@@ -2,7 +2,7 @@
 
     python bench/report.py [--out docs/perf] [--quick]
 
-Runs: the daemon under live loopback inputs with and without SCHED_FIFO (per-stage and
+Runs: the daemon under live loopback inputs, normal, SCHED_FIFO and pinned (per-stage and
 total latency, wake-up lateness, misses, RSS, start-up; this machine's own stalls before
 and after), a latency CDF from ``onboard profile --plot``, the detectors (single row and
 batch), the solver against pygambit, the simulator's speed, the fuzzers' long run, and the
@@ -53,15 +53,17 @@ def stage_plot(daemon: dict[str, Any], path: Path) -> None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 4.5))
     names = [*daemon["normal"]["stages"], "total"]
-    width = 0.13
-    for j, (key, label) in enumerate((("normal", "normal"), ("sched_fifo", "SCHED_FIFO"))):
+    runs = [(k, RUN_LABELS[k]) for k in RUN_LABELS if k in daemon]
+    width = 0.8 / (3 * len(runs))
+    colours = ("tab:blue", "tab:orange", "tab:green")
+    for j, (key, label) in enumerate(runs):
         run = daemon[key]
         rows = [*run["stages"].values(), run["total"]]
         for i, (q, alpha) in enumerate((("p50_us", 1.0), ("p99_us", 0.65),
                                         ("p9999_us", 0.35))):
-            xs = [n + (j * 3 + i - 2.5) * width for n in range(len(names))]
-            ax.bar(xs, [r[q] for r in rows], width, alpha=alpha,
-                   color="tab:blue" if j == 0 else "tab:orange",
+            xs = [n + (j * 3 + i - (3 * len(runs) - 1) / 2) * width
+                  for n in range(len(names))]
+            ax.bar(xs, [r[q] for r in rows], width, alpha=alpha, color=colours[j],
                    label=f"{label} {q[:-3].replace('p9999', 'p99.99')}")
     ax.set_yscale("log")
     ax.set_xticks(range(len(names)), names, rotation=20)
@@ -78,6 +80,70 @@ def stage_plot(daemon: dict[str, Any], path: Path) -> None:
 
 def fmt(x: float | None, unit: str = "", digits: int = 0) -> str:
     return "-" if x is None else f"{x:.{digits}f}{unit}"
+
+
+RUN_LABELS = {"normal": "normal scheduler", "sched_fifo": "SCHED_FIFO",
+              "sched_fifo_pinned": "SCHED_FIFO, pinned, memory locked"}
+
+
+def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
+    runs = {k: daemon[k] for k in RUN_LABELS if k in daemon}
+    r = list(runs.values())
+
+    def row(label: str, cell: Any, target: str = "") -> str:
+        return f"| {label} | " + " | ".join(cell(x) for x in r) + f" | {target} |"
+
+    def q3(x: dict[str, Any]) -> str:
+        t = x["total"]
+        return f"{fmt(t['p50_us'], ' us')} / {fmt(t['p99_us'], ' us')} / " \
+               f"{fmt(t['p9999_us'], ' us')}"
+
+    pinned = daemon.get("sched_fifo_pinned", {}).get("realtime", {})
+    w = daemon.get("wake_penalty")
+    before, after = daemon["stalls_before"], daemon["stalls_after"]
+    lines = [
+        "## The daemon under live loopback inputs (`bench/bench_daemon.py`)",
+        "",
+        f"{cycles:,} cycles at 100 Hz each, inputs from a separate feeder process over zenoh,"
+        " the `residual_cusum` model, game defender."
+        + (f" Pinned: the loop on CPU {pinned.get('loop_cpu')}, the zenoh threads on "
+           f"{pinned.get('helper_cpus')}, memory locked {pinned.get('memory_locked')}."
+           if pinned else ""),
+        "",
+        "| | " + " | ".join(RUN_LABELS[k] for k in runs) + " | target |",
+        "|---|" + "---|" * len(runs) + "---|",
+        row("total p50 / p99 / p99.99", q3, "p99 <= 500 us, p99.99 <= 2000 us"),
+        row("wake-up lateness p50 / p99", lambda x: f"{fmt(x['wake_lateness']['p50_us'], ' us')}"
+            f" / {fmt(x['wake_lateness']['p99_us'], ' us')}"),
+        row("deadline misses", lambda x: f"{x['deadline_misses']}", "0 with FIFO"),
+        row("RSS", lambda x: f"{x['rss_mb']} MB", "<= 100 MB"),
+        row("first cycle after start", lambda x: fmt(x["first_cycle_s"], " s", 2), "<= 1.5 s"),
+        "",
+        "Per stage, p50 / p99 / p99.99 (us):",
+        "",
+        "| stage | " + " | ".join(RUN_LABELS[k] for k in runs) + " |",
+        "|---|" + "---|" * len(runs),
+        *[f"| {name} | " + " | ".join(
+            f"{fmt(x['stages'][name]['p50_us'])} / {fmt(x['stages'][name]['p99_us'])} / "
+            f"{fmt(x['stages'][name]['p9999_us'])}" for x in r) + " |"
+          for name in r[0]["stages"]],
+        "",
+        "The floor this machine puts under those figures: a thread that only reads the clock "
+        f"saw {before['stalls_over_1ms']} gaps over 1 ms in {before['seconds']:.0f} s before "
+        f"the runs (longest {before['longest_us'] / 1e3:.0f} ms) and "
+        f"{after['stalls_over_1ms']} after (longest {after['longest_us'] / 1e3:.0f} ms).",
+    ]
+    if w:
+        lines[-1] += (
+            f" And the same code is slower right after a 10 ms sleep than back to back: the "
+            f"cycle core with the ONNX detector {w['core_back_to_back_p50_us']:.0f} us -> "
+            f"{w['core_after_sleep_p50_us']:.0f} us ({w['core_slowdown']:.1f}x), one system "
+            f"call {w['syscall_back_to_back_p50_us']:.2f} us -> "
+            f"{w['syscall_after_sleep_p50_us']:.1f} us ({w['syscall_slowdown']:.0f}x): the "
+            "host takes an idle vCPU away and gives it back with cold caches.")
+    lines += ["No scheduling inside a guest hides a vCPU that is not running: on such a host "
+              "the tails and misses are the host's.", ""]
+    return lines
 
 
 def main() -> int:
@@ -98,7 +164,7 @@ def main() -> int:
 
     daemon = run_json([str(BENCH / "bench_daemon.py"), "--cycles", str(cycles), "--out",
                        str(out / "bench_daemon.json")], out / "bench_daemon.json",
-                      f"daemon, {cycles} cycles normal + {cycles} SCHED_FIFO")
+                      f"daemon, 3 x {cycles} cycles (normal, SCHED_FIFO, pinned)")
     print("report: latency CDF ...", file=sys.stderr, flush=True)
     if not (REUSE and (out / "latency_cdf.png").exists()):
         subprocess.run([sys.executable, "-m", "onboard.cli", "profile", "--cycles",
@@ -114,7 +180,6 @@ def main() -> int:
     faults = run_json([str(BENCH / "faults.py")], out / "faults.json", "fault injection")
     stage_plot(daemon, out / "daemon_stages.png")
 
-    n, f = daemon["normal"], daemon["sched_fifo"]
     took_s = sum(d.get("_wall_s", 0) for d in (daemon, detector, solver, sim, fuzz, faults))
     lines = [
         "# Performance report",
@@ -124,42 +189,7 @@ def main() -> int:
         f"Python {platform.python_version()}, {platform.platform()}; the benchmarks took "
         f"{took_s / 60:.0f} minutes. Every figure's JSON is beside this file.",
         "",
-        "## The daemon under live loopback inputs (`bench/bench_daemon.py`)",
-        "",
-        f"{cycles:,} cycles at 100 Hz each, inputs from a separate feeder process over zenoh,"
-        " the `residual_cusum` model, game defender.",
-        "",
-        "| | normal scheduler | SCHED_FIFO | target |",
-        "|---|---|---|---|",
-        f"| total p50 / p99 / p99.99 | {fmt(n['total']['p50_us'], ' us')} / "
-        f"{fmt(n['total']['p99_us'], ' us')} / {fmt(n['total']['p9999_us'], ' us')} | "
-        f"{fmt(f['total']['p50_us'], ' us')} / {fmt(f['total']['p99_us'], ' us')} / "
-        f"{fmt(f['total']['p9999_us'], ' us')} | p99 <= 500 us, p99.99 <= 2000 us |",
-        f"| wake-up lateness p50 / p99 | {fmt(n['wake_lateness']['p50_us'], ' us')} / "
-        f"{fmt(n['wake_lateness']['p99_us'], ' us')} | "
-        f"{fmt(f['wake_lateness']['p50_us'], ' us')} / "
-        f"{fmt(f['wake_lateness']['p99_us'], ' us')} | |",
-        f"| deadline misses | {n['deadline_misses']} | {f['deadline_misses']} | 0 with FIFO |",
-        f"| RSS | {n['rss_mb']} MB | {f['rss_mb']} MB | <= 100 MB |",
-        f"| first cycle after start | {fmt(n['first_cycle_s'], ' s', 2)} | "
-        f"{fmt(f['first_cycle_s'], ' s', 2)} | <= 1.5 s |",
-        "",
-        "Per stage, p50 / p99 / p99.99 (us), normal scheduler:",
-        "",
-        "| stage | p50 | p99 | p99.99 |",
-        "|---|---|---|---|",
-        *[f"| {k} | {fmt(v['p50_us'])} | {fmt(v['p99_us'])} | {fmt(v['p9999_us'])} |"
-          for k, v in n["stages"].items()],
-        "",
-        "This machine's own stalls (a thread that only reads the clock): "
-        f"{daemon['stalls_before']['stalls_over_1ms']} gaps over 1 ms in "
-        f"{daemon['stalls_before']['seconds']:.0f} s before, longest "
-        f"{daemon['stalls_before']['longest_us'] / 1e3:.0f} ms; "
-        f"{daemon['stalls_after']['stalls_over_1ms']} after, longest "
-        f"{daemon['stalls_after']['longest_us'] / 1e3:.0f} ms. No scheduling inside a guest "
-        "hides a vCPU that is not running: on such a host the tails and misses are the "
-        "host's.",
-        "",
+        *daemon_section(daemon, cycles),
         "![per stage](daemon_stages.png)",
         "",
         "![latency CDF](latency_cdf.png)",

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recording", type=Path,
                    help="time the core on a recording's inputs instead (no I/O)")
     p.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority (default off)")
+    p.add_argument("--cpu", type=int, default=-1,
+                   help="pin the loop to this CPU, the zenoh threads to the others")
+    p.add_argument("--lock-memory", action="store_true", help="mlockall the daemon")
     p.add_argument("--spin-us", type=float, default=0.0,
                    help="busy-wait this long before each deadline (default 0: sleep)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL)
@@ -86,7 +89,7 @@ def run_main(args: argparse.Namespace) -> int:
         stats = daemon.run(args.cycles)
     finally:
         daemon.close()
-    summary = loop_summary(stats, daemon.state)
+    summary = {**loop_summary(stats, daemon.state), "realtime": daemon.realtime.to_dict()}
     if args.stats_json is not None:
         tmp = args.stats_json.with_suffix(args.stats_json.suffix + ".tmp")
         tmp.write_text(json.dumps(summary, indent=2))
@@ -127,6 +130,8 @@ options = {{ listen = ["tcp/127.0.0.1:{can}"] }}
 [realtime]
 sched_fifo_priority = {fifo}
 spin_us = {spin}
+cpu = {cpu}
+lock_memory = {lock}
 """
 
 
@@ -159,7 +164,8 @@ def profile_main(args: argparse.Namespace) -> int:
         v2v_port, can_port = free_loopback_port(), free_loopback_port()
         cfg = daemon_config.parse(LOOPBACK_CONFIG.format(model=args.model, v2v=v2v_port,
                                                          can=can_port, fifo=args.fifo,
-                                                         spin=args.spin_us))
+                                                         spin=args.spin_us, cpu=args.cpu,
+                                                         lock=str(args.lock_memory).lower()))
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.loopback", "--v2v-connect",
              f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}"],
@@ -178,7 +184,7 @@ def profile_main(args: argparse.Namespace) -> int:
             feeder.terminate()
             feeder.wait(timeout=5)
     out = {**loop_summary(stats, daemon.state), "sched_fifo": args.fifo,
-           "spin_us": args.spin_us}
+           "spin_us": args.spin_us, "realtime": daemon.realtime.to_dict()}
     if args.plot:
         _plot(stats, args.plot)
     if args.json:
@@ -186,6 +192,11 @@ def profile_main(args: argparse.Namespace) -> int:
         return 0
     print(f"{out['cycles']} cycles, deadline misses {out['deadline_misses']}, RSS "
           f"{out['rss_mb']} MB, first cycle {out['first_cycle_s']:.2f} s after start")
+    rt = daemon.realtime
+    print(f"scheduler {'SCHED_FIFO' if rt.sched_fifo else 'normal'}; loop "
+          + (f"on CPU {rt.loop_cpu}, zenoh threads on {list(rt.helper_cpus)}"
+             if rt.loop_cpu is not None else "not pinned")
+          + f"; memory {'locked' if rt.memory_locked else 'not locked'}")
     print(f"{'stage':12s} {'p50 us':>8s} {'p99 us':>8s} {'p99.9 us':>9s} {'p99.99 us':>10s} "
           f"{'max us':>8s}")
     for name, row in [*out["stages"].items(), ("total", out["total"]),

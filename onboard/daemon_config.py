@@ -37,7 +37,10 @@
 
     [realtime]
     sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
-    cpu = -1                  # >= 0 pins the loop to that CPU
+    cpu = -1                  # >= 0 pins the loop to that CPU and moves the process's
+                              # other threads (the zenoh runtime's) to the rest it may use
+    lock_memory = false       # mlockall: no page of the daemon is paged out (root or
+                              # CAP_IPC_LOCK, or RLIMIT_MEMLOCK above the RSS)
     spin_us = 0               # > 0 busy-waits the last stretch before each deadline
 
     [recorder]
@@ -81,6 +84,7 @@ class DaemonConfig:
     beacon_keys_path: str | None = None  # authenticated beacons only, keys from this file
     sched_fifo_priority: int = 0
     cpu: int = -1
+    lock_memory: bool = False
     spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
     record_path: str | None = None
     record_max_cycles: int = 360_000
@@ -96,6 +100,13 @@ def _section(raw: dict[str, Any], name: str, allowed: set[str]) -> dict[str, Any
     if unknown:
         raise ConfigError(f"[{name}]: unknown keys {sorted(unknown)}; known: {sorted(allowed)}")
     return section
+
+
+def _flag(section: dict[str, Any], key: str) -> bool:
+    value = section.get(key, False)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+    return value
 
 
 def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
@@ -141,7 +152,8 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                             options=tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
                                                  for k, v in options.items())))
         auth = _section(raw, "auth", {"beacon_keys"})
-        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us"})
+        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us",
+                                          "lock_memory"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
     except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
         raise ConfigError(str(err)) from err
@@ -165,6 +177,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                         beacon_keys_path=keys_path,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
                         spin_us=float(rt.get("spin_us", 0.0)),
+                        lock_memory=_flag(rt, "lock_memory"),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
                         status_every=int(raw.get("status_every", 10)), source=text)
 

@@ -5,6 +5,7 @@ and the real ONNX detector. The test plays the vehicle: beacons, radar and ego f
 
 from __future__ import annotations
 
+import os
 import random
 import signal
 import subprocess
@@ -256,3 +257,49 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
     # stale (see _mostly_cacc)
     assert set(out["rejects_by_reason"]) <= {"BEACON_STALE"}, out["rejects_by_reason"]
     assert isinstance(out["deadline_misses"], int)
+
+
+PLACEMENT = """
+import json, os, sys, threading
+from onboard.daemon import apply_realtime
+from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
+session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{free_loopback_port()}",)))
+done = apply_realtime(0, int(sys.argv[1]), lock=True)
+me = threading.get_native_id()
+threads = {int(t): sorted(os.sched_getaffinity(int(t))) for t in os.listdir("/proc/self/task")}
+locked_kb = next(int(line.split()[1]) for line in open("/proc/self/status")
+                 if line.startswith("VmLck:"))
+print(json.dumps({"realtime": done.to_dict(), "loop": threads.pop(me),
+                  "helpers": list(threads.values()), "locked_kb": locked_kb}))
+session.close()
+"""
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to separate")
+def test_pinning_moves_the_zenoh_threads_off_the_loops_cpu() -> None:
+    import json
+
+    allowed = sorted(os.sched_getaffinity(0))
+    cpu = allowed[-1]
+    done = subprocess.run([sys.executable, "-c", PLACEMENT, str(cpu)], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["loop"] == [cpu]
+    assert out["realtime"]["loop_cpu"] == cpu
+    assert out["realtime"]["helper_cpus"] == [c for c in allowed if c != cpu]
+    assert out["helpers"], "a zenoh session runs threads of its own"
+    assert all(cpu not in mask for mask in out["helpers"]), out["helpers"]
+    if os.geteuid() == 0:  # root may lock; elsewhere the note says why not
+        assert out["realtime"]["memory_locked"] and out["locked_kb"] > 0
+    else:
+        assert out["realtime"]["memory_locked"] or out["realtime"]["notes"]
+
+
+def test_pinning_to_a_cpu_it_may_not_use_says_so() -> None:
+    from onboard.daemon import apply_realtime
+
+    before = os.sched_getaffinity(0)
+    done = apply_realtime(0, max(before) + 64)
+    assert os.sched_getaffinity(0) == before
+    assert done.loop_cpu is None and "cannot pin to CPU" in done.notes[0]
