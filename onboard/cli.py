@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import ConfigError
+from onboard.signals import stop_on_signals
 from onboard.zenoh_config import free_loopback_port
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -69,11 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _install_stop(daemon: Any) -> None:
-    def on_signal(signum: int, _frame: object) -> None:
-        daemon.stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(daemon.stop)
 
 
 def run_main(args: argparse.Namespace) -> int:

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import argparse
 import random
-import signal
 import time
 
 from onboard.beacon_wire import encode_beacon
 from onboard.can_codec import EGO_ID, RADAR_ID, CanCodec
 from onboard.messages import Beacon
+from onboard.signals import stop_on_signals
 from onboard.v2v_edge import open_publisher
 from onboard.zenoh_config import ZenohConfig, open_session
 
@@ -31,14 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration-s", type=float, default=600.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    stop = False
-
-    def on_signal(*_: object) -> None:
-        nonlocal stop
-        stop = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = stop_on_signals()
     rng = random.Random(args.seed)
     session = open_session(ZenohConfig(connect=(args.v2v_connect,)))
     senders = [int(s) for s in args.senders.split(",")]
@@ -49,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.monotonic_ns()
     k = 0
     try:
-        while not stop and (time.monotonic_ns() - start) / 1e9 < args.duration_s:
+        while not stop.is_set() and (time.monotonic_ns() - start) / 1e9 < args.duration_s:
             wait = start + k * period_ns - time.monotonic_ns()
             if wait > 0:
                 time.sleep(wait / 1e9)

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from sim_harness.cli.args import add_detector_argument, detector_model_from_args, vehicle_ids
@@ -124,6 +122,7 @@ def demo_main(args: argparse.Namespace) -> int:
 
 
 def router_main(args: argparse.Namespace) -> int:
+    from onboard.signals import stop_on_signals
     from onboard.zenoh_config import ZenohConfig, ZenohConfigError, open_session
 
     try:
@@ -132,9 +131,7 @@ def router_main(args: argparse.Namespace) -> int:
     except ZenohConfigError as err:
         print(f"platoon-sim router: {err}", file=sys.stderr)
         return 2
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    signal.signal(signal.SIGINT, lambda *_: done.set())
+    done = stop_on_signals()
     print(f"zenoh router listening on {', '.join(args.listen)}", flush=True)
     try:
         done.wait()

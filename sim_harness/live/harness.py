@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -53,6 +54,7 @@ log = logging.getLogger(__name__)
 STATE_STOPPING = 3  # GUARD_STATUS.state
 _NO_BEACON = Beacon(0, 0, 0.0, 0.0, 0.0, 0.0)  # ACC reads no beacon
 GENUINE_KEPT = 256  # transmitted beacons remembered per vehicle, to judge deliveries
+DELIVERIES_KEPT = 60_000  # per link: the last 10 minutes at 100 Hz, bounded for long runs
 
 
 class LiveError(RuntimeError):
@@ -90,8 +92,10 @@ class LinkStats:
     stale: int = 0  # a genuine beacon older than the newest one delivered (a replay)
     unauthentic: int = 0  # malformed, or a tag that does not verify (with beacon keys)
     first_falsified_s: float | None = None  # scenario time
-    # (scenario time, genuine?) of each delivery, for the attach/detach checks
-    deliveries: list[tuple[float, bool]] = field(default_factory=list)
+    # (scenario time, genuine?) of the newest DELIVERIES_KEPT deliveries, for the
+    # attach/detach checks; the counts above cover the whole run
+    deliveries: deque[tuple[float, bool]] = field(
+        default_factory=lambda: deque(maxlen=DELIVERIES_KEPT))
 
 
 @dataclass

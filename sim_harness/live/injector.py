@@ -11,7 +11,6 @@ token, and the medium restores the genuine stream. It prints what it does as it 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from dataclasses import replace
@@ -25,6 +24,7 @@ from onboard.beacon_wire import (
     load_keys,
 )
 from onboard.config import DetectorRates
+from onboard.signals import stop_on_signals
 from onboard.utilities import UtilityConfig
 from onboard.zenoh_config import ZenohConfig, ZenohConfigError, free_loopback_port, open_session
 from sim_harness.attack import KMH, AttackKind
@@ -189,14 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, ZenohConfigError, KeyFileError) as err:
         print(f"platoon-attack: {err}", file=sys.stderr)
         return 2
-    stop = False
-
-    def on_signal(*_: object) -> None:
-        nonlocal stop
-        stop = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = stop_on_signals()
 
     def say(line: str) -> None:
         print(line, flush=True)
@@ -208,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     next_report = started + 1.0
     try:
-        while not stop:
+        while not stop.is_set():
             injector.pump()
             now = time.monotonic()
             if args.duration_s is not None and now - started >= args.duration_s:
