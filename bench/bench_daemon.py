@@ -1,9 +1,10 @@
 """The daemon under live loopback inputs: per-stage and total latency, wake-up lateness,
-deadline misses, RSS and start-up: with the normal scheduler, with SCHED_FIFO, and with
-SCHED_FIFO, the loop pinned to its own CPU (the zenoh threads on the others) and memory
-locked. In the same run, the floor under any latency figure on this machine: how long it
-stalls a spinning thread, and how much slower the same code runs right after a 10 ms sleep
-than back to back (a guest whose idle vCPU the host deschedules comes back to cold caches).
+deadline misses, RSS, CPU and start-up: with the normal scheduler, with SCHED_FIFO, and with
+SCHED_FIFO, the loop pinned to its own CPU (the zenoh threads on the others), memory locked
+and the caches warmed 0.5 ms before each deadline (``warm_us``). In the same run, the floor
+under any latency figure on this machine: how long it stalls a spinning thread, and how
+much slower the same code runs right after a 10 ms sleep than back to back (a guest whose
+idle vCPU the host deschedules comes back to cold caches).
 
     python bench/bench_daemon.py [--cycles 60000] [--json] [--out out/bench_daemon.json]
 
@@ -84,6 +85,7 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
 
 RUNS = {"normal": {}, "sched_fifo": {"fifo": True},
         "sched_fifo_pinned": {"fifo": True, "pinned": True}}
+WARM_US = 500
 
 
 def profile(cycles: int, fifo: int, pinned: bool = False) -> dict:
@@ -91,7 +93,8 @@ def profile(cycles: int, fifo: int, pinned: bool = False) -> dict:
     if fifo:
         cmd += ["--fifo", str(fifo)]
     if pinned:  # the last CPU for the loop, the rest for the zenoh threads and the feeder
-        cmd += ["--cpu", str(max(os.sched_getaffinity(0))), "--lock-memory"]
+        cmd += ["--cpu", str(max(os.sched_getaffinity(0))), "--lock-memory", "--warm-us",
+                str(WARM_US)]
     done = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(done.stdout)
 
@@ -103,7 +106,7 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("out/bench_daemon.json"))
     args = parser.parse_args()
-    report = {"cycles": args.cycles, "stalls_before": machine_stalls(),
+    report = {"cycles": args.cycles, "warm_us": WARM_US, "stalls_before": machine_stalls(),
               "wake_penalty": wake_penalty()}
     for key, run in RUNS.items():
         print(f"bench_daemon: {key}, {args.cycles} cycles ...", file=sys.stderr, flush=True)

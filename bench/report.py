@@ -83,7 +83,7 @@ def fmt(x: float | None, unit: str = "", digits: int = 0) -> str:
 
 
 RUN_LABELS = {"normal": "normal scheduler", "sched_fifo": "SCHED_FIFO",
-              "sched_fifo_pinned": "SCHED_FIFO, pinned, memory locked"}
+              "sched_fifo_pinned": "SCHED_FIFO, pinned, locked, warmed"}
 
 
 def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
@@ -107,7 +107,9 @@ def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
         f"{cycles:,} cycles at 100 Hz each, inputs from a separate feeder process over zenoh,"
         " the `residual_cusum` model, game defender."
         + (f" Pinned: the loop on CPU {pinned.get('loop_cpu')}, the zenoh threads on "
-           f"{pinned.get('helper_cpus')}, memory locked {pinned.get('memory_locked')}."
+           f"{pinned.get('helper_cpus')}, memory locked {pinned.get('memory_locked')}, "
+           f"caches warmed {daemon.get('warm_us', 500)} us before each deadline (the last "
+           "cycle's decode and core once more, results dropped)."
            if pinned else ""),
         "",
         "| | " + " | ".join(RUN_LABELS[k] for k in runs) + " | target |",
@@ -118,6 +120,7 @@ def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
         row("deadline misses", lambda x: f"{x['deadline_misses']}", "0 with FIFO"),
         row("RSS", lambda x: f"{x['rss_mb']} MB", "<= 100 MB"),
         row("first cycle after start", lambda x: fmt(x["first_cycle_s"], " s", 2), "<= 1.5 s"),
+        row("CPU, whole process", lambda x: fmt(x.get("cpu_percent"), " %", 1)),
         "",
         "Per stage, p50 / p99 / p99.99 (us):",
         "",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -83,6 +84,14 @@ class CanEdge:
         self._mode_counter = 0
         self._status_counter = 0
         self._log = RateLimitedLog()
+        self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame, as received
+
+    def warm(self) -> None:
+        """Decode the newest radar and ego frames again, results dropped (pure), to bring
+        the decoder back into the caches before a deadline."""
+        for frame_id, data in self.last_frames.items():
+            with contextlib.suppress(FrameError):  # refused and counted when it came in
+                self.codec.decode(frame_id, data)
 
     def drain(self, now_s: float) -> tuple[RadarSample | None, EgoSample | None, list[Reject]]:
         """Every frame waiting, without blocking; the newest valid radar and ego samples."""
@@ -100,8 +109,11 @@ class CanEdge:
                 self._log.warning("own-id", "CAN frame 0x%X with this daemon's own id from "
                                   "another node", msg.arbitration_id)
                 continue
+            data = bytes(msg.data)
+            if msg.arbitration_id in (RADAR_ID, EGO_ID):
+                self.last_frames[msg.arbitration_id] = data
             try:
-                decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+                decoded = self.codec.decode(msg.arbitration_id, data)
             except FrameError as err:
                 rejects.append(err.reason)
                 self._log.warning(err.reason.name, "CAN frame rejected: %s", err)

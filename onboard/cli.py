@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu", type=int, default=-1,
                    help="pin the loop to this CPU, the zenoh threads to the others")
     p.add_argument("--lock-memory", action="store_true", help="mlockall the daemon")
+    p.add_argument("--warm-us", type=float, default=0.0,
+                   help="wake this early and rerun the last cycle to warm the caches")
     p.add_argument("--spin-us", type=float, default=0.0,
                    help="busy-wait this long before each deadline (default 0: sleep)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL)
@@ -108,6 +110,7 @@ def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
             "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
             "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
             "first_cycle_s": report["first_cycle_s"],
+            "cpu_percent": round(report["cpu_percent"], 1),
             "rejects": int(sum(state.rejects)),
             "rejects_by_reason": {Reject(i).name: n for i, n in enumerate(state.rejects) if n}}
 
@@ -127,6 +130,7 @@ options = {{ listen = ["tcp/127.0.0.1:{can}"] }}
 [realtime]
 sched_fifo_priority = {fifo}
 spin_us = {spin}
+warm_us = {warm}
 cpu = {cpu}
 lock_memory = {lock}
 """
@@ -162,6 +166,7 @@ def profile_main(args: argparse.Namespace) -> int:
         cfg = daemon_config.parse(LOOPBACK_CONFIG.format(model=args.model, v2v=v2v_port,
                                                          can=can_port, fifo=args.fifo,
                                                          spin=args.spin_us, cpu=args.cpu,
+                                                         warm=args.warm_us,
                                                          lock=str(args.lock_memory).lower()))
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.loopback", "--v2v-connect",
@@ -188,7 +193,8 @@ def profile_main(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"{out['cycles']} cycles, deadline misses {out['deadline_misses']}, RSS "
-          f"{out['rss_mb']} MB, first cycle {out['first_cycle_s']:.2f} s after start")
+          f"{out['rss_mb']} MB, first cycle {out['first_cycle_s']:.2f} s after start, CPU "
+          f"{out['cpu_percent']:.1f}% of one core")
     rt = daemon.realtime
     print(f"scheduler {'SCHED_FIFO' if rt.sched_fifo else 'normal'}; loop "
           + (f"on CPU {rt.loop_cpu}, zenoh threads on {list(rt.helper_cpus)}"

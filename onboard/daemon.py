@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.beacon_wire import load_keys
-from onboard.can_codec import CanCodec, clamp_unit
+from onboard.can_codec import MODE_ID, CanCodec, clamp_unit
 from onboard.can_edge import CanEdge, open_bus
 from onboard.config import DetectorRates
 from onboard.cycle import STAGE_DETECT, STAGE_FEATURES, STAGE_SOLVE, initial_state, step
@@ -72,13 +72,16 @@ class LoopStats:
     deadline_misses: int = 0
     skipped_deadlines: int = 0
     first_cycle_s: float | None = None
+    cpu_s: float = 0.0  # the process's CPU time (all threads) over the loop
+    wall_s: float = 0.0
 
     def report(self) -> dict[str, Any]:
         return {"stages": {k: h.summary() for k, h in self.stages.items()},
                 "total": self.total.summary(), "wake_lateness": self.lateness.summary(),
                 "cycles": self.cycles, "deadline_misses": self.deadline_misses,
                 "skipped_deadlines": self.skipped_deadlines,
-                "first_cycle_s": self.first_cycle_s}
+                "first_cycle_s": self.first_cycle_s,
+                "cpu_percent": 100.0 * self.cpu_s / self.wall_s if self.wall_s else 0.0}
 
 
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
@@ -214,6 +217,9 @@ class Daemon:
         gc.freeze()  # start-up objects leave the collector's view: no 5 ms full passes
         period_ns = int(self.cycle_cfg.period_s * 1e9)
         spin_ns = int(self.cfg.spin_us * 1e3)
+        warm_ns = int(self.cfg.warm_us * 1e3)
+        lead_ns = max(spin_ns, warm_ns)
+        warm_from: tuple[Any, CycleInputs] | None = None
         stats = self.stats
         stages = [stats.stages[name] for name in STAGES]
         marks = [0, 0, 0, 0]
@@ -224,6 +230,7 @@ class Daemon:
             marks[stage] = clock()
 
         start = mono()
+        cpu_start = time.process_time()
         k = 0
         cfg, scorer, state = self.cycle_cfg, self.scorer, self.state
         v2v, can_edge, recorder = self.v2v, self.can, self.recorder
@@ -231,10 +238,12 @@ class Daemon:
         missed_recently = False
         while not self.stop.is_set() and (max_cycles is None or stats.cycles < max_cycles):
             deadline = start + k * period_ns
-            wait = deadline - spin_ns - mono()
+            wait = deadline - lead_ns - mono()
             if wait > 0:
                 time.sleep(wait / 1e9)
-            while spin_ns and mono() < deadline:
+            if warm_ns and warm_from is not None:
+                self._warm(*warm_from)
+            while lead_ns and mono() < deadline:
                 pass  # the last stretch busy: a hot core wakes on time and runs faster
             woke = mono()
             stats.lateness.record(woke - deadline)
@@ -246,6 +255,7 @@ class Daemon:
             t2 = clock()
             inputs = CycleInputs(now_s, beacons, radar, ego, None,
                                  tuple(v2v_rejects + can_rejects))
+            warm_from = (state, inputs)
             state, out = step(state, inputs, cfg, scorer, probe)
             if self.stall_request.is_set():  # an injected slow cycle (onboard run --fault-stall-ms)
                 self.stall_request.clear()
@@ -279,7 +289,18 @@ class Daemon:
                 stats.skipped_deadlines += behind
                 k += behind
         self.state = state
+        stats.cpu_s += time.process_time() - cpu_start
+        stats.wall_s += (mono() - start) / 1e9
         return stats
+
+    def _warm(self, state: Any, inputs: CycleInputs) -> None:
+        """The last cycle once more, its result dropped: the core is pure, so this only
+        brings the code and data of the next cycle back into the caches before its
+        deadline (a vCPU that slept comes back cold)."""
+        self.v2v.warm()
+        self.can.warm()
+        _, out = step(state, inputs, self.cycle_cfg, self.scorer)
+        self.codec.encode(MODE_ID, mode_frame_values(out), 0)
 
     def _status(self, state: Any, out: Any, missed: bool) -> dict[str, float]:
         stats = self.stats

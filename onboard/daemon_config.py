@@ -42,6 +42,9 @@
     lock_memory = false       # mlockall: no page of the daemon is paged out (root or
                               # CAP_IPC_LOCK, or RLIMIT_MEMLOCK above the RSS)
     spin_us = 0               # > 0 busy-waits the last stretch before each deadline
+    warm_us = 0               # > 0 wakes this early, reruns the last cycle's decode and
+                              # core (pure, results dropped) to warm the caches, then
+                              # busy-waits to the deadline: for guests and shared cores
 
     [recorder]
     path = ""                 # a file: record inputs and outputs of the first max_cycles
@@ -86,6 +89,7 @@ class DaemonConfig:
     cpu: int = -1
     lock_memory: bool = False
     spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
+    warm_us: float = 0.0  # wake this early, rerun the last cycle (dropped), busy-wait
     record_path: str | None = None
     record_max_cycles: int = 360_000
     status_every: int = 10  # cycles between status frames (100 ms)
@@ -153,7 +157,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                                                  for k, v in options.items())))
         auth = _section(raw, "auth", {"beacon_keys"})
         rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us",
-                                          "lock_memory"})
+                                          "lock_memory", "warm_us"})
         rec = _section(raw, "recorder", {"path", "max_cycles"})
     except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
         raise ConfigError(str(err)) from err
@@ -177,6 +181,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                         beacon_keys_path=keys_path,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
                         spin_us=float(rt.get("spin_us", 0.0)),
+                        warm_us=float(rt.get("warm_us", 0.0)),
                         lock_memory=_flag(rt, "lock_memory"),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
                         status_every=int(raw.get("status_every", 10)), source=text)

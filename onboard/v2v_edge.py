@@ -80,6 +80,7 @@ class V2VEdge:
         self._subscribers = [self.session.declare_subscriber(
             key, zenoh.handlers.RingChannel(ring_size)) for key in self.keys]
         self._log = RateLimitedLog()
+        self.last_payloads: list[bytes] = []
 
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:
         payloads: list[bytes] = []
@@ -87,7 +88,14 @@ class V2VEdge:
             while (sample := sub.try_recv()) is not None:
                 payloads.append(sample.payload.to_bytes())
         beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log)
+        if payloads:
+            self.last_payloads = payloads
         return tuple(beacons), rejects
+
+    def warm(self) -> None:
+        """Decode the last drain's payloads again, results dropped (pure: nothing counted,
+        nothing logged), to bring the decoder back into the caches before a deadline."""
+        decode_payloads(self.last_payloads, self.beacon_keys)
 
     def close(self) -> None:
         try:

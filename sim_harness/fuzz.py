@@ -308,6 +308,7 @@ class FuzzRig:
         wire = [p.data for p in payloads]
         t_start = time.perf_counter()
         state_before = self.state
+        self.edge.warm()  # as the daemon's warm pass does (warm_us): it must count nothing
         radar, ego, can_rejects = self.edge.drain(now)
         beacons, v2v_rejects = decode_payloads(wire, self.keys)
         inputs = CycleInputs(now, tuple(beacons), radar, ego, None,

@@ -32,7 +32,7 @@ SPEED = 25.0
 class Rig:
     """The world around one daemon (vehicle 3)."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, realtime: str = "") -> None:
         v2v, can_port = free_loopback_port(), free_loopback_port()
         self.session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{v2v}",)))
         self.publishers = {s: open_publisher(self.session, 1, s) for s in (1, 2)}
@@ -56,7 +56,7 @@ options = {{ connect = ["tcp/127.0.0.1:{can_port}"] }}
 alpha_m = 30.0
 [recorder]
 path = "{self.recording}"
-""")
+{realtime}""")
         self.proc = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--config",
                                       str(config)], stderr=subprocess.PIPE, text=True)
         self.k = 0
@@ -119,9 +119,15 @@ path = "{self.recording}"
         self.session.close()
 
 
-@pytest.fixture
-def rig(tmp_path: Path):
-    r = Rig(tmp_path)
+# as configured by default, and with the loop pinned (zenoh threads on the other CPUs) and
+# warmed before each deadline: the same behaviour, frame for frame
+REALTIME = {"default": "", "pinned_warm": (
+    f"[realtime]\ncpu = {max(os.sched_getaffinity(0))}\nwarm_us = 500\n")}
+
+
+@pytest.fixture(params=sorted(REALTIME))
+def rig(tmp_path: Path, request: pytest.FixtureRequest):
+    r = Rig(tmp_path, REALTIME[request.param])
     yield r
     r.close()
 
