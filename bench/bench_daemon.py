@@ -83,6 +83,32 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
     return out
 
 
+def startup(starts: int = 5) -> dict[str, list[float]]:
+    """``onboard run`` from process start to its first cycle (no inputs: the loop starts in
+    FAULT as it would in a car), as configured by default and with the realtime options."""
+    import tempfile
+
+    from onboard.cli import DEFAULT_MODEL, LOOPBACK_CONFIG
+    from onboard.zenoh_config import free_loopback_port
+
+    out: dict[str, list[float]] = {}
+    for key, extra in (("default", {"fifo": 0, "cpu": -1, "lock": "false", "warm": 0}),
+                       ("realtime", {"fifo": 50, "cpu": max(os.sched_getaffinity(0)),
+                                     "lock": "true", "warm": WARM_US})):
+        out[key] = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for _ in range(starts):
+                config, stats = Path(tmp) / "d.toml", Path(tmp) / "stats.json"
+                config.write_text(LOOPBACK_CONFIG.format(
+                    model=DEFAULT_MODEL, v2v=free_loopback_port(), can=free_loopback_port(),
+                    spin=0, **extra))
+                subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config",
+                                str(config), "--cycles", "5", "--stats-json", str(stats)],
+                               check=True, capture_output=True)
+                out[key].append(json.loads(stats.read_text())["first_cycle_s"])
+    return out
+
+
 RUNS = {"normal": {}, "sched_fifo": {"fifo": True},
         "sched_fifo_pinned": {"fifo": True, "pinned": True}}
 WARM_US = 500
@@ -105,13 +131,23 @@ def main() -> int:
     parser.add_argument("--fifo-priority", type=int, default=50)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("out/bench_daemon.json"))
+    parser.add_argument("--startup-only", action="store_true",
+                        help="measure only the start-up and merge it into --out")
     args = parser.parse_args()
+    if args.startup_only:
+        report = json.loads(args.out.read_text()) if args.out.exists() else {}
+        report["startup"] = startup()
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+        print(json.dumps(report["startup"]))
+        return 0
     report = {"cycles": args.cycles, "warm_us": WARM_US, "stalls_before": machine_stalls(),
               "wake_penalty": wake_penalty()}
     for key, run in RUNS.items():
         print(f"bench_daemon: {key}, {args.cycles} cycles ...", file=sys.stderr, flush=True)
         report[key] = profile(args.cycles, args.fifo_priority if run.get("fifo") else 0,
                               bool(run.get("pinned")))
+    report["startup"] = startup()
     report["stalls_after"] = machine_stalls()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
@@ -122,6 +158,9 @@ def main() -> int:
         s = report[key]
         print(f"machine, {key}: {s['stalls_over_1ms']} stalls > 1 ms in {s['seconds']:.0f} s, "
               f"longest {s['longest_us'] / 1e3:.1f} ms")
+    for key, starts in report["startup"].items():
+        print(f"onboard run, {key} config: first cycle {min(starts):.2f}-{max(starts):.2f} s "
+              f"after start ({len(starts)} starts)")
     w = report["wake_penalty"]
     print(f"machine: the cycle core takes {w['core_back_to_back_p50_us']:.1f} us back to back, "
           f"{w['core_after_sleep_p50_us']:.1f} us after a 10 ms sleep "

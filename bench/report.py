@@ -51,7 +51,7 @@ def stage_plot(daemon: dict[str, Any], path: Path) -> None:
     from sim_harness.plots import _pyplot
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = plt.subplots(figsize=(9, 5.5))
     names = [*daemon["normal"]["stages"], "total"]
     runs = [(k, RUN_LABELS[k]) for k in RUN_LABELS if k in daemon]
     width = 0.8 / (3 * len(runs))
@@ -71,7 +71,7 @@ def stage_plot(daemon: dict[str, Any], path: Path) -> None:
     ax.axhline(500, color="k", lw=0.8, ls="--")
     ax.text(len(names) - 0.5, 520, "p99 target 0.5 ms", ha="right", fontsize=8)
     ax.set_title("onboard daemon, per stage: p50 / p99 / p99.99")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -84,6 +84,15 @@ def fmt(x: float | None, unit: str = "", digits: int = 0) -> str:
 
 RUN_LABELS = {"normal": "normal scheduler", "sched_fifo": "SCHED_FIFO",
               "sched_fifo_pinned": "SCHED_FIFO, pinned, locked, warmed"}
+
+
+def startup_lines(startup: dict[str, list[float]] | None) -> list[str]:
+    if not startup:
+        return []
+    return ["`onboard run` from process start to its first cycle (no inputs, as in a car "
+            "before the sensors are up): "
+            + "; ".join(f"{key} config {min(v):.2f}-{max(v):.2f} s ({len(v)} starts)"
+                        for key, v in startup.items()) + " (target 1.5 s).", ""]
 
 
 def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
@@ -119,9 +128,12 @@ def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
             f" / {fmt(x['wake_lateness']['p99_us'], ' us')}"),
         row("deadline misses", lambda x: f"{x['deadline_misses']}", "0 with FIFO"),
         row("RSS", lambda x: f"{x['rss_mb']} MB", "<= 100 MB"),
-        row("first cycle after start", lambda x: fmt(x["first_cycle_s"], " s", 2), "<= 1.5 s"),
+        row("first cycle after start" if "inputs_wait_s" in r[0] else
+            "first cycle after start, with the wait for the feeder",
+            lambda x: fmt(x["first_cycle_s"], " s", 2), "<= 1.5 s"),
         row("CPU, whole process", lambda x: fmt(x.get("cpu_percent"), " %", 1)),
         "",
+        *startup_lines(daemon.get("startup")),
         "Per stage, p50 / p99 / p99.99 (us):",
         "",
         "| stage | " + " | ".join(RUN_LABELS[k] for k in runs) + " |",

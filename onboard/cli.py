@@ -175,8 +175,11 @@ def profile_main(args: argparse.Namespace) -> int:
     try:
         daemon = Daemon(cfg)
         _install_stop(daemon)
+        waited_s = 0.0
         if feeder is not None:
+            t_wait = time.monotonic()
             _wait_for_inputs(daemon)
+            waited_s = time.monotonic() - t_wait
         try:
             stats = daemon.run(args.cycles)
         finally:
@@ -186,7 +189,10 @@ def profile_main(args: argparse.Namespace) -> int:
             feeder.terminate()
             feeder.wait(timeout=5)
     out = {**loop_summary(stats, daemon.state), "sched_fifo": args.fifo,
-           "spin_us": args.spin_us, "realtime": daemon.realtime.to_dict()}
+           "spin_us": args.spin_us, "realtime": daemon.realtime.to_dict(),
+           "inputs_wait_s": round(waited_s, 3)}
+    if out["first_cycle_s"] is not None:  # the daemon's own start-up, not its feeder's
+        out["first_cycle_s"] = max(0.0, out["first_cycle_s"] - waited_s)
     if args.plot:
         _plot(stats, args.plot)
     if args.json:

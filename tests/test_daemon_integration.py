@@ -258,7 +258,10 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
         assert {"p50_us", "p99_us", "p9999_us", "max_us"} <= set(row)
         assert 0 < row["p50_us"] <= row["p99_us"] <= row["max_us"]
     assert out["cycles"] == 300
-    assert out["rss_mb"] > 0 and 0 < out["first_cycle_s"] < 30
+    assert out["rss_mb"] > 0 and 0 < out["first_cycle_s"] < 30 and out["inputs_wait_s"] >= 0
+    assert out["realtime"] == {"sched_fifo": False, "loop_cpu": None, "helper_cpus": [],
+                               "memory_locked": False, "notes": []}
+    assert 0 < out["cpu_percent"] < 200
     # honest, well-formed loopback inputs: nothing refused but beacons a machine stall made
     # stale (see _mostly_cacc)
     assert set(out["rejects_by_reason"]) <= {"BEACON_STALE"}, out["rejects_by_reason"]
