@@ -170,6 +170,11 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     priority = int(rt.get("sched_fifo_priority", 0))
     if not 0 <= priority <= 99:
         raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
+    for key in ("spin_us", "warm_us"):
+        lead_us = float(rt.get(key, 0.0))
+        if not 0 <= lead_us < cycle.period_s * 1e6:
+            raise ConfigError(f"[realtime] {key} must be >= 0 and shorter than the period "
+                              f"({cycle.period_s * 1e6:.0f} us), got {lead_us:g}")
     keys_path = auth.get("beacon_keys") or None
     if keys_path and not Path(keys_path).is_absolute():
         keys_path = str(base_dir / keys_path)

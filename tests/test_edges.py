@@ -196,6 +196,7 @@ def test_zenoh_can_bus_carries_frames_between_buses() -> None:
     ('model = "m.onnx"\n[zenoh]\nmode = "hub"\n', "peer, client or router"),
     ('model = "m.onnx"\n[realtime]\nsched_fifo_priority = 120\n', "0-99"),
     ('model = "m.onnx"\n[realtime]\nlock_memory = "yes"\n', "lock_memory must be true or"),
+    ('model = "m.onnx"\n[realtime]\nwarm_us = 20000\n', r"warm_us must be >= 0 and shorter"),
     ('model = "m.onnx"\nvehicle_id = 2\n', "vehicle_id must differ"),
     ("model = \n", "not valid TOML"),
 ])
