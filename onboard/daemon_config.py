@@ -139,7 +139,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                             utilities=utilities, policy=policy, validity=validity)
         zen_raw = dict(_section(raw, "zenoh", {"mode", "connect", "listen", "config_file",
                                                "multicast_scouting", "beacon_key"}))
-        key = check_beacon_key(str(zen_raw.pop("beacon_key", DEFAULT_BEACON_KEY)))
+        key_template = check_beacon_key(str(zen_raw.pop("beacon_key", DEFAULT_BEACON_KEY)))
         zen = config_from_dict(zen_raw)
         if zen.config_file:
             zen = replace(zen, config_file=str(base_dir / zen.config_file))
@@ -170,10 +170,10 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     priority = int(rt.get("sched_fifo_priority", 0))
     if not 0 <= priority <= 99:
         raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
-    for key in ("spin_us", "warm_us"):
-        lead_us = float(rt.get(key, 0.0))
+    for name in ("spin_us", "warm_us"):
+        lead_us = float(rt.get(name, 0.0))
         if not 0 <= lead_us < cycle.period_s * 1e6:
-            raise ConfigError(f"[realtime] {key} must be >= 0 and shorter than the period "
+            raise ConfigError(f"[realtime] {name} must be >= 0 and shorter than the period "
                               f"({cycle.period_s * 1e6:.0f} us), got {lead_us:g}")
     keys_path = auth.get("beacon_keys") or None
     if keys_path and not Path(keys_path).is_absolute():
@@ -182,7 +182,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     if record and not Path(record).is_absolute():
         record = str(base_dir / record)
     return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
-                        model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key,
+                        model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key_template,
                         beacon_keys_path=keys_path,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
                         spin_us=float(rt.get("spin_us", 0.0)),

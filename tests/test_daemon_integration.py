@@ -171,10 +171,12 @@ def test_daemon_end_to_end(rig: Rig) -> None:
     _mostly_cacc(honest[-100:])
 
     lost = rig.run(0.6, beacons=False)
-    _held(lost[-20:], Reason.BEACON_LOSS)  # ACC, fail-safe
     gone_at = lost[0][0]
     first_acc = next(t for t, m, r in lost if m == 1 and r & Reason.BEACON_LOSS)
     assert first_acc - gone_at < 0.3  # timeout 0.1 s (+ the daemon's and our lag)
+    # ACC, fail-safe, from then on (judged from the first ACC, not over the last frames
+    # alone: a host stall late in the window puts 200 ms of them in FAULT for stale radar)
+    _held([f for f in lost if f[0] >= first_acc], Reason.BEACON_LOSS)
 
     back = rig.run(1.0)
     _mostly_cacc(back[-50:])  # CACC again once beacons are fresh
