@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,26 +47,21 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
     and right after a 10 ms sleep (as the daemon runs them)."""
     from dataclasses import replace
 
+    from bench_solver import honest_inputs
+
     from onboard.cli import DEFAULT_MODEL
     from onboard.config import CycleConfig, DetectorRates
     from onboard.cycle import initial_state, step
-    from onboard.messages import Beacon, CycleInputs, EgoSample, RadarSample
     from onboard.onnx_scorer import OnnxScorer
 
     scorer = OnnxScorer(DEFAULT_MODEL)
     cfg = replace(CycleConfig(), rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
-    noise = np.random.default_rng(0).normal(0, 0.3, 2 * samples)
+    inputs = iter(honest_inputs(2 * samples))
     state = initial_state(0.0)
-    k = 0
 
     def core() -> None:
-        nonlocal state, k
-        t = k * 0.01
-        state, _ = step(state, CycleInputs(t, (Beacon(2, k + 1, t, 100.0, 25.0, 0.0),
-                                                Beacon(1, k + 1, t, 200.0, 25.0, 0.0)),
-                                           RadarSample(2.0 + float(noise[k]), 0.0, True, t),
-                                           EgoSample(25.0, 0.0, t)), cfg, scorer)
-        k += 1
+        nonlocal state
+        state, _ = step(state, next(inputs), cfg, scorer)
 
     out: dict[str, float] = {}
     for name, fn in (("core", core), ("syscall", os.getppid)):
@@ -83,7 +79,19 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
     return out
 
 
-def startup(starts: int = 5) -> dict[str, list[float]]:
+WARM_US = 500
+PLAIN = {"fifo": 0, "cpu": -1, "lock": False, "warm": 0}
+
+
+def runs(fifo: int) -> dict[str, dict[str, Any]]:
+    """The configurations measured, as ``[realtime]`` fields; the pinned one takes the last
+    CPU for the loop and leaves the rest to the zenoh threads and the feeder."""
+    return {"normal": PLAIN, "sched_fifo": {**PLAIN, "fifo": fifo},
+            "sched_fifo_pinned": {"fifo": fifo, "cpu": max(os.sched_getaffinity(0)),
+                                  "lock": True, "warm": WARM_US}}
+
+
+def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
     """``onboard run`` from process start to its first cycle (no inputs: the loop starts in
     FAULT as it would in a car), as configured by default and with the realtime options."""
     import tempfile
@@ -92,16 +100,15 @@ def startup(starts: int = 5) -> dict[str, list[float]]:
     from onboard.zenoh_config import free_loopback_port
 
     out: dict[str, list[float]] = {}
-    for key, extra in (("default", {"fifo": 0, "cpu": -1, "lock": "false", "warm": 0}),
-                       ("realtime", {"fifo": 50, "cpu": max(os.sched_getaffinity(0)),
-                                     "lock": "true", "warm": WARM_US})):
+    configs = runs(fifo)
+    for key, rt in (("default", configs["normal"]), ("realtime", configs["sched_fifo_pinned"])):
         out[key] = []
         with tempfile.TemporaryDirectory() as tmp:
             for _ in range(starts):
                 config, stats = Path(tmp) / "d.toml", Path(tmp) / "stats.json"
                 config.write_text(LOOPBACK_CONFIG.format(
                     model=DEFAULT_MODEL, v2v=free_loopback_port(), can=free_loopback_port(),
-                    spin=0, **extra))
+                    spin=0, **{**rt, "lock": str(rt["lock"]).lower()}))
                 subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config",
                                 str(config), "--cycles", "5", "--stats-json", str(stats)],
                                check=True, capture_output=True)
@@ -109,18 +116,11 @@ def startup(starts: int = 5) -> dict[str, list[float]]:
     return out
 
 
-RUNS = {"normal": {}, "sched_fifo": {"fifo": True},
-        "sched_fifo_pinned": {"fifo": True, "pinned": True}}
-WARM_US = 500
-
-
-def profile(cycles: int, fifo: int, pinned: bool = False) -> dict:
-    cmd = [sys.executable, "-m", "onboard.cli", "profile", "--cycles", str(cycles), "--json"]
-    if fifo:
-        cmd += ["--fifo", str(fifo)]
-    if pinned:  # the last CPU for the loop, the rest for the zenoh threads and the feeder
-        cmd += ["--cpu", str(max(os.sched_getaffinity(0))), "--lock-memory", "--warm-us",
-                str(WARM_US)]
+def profile(cycles: int, rt: dict[str, Any]) -> dict:
+    cmd = [sys.executable, "-m", "onboard.cli", "profile", "--cycles", str(cycles), "--json",
+           "--fifo", str(rt["fifo"]), "--cpu", str(rt["cpu"]), "--warm-us", str(rt["warm"])]
+    if rt["lock"]:
+        cmd.append("--lock-memory")
     done = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(done.stdout)
 
@@ -136,18 +136,18 @@ def main() -> int:
     args = parser.parse_args()
     if args.startup_only:
         report = json.loads(args.out.read_text()) if args.out.exists() else {}
-        report["startup"] = startup()
+        report["startup"] = startup(args.fifo_priority)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
         print(json.dumps(report["startup"]))
         return 0
     report = {"cycles": args.cycles, "warm_us": WARM_US, "stalls_before": machine_stalls(),
               "wake_penalty": wake_penalty()}
-    for key, run in RUNS.items():
+    configs = runs(args.fifo_priority)
+    for key, rt in configs.items():
         print(f"bench_daemon: {key}, {args.cycles} cycles ...", file=sys.stderr, flush=True)
-        report[key] = profile(args.cycles, args.fifo_priority if run.get("fifo") else 0,
-                              bool(run.get("pinned")))
-    report["startup"] = startup()
+        report[key] = profile(args.cycles, rt)
+    report["startup"] = startup(args.fifo_priority)
     report["stalls_after"] = machine_stalls()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
@@ -165,7 +165,7 @@ def main() -> int:
     print(f"machine: the cycle core takes {w['core_back_to_back_p50_us']:.1f} us back to back, "
           f"{w['core_after_sleep_p50_us']:.1f} us after a 10 ms sleep "
           f"({w['core_slowdown']:.1f}x); a system call {w['syscall_slowdown']:.1f}x")
-    for key in RUNS:
+    for key in configs:
         r = report[key]
         t, w = r["total"], r["wake_lateness"]
         print(f"{key:10s}: total p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, p99.99 "

@@ -69,6 +69,16 @@ def speedup_rounds(solver: Callable[[float], object], bs: float, rounds: int = 7
     return {"median": statistics.median(ratios), "min": min(ratios), "max": max(ratios)}
 
 
+def honest_inputs(n: int, seed: int = 0) -> list[CycleInputs]:
+    """``n`` cycles of honest, fresh inputs at 100 Hz: both beacons, radar with noise, ego."""
+    t = np.arange(n) * 0.01
+    noise = np.random.default_rng(seed).normal(0, 0.3, n)
+    return [CycleInputs(float(t[k]), (Beacon(2, k + 1, float(t[k]), 100.0, 25.0, 0.0),
+                                      Beacon(1, k + 1, float(t[k]), 200.0, 25.0, 0.0)),
+                        RadarSample(2.0 + float(noise[k]), 0.0, True, float(t[k])),
+                        EgoSample(25.0, 0.0, float(t[k])), 0.0) for k in range(n)]
+
+
 def bench_cycle() -> dict[str, float]:
     cfg = CycleConfig()
     state = initial_state(0.0)
@@ -78,13 +88,7 @@ def bench_cycle() -> dict[str, float]:
             return NO_REPORT
 
     scorer = Silent()
-    n = 20_000
-    t = np.arange(n) * 0.01
-    noise = np.random.default_rng(0).normal(0, 0.3, n)
-    inputs = [CycleInputs(float(t[k]), (Beacon(2, k + 1, float(t[k]), 100.0, 25.0, 0.0),
-                                        Beacon(1, k + 1, float(t[k]), 200.0, 25.0, 0.0)),
-                          RadarSample(2.0 + float(noise[k]), 0.0, True, float(t[k])),
-                          EgoSample(25.0, 0.0, float(t[k])), 0.0) for k in range(n)]
+    inputs = honest_inputs(20_000)
     import time
 
     durations = []

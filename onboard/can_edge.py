@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -84,14 +83,13 @@ class CanEdge:
         self._mode_counter = 0
         self._status_counter = 0
         self._log = RateLimitedLog()
-        self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame, as received
+        self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame that decoded
 
     def warm(self) -> None:
         """Decode the newest radar and ego frames again, results dropped (pure), to bring
         the decoder back into the caches before a deadline."""
         for frame_id, data in self.last_frames.items():
-            with contextlib.suppress(FrameError):  # refused and counted when it came in
-                self.codec.decode(frame_id, data)
+            self.codec.decode(frame_id, data)
 
     def drain(self, now_s: float) -> tuple[RadarSample | None, EgoSample | None, list[Reject]]:
         """Every frame waiting, without blocking; the newest valid radar and ego samples."""
@@ -110,8 +108,6 @@ class CanEdge:
                                   "another node", msg.arbitration_id)
                 continue
             data = bytes(msg.data)
-            if msg.arbitration_id in (RADAR_ID, EGO_ID):
-                self.last_frames[msg.arbitration_id] = data
             try:
                 decoded = self.codec.decode(msg.arbitration_id, data)
             except FrameError as err:
@@ -119,12 +115,14 @@ class CanEdge:
                 self._log.warning(err.reason.name, "CAN frame rejected: %s", err)
                 continue
             if decoded.frame_id == RADAR_ID:
+                self.last_frames[RADAR_ID] = data
                 self.radar_stream, reason = stream_update(self.radar_stream, decoded.counter)
                 if reason is None and self.radar_stream.valid:
                     v = decoded.values
                     radar = RadarSample(v["gap"], v["rel_speed"], v["status"] == RADAR_STATUS_OK,
                                         now_s)
             elif decoded.frame_id == EGO_ID:
+                self.last_frames[EGO_ID] = data
                 self.ego_stream, reason = stream_update(self.ego_stream, decoded.counter)
                 if reason is None and self.ego_stream.valid:
                     ego = EgoSample(decoded.values["speed"], decoded.values["accel"], now_s)

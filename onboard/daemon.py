@@ -241,7 +241,7 @@ class Daemon:
             wait = deadline - lead_ns - mono()
             if wait > 0:
                 time.sleep(wait / 1e9)
-            if warm_ns and warm_from is not None:
+            if warm_from is not None:
                 self._warm(*warm_from)
             while lead_ns and mono() < deadline:
                 pass  # the last stretch busy: a hot core wakes on time and runs faster
@@ -255,7 +255,8 @@ class Daemon:
             t2 = clock()
             inputs = CycleInputs(now_s, beacons, radar, ego, None,
                                  tuple(v2v_rejects + can_rejects))
-            warm_from = (state, inputs)
+            if warm_ns:
+                warm_from = (state, inputs)
             state, out = step(state, inputs, cfg, scorer, probe)
             if self.stall_request.is_set():  # an injected slow cycle (onboard run --fault-stall-ms)
                 self.stall_request.clear()

@@ -170,8 +170,8 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     priority = int(rt.get("sched_fifo_priority", 0))
     if not 0 <= priority <= 99:
         raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
-    for name in ("spin_us", "warm_us"):
-        lead_us = float(rt.get(name, 0.0))
+    leads_us = {name: float(rt.get(name, 0.0)) for name in ("spin_us", "warm_us")}
+    for name, lead_us in leads_us.items():
         if not 0 <= lead_us < cycle.period_s * 1e6:
             raise ConfigError(f"[realtime] {name} must be >= 0 and shorter than the period "
                               f"({cycle.period_s * 1e6:.0f} us), got {lead_us:g}")
@@ -185,8 +185,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
                         model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key_template,
                         beacon_keys_path=keys_path,
                         sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
-                        spin_us=float(rt.get("spin_us", 0.0)),
-                        warm_us=float(rt.get("warm_us", 0.0)),
+                        spin_us=leads_us["spin_us"], warm_us=leads_us["warm_us"],
                         lock_memory=_flag(rt, "lock_memory"),
                         record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
                         status_every=int(raw.get("status_every", 10)), source=text)
