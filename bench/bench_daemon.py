@@ -49,10 +49,10 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
 
     from bench_solver import honest_inputs
 
-    from onboard.cli import DEFAULT_MODEL
-    from onboard.config import CycleConfig, DetectorRates
-    from onboard.cycle import initial_state, step
-    from onboard.onnx_scorer import OnnxScorer
+    from onboard.core.config import CycleConfig, DetectorRates
+    from onboard.core.cycle import initial_state, step
+    from onboard.runtime.cli import DEFAULT_MODEL
+    from onboard.runtime.onnx_scorer import OnnxScorer
 
     scorer = OnnxScorer(DEFAULT_MODEL)
     cfg = replace(CycleConfig(), rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
@@ -96,8 +96,8 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
     FAULT as it would in a car), as configured by default and with the realtime options."""
     import tempfile
 
-    from onboard.cli import DEFAULT_MODEL, LOOPBACK_CONFIG
-    from onboard.zenoh_config import free_loopback_port
+    from onboard.runtime.cli import DEFAULT_MODEL, LOOPBACK_CONFIG
+    from onboard.runtime.zenoh_config import free_loopback_port
 
     out: dict[str, list[float]] = {}
     configs = runs(fifo)
@@ -109,7 +109,7 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
                 config.write_text(LOOPBACK_CONFIG.format(
                     model=DEFAULT_MODEL, v2v=free_loopback_port(), can=free_loopback_port(),
                     spin=0, **{**rt, "lock": str(rt["lock"]).lower()}))
-                subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--config",
+                subprocess.run([sys.executable, "-m", "onboard", "run", "--config",
                                 str(config), "--cycles", "5", "--stats-json", str(stats)],
                                check=True, capture_output=True)
                 out[key].append(json.loads(stats.read_text())["first_cycle_s"])
@@ -117,7 +117,7 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
 
 
 def profile(cycles: int, rt: dict[str, Any]) -> dict:
-    cmd = [sys.executable, "-m", "onboard.cli", "profile", "--cycles", str(cycles), "--json",
+    cmd = [sys.executable, "-m", "onboard", "profile", "--cycles", str(cycles), "--json",
            "--fifo", str(rt["fifo"]), "--cpu", str(rt["cpu"]), "--warm-us", str(rt["warm"])]
     if rt["lock"]:
         cmd.append("--lock-memory")

@@ -12,15 +12,13 @@ import argparse
 import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
-from onboard.config import CycleConfig
-from onboard.features import FEATURE_NAMES, Features
-from onboard.onnx_scorer import OnnxScorer
-
-MODELS = Path(__file__).resolve().parents[1] / "models"
+from onboard.core.config import CycleConfig
+from onboard.core.features import FEATURE_NAMES, Features
+from onboard.runtime.onnx_scorer import OnnxScorer
+from onboard.runtime.resources import model_path
 
 
 def single_row(scorer: OnnxScorer, n: int = 20_000) -> dict[str, float]:
@@ -59,7 +57,7 @@ def main() -> int:
     report: dict[str, object] = {"machine": f"{platform.machine()}, Python "
                                  f"{platform.python_version()}, intra-op threads 1"}
     for name in ("paper_dnn", "residual_cusum"):
-        scorer = OnnxScorer(MODELS / f"{name}.onnx", CycleConfig().window)
+        scorer = OnnxScorer(model_path(name), CycleConfig().window)
         report[name] = {"single_row": single_row(scorer),
                         "batch_1024_rows_per_s": batch(scorer)}
     if args.json:

@@ -17,13 +17,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from onboard.config import CycleConfig
-from onboard.cycle import initial_state, step
-from onboard.detector import NO_REPORT
-from onboard.game import solve
-from onboard.game_batch import solve_paper_batch
-from onboard.messages import Beacon, CycleInputs, EgoSample, RadarSample
-from onboard.utilities import paper_game, paper_solver, solve_paper
+from onboard.core.config import CycleConfig
+from onboard.core.cycle import initial_state, step
+from onboard.core.detector import NO_REPORT
+from onboard.core.game import solve
+from onboard.core.messages import Beacon, CycleInputs, EgoSample, RadarSample
+from onboard.core.payoffs import paper_game, paper_solver, solve_paper
+from sim_harness.game_batch import solve_paper_batch
 
 # (label, bs): no spacing error (p = 1), the Figure 1 value, a large spacing error
 CASES = (("bs=-25 (no spacing error)", -25.0), ("bs=10 (Figure 1)", 10.0),
@@ -40,7 +40,7 @@ def per_call_us(fn: Callable[[], object], number: int, repeat: int = 7) -> dict[
 def bench_gambit(bs: float) -> dict[str, dict[str, float]]:
     import pygambit as gbt
 
-    from onboard.gambit_tree import build_tree
+    from sim_harness.gambit_tree import build_tree
 
     tree = build_tree(paper_game(*GAME.values(), bs, *RATES))
     return {
@@ -57,7 +57,7 @@ def speedup_rounds(solver: Callable[[float], object], bs: float, rounds: int = 7
     noisy, so each ratio compares two timings taken under the same load."""
     import pygambit as gbt
 
-    from onboard.gambit_tree import build_tree
+    from sim_harness.gambit_tree import build_tree
 
     tree = build_tree(paper_game(*GAME.values(), bs, *RATES))
     ratios = []
@@ -76,7 +76,7 @@ def honest_inputs(n: int, seed: int = 0) -> list[CycleInputs]:
     return [CycleInputs(float(t[k]), (Beacon(2, k + 1, float(t[k]), 100.0, 25.0, 0.0),
                                       Beacon(1, k + 1, float(t[k]), 200.0, 25.0, 0.0)),
                         RadarSample(2.0 + float(noise[k]), 0.0, True, float(t[k])),
-                        EgoSample(25.0, 0.0, float(t[k])), 0.0) for k in range(n)]
+                        EgoSample(25.0, 0.0, float(t[k]))) for k in range(n)]
 
 
 def bench_cycle() -> dict[str, float]:

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from onboard.config import CycleConfig
-from onboard.onnx_scorer import OnnxScorer
+from onboard.core.config import CycleConfig
+from onboard.runtime.onnx_scorer import OnnxScorer
+from onboard.runtime.resources import model_path
 from sim_harness.detectors.datagen import RunSpec, generate
 from sim_harness.detectors.evaluate import evaluate
 from sim_harness.detectors.train import matrix
 from sim_harness.traffic import TrafficLevel
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
 SETTINGS = (  # (label, RunSpec overrides)
     ("as trained: gamma 0.001, Vmax 10 km/h, onset 4,900 m", {}),
     ("gamma 0.002 (twice as fast)", {"gamma": 0.002}),
@@ -33,7 +32,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=40_000)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    scorers = {name: OnnxScorer(MODELS / f"{name}.onnx", CycleConfig().window)
+    scorers = {name: OnnxScorer(model_path(name), CycleConfig().window)
                for name in ("paper_dnn", "residual_cusum")}
     rows = []
     for label, overrides in SETTINGS:

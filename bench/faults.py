@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from onboard.messages import Mode, Reason  # noqa: E402
+from onboard.core.messages import Mode, Reason  # noqa: E402
 from sim_harness.live.daemons import DaemonSpec  # noqa: E402
 from sim_harness.live.demo import Router  # noqa: E402
 from sim_harness.live.harness import LiveConfig, LiveResult, StepView  # noqa: E402
@@ -100,11 +100,11 @@ def injector_onset(proc: subprocess.Popen[str], start_wall_s: float) -> float:
 def check_recording(path: Path | None) -> dict[str, Any]:
     if path is None or not path.exists():
         return {"path": None}
-    from onboard.recorder import read
+    from onboard.runtime.recorder import read
 
     header, rows = read(path)
     ks = [row["k"] for row in rows]
-    done = subprocess.run([sys.executable, "-m", "onboard.cli", "replay", str(path)],
+    done = subprocess.run([sys.executable, "-m", "onboard", "replay", str(path)],
                           capture_output=True, text=True, timeout=600)
     return {"path": str(path), "rows": len(rows), "contiguous": ks == list(range(len(ks))),
             "complete": header["complete"], "replays_bit_for_bit": done.returncode == 0}

@@ -1,5 +1,5 @@
 """The fuzzers' long-run mode: a million hostile CAN frames and a million hostile beacons
-through vehicle 3's daemon core (sim_harness/fuzz.py), every class, seeded.
+through vehicle 3's daemon core (tests/support/fuzz_rig.py), every class, seeded.
 
     python bench/fuzz_long.py [--frames 1000000] [--beacons 1000000] [--seed 0] [--json]
 
@@ -15,10 +15,12 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from sim_harness.fuzz import FuzzReport, run_fuzz
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the fuzz rig lives with the tests
+from tests.support.fuzz_rig import FuzzReport, run_fuzz
 
 
 def main() -> int:

@@ -182,7 +182,7 @@ def main() -> int:
                       f"daemon, 3 x {cycles} cycles (normal, SCHED_FIFO, pinned)")
     print("report: latency CDF ...", file=sys.stderr, flush=True)
     if not (REUSE and (out / "latency_cdf.png").exists()):
-        subprocess.run([sys.executable, "-m", "onboard.cli", "profile", "--cycles",
+        subprocess.run([sys.executable, "-m", "onboard", "profile", "--cycles",
                         str(min(cycles, 12_000)), "--plot", str(out / "latency_cdf.png")],
                        check=True, capture_output=True, cwd=ROOT)
     detector = run_json([str(BENCH / "bench_detector.py")], out / "bench_detector.json",

@@ -10,7 +10,7 @@ import argparse
 import json
 from dataclasses import replace
 
-from onboard.config import SpacingConfig
+from onboard.core.config import SpacingConfig
 from sim_harness.scenarios import defence_for, scenario, with_overrides
 from sim_harness.world import run
 

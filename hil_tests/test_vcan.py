@@ -21,11 +21,19 @@ import cantools
 import pytest
 
 from hil_tests.conftest import SLOW
-from onboard.beacon_wire import encode_beacon
-from onboard.can_codec import DBC_PATH, EGO_ID, MODE_ID, RADAR_ID, STATUS_ID, CanCodec, FrameError
-from onboard.messages import Beacon, Reason
-from onboard.v2v_edge import open_publisher
-from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
+from onboard.core.messages import Beacon, Reason
+from onboard.runtime.beacon_wire import encode_beacon
+from onboard.runtime.can_codec import (
+    EGO_ID,
+    MODE_ID,
+    RADAR_ID,
+    STATUS_ID,
+    CanCodec,
+    FrameError,
+)
+from onboard.runtime.resources import dbc_path
+from onboard.runtime.v2v_edge import open_publisher
+from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEED = 20.0
@@ -41,14 +49,14 @@ class VcanRig:
         self.publishers = {s: open_publisher(self.session, 1, s) for s in (1, 2)}
         self.bus = can.Bus(interface="socketcan", channel=channel)
         self.codec = CanCodec()
-        self.db = cantools.database.load_file(str(DBC_PATH), strict=True)
+        self.db = cantools.database.load_file(str(dbc_path()), strict=True)
         config = tmp / "vehicle3-vcan.toml"
         # the input time-outs stretched for the emulated guest (function, not timing)
         config.write_text(f"""
 vehicle_id = 3
 predecessor_id = 2
 leader_id = 1
-model = "{ROOT / 'models' / 'residual_cusum.onnx'}"
+model = "residual_cusum"
 [zenoh]
 connect = ["tcp/127.0.0.1:{port}"]
 [can]
@@ -60,7 +68,7 @@ radar_timeout_s = {min(0.05 * SLOW, 2.0)}
 fault_recovery_s = 0.2
 """)
         self.log = (tmp / "daemon.log").open("w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--config",
+        self.proc = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config",
                                       str(config)], stdout=self.log, stderr=subprocess.STDOUT)
         self.lock = threading.Lock()
         self.modes: list[tuple[int, int]] = []  # (mode, reason)
@@ -219,7 +227,7 @@ def test_can_utils_interop(rig: VcanRig, vcan0: str, tmp_path: Path) -> None:
     text = log_path.read_text()
     assert re.search(r"^\(\d+\.\d+\) vcan0 200#[0-9A-F]{16}$", text, re.M), text[:500]
     decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
-                              str(DBC_PATH)], input=text, capture_output=True, text=True,
+                              str(dbc_path())], input=text, capture_output=True, text=True,
                              timeout=60 * SLOW, check=True).stdout
     modes = [line for line in decoded.splitlines() if "GUARD_MODE(" in line]
     assert len(modes) > 20, decoded[:1000]

@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from onboard.config import DetectorRates
-from onboard.rng import STREAM_ATTACKER, uniform
-from onboard.utilities import UtilityConfig, beta_s, solve_paper_cached
+from onboard.core.config import DetectorRates
+from onboard.core.payoffs import UtilityConfig, beta_s, solve_paper_cached
+from onboard.core.rng import STREAM_ATTACKER, uniform
 
 KMH = 1.0 / 3.6  # m/s per km/h
 

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
-from onboard.config import DecisionRule
+from onboard.core.config import DecisionRule
 from sim_harness.scenarios import Scenario, defence_for, scenario_for_baseline
 from sim_harness.world import RunResult, run
 

@@ -6,9 +6,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from onboard.config import DefenderKind
-from onboard.messages import Mode
-from onboard.utilities import UtilityConfig
+from onboard.core.config import DefenderKind
+from onboard.core.messages import Mode
+from onboard.core.payoffs import UtilityConfig
 from sim_harness.trace import Trace
 
 WINDOW_STEPS = 200

@@ -3,25 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from onboard.runtime.plotting import pyplot
 from sim_harness.world import RunResult
 
 
-class PlotUnavailable(RuntimeError):
-    pass
-
-
-def _pyplot():  # returns the matplotlib.pyplot module
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as err:
-        raise PlotUnavailable("plots need matplotlib: pip install -e '.[plot]'") from err
-    return plt
+def _pyplot() -> Any:  # the matplotlib.pyplot module
+    return pyplot()
 
 
 def plot_compare(results: dict[str, RunResult], title: str, out_dir: Path,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from onboard.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
-from onboard.utilities import UtilityConfig
+from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
+from onboard.core.payoffs import UtilityConfig
 from sim_harness.attack import KMH, AttackConfig, AttackKind
 from sim_harness.traffic import TrafficLevel
 from sim_harness.world import DefenceConfig, WorldConfig

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.cycle import CycleOutputs
-from onboard.features import FEATURE_NAMES
-from onboard.messages import Mode
+from onboard.core.cycle import CycleOutputs
+from onboard.core.features import FEATURE_NAMES
+from onboard.core.messages import Mode
 
 NAN = float("nan")
 NO_FEATURES = (NAN,) * len(FEATURE_NAMES)
@@ -53,7 +53,7 @@ class TraceRecorder:
                     NAN if out.beta_s is None else out.beta_s,
                     NAN if out.eps_filt_m is None else out.eps_filt_m,
                     out.detection.score, out.detection.report,
-                    NO_FEATURES if out.features is None else out.features[:-1])
+                    NO_FEATURES if out.features is None else out.features)
         self._rows.append((t_s, tuple(x), tuple(v), tuple(gaps), int(mode), offset_mps,
                            attacker_p, *core))
 

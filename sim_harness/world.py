@@ -2,7 +2,7 @@
 
 Every 10 ms: each vehicle beacons its state; the attacker may falsify the beacons on its
 link; each follower's radar measures gap and relative speed with Gaussian noise; each
-defended follower runs the cycle core (the same ``onboard.cycle.step`` as the daemon) on
+defended follower runs the cycle core (the same ``onboard.core.cycle.step`` as the daemon) on
 what it received; every follower's controller obeys its mode (CACC on the received beacons,
 ACC on the radar); the engines lag; a collision ends the run.
 """
@@ -14,11 +14,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from onboard.config import CycleConfig, DetectorRates
-from onboard.cycle import CycleState, initial_state, step
-from onboard.detector import Scorer, StochasticDetectorModel
-from onboard.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
-from onboard.spacing import filter_step
+from onboard.core.config import CycleConfig, DetectorRates
+from onboard.core.cycle import CycleState, initial_state, step
+from onboard.core.detector import Scorer
+from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
+from onboard.core.spacing import filter_step
 from sim_harness.attack import (
     AttackConfig,
     AttackKind,
@@ -27,6 +27,7 @@ from sim_harness.attack import (
     boiling_frog_offset_mps,
 )
 from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
+from sim_harness.detectors.stochastic import StochasticDetector, StochasticDetectorModel
 from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
 from sim_harness.trace import Trace, TraceRecorder
 from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
@@ -84,9 +85,10 @@ class DefenceConfig:
     def scorer_and_config(self, vehicle_id: int, seed: int) -> tuple[Scorer, CycleConfig]:
         cfg = self.for_vehicle(vehicle_id)
         if self.detector_model is None:
-            return StochasticDetectorModel(self.detector_centre_mps, self.detector_width_mps,
-                                           seed=seed * 31 + vehicle_id), cfg
-        from onboard.onnx_scorer import OnnxScorer
+            return StochasticDetector(StochasticDetectorModel(
+                self.detector_centre_mps, self.detector_width_mps, seed=seed * 31 + vehicle_id)
+            ), cfg
+        from onboard.runtime.onnx_scorer import OnnxScorer
 
         scorer = OnnxScorer(self.detector_model, cfg.window)
         rates = DetectorRates(scorer.card.tpr, scorer.card.fpr)
@@ -241,8 +243,10 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
                 inputs = CycleInputs(
                     t, received,
                     RadarSample(max(radar_gap, 0.0), radar_rel, True, t),
-                    EgoSample(v[i], a[i], t),
-                    offset if vid == target else 0.0)
+                    EgoSample(v[i], a[i], t))
+                scorer = scorers[vid]
+                if isinstance(scorer, StochasticDetector):
+                    scorer.set_truth(offset if vid == target else 0.0)
                 states[vid], out = step(states[vid], inputs, defended[vid], scorers[vid])
                 modes[i] = out.mode
                 if vid == target:

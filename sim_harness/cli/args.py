@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from onboard.config import DecisionRule
+from onboard.core.config import DecisionRule
 from sim_harness.attack import AttackKind
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 from sim_harness.traffic import TrafficLevel
@@ -77,7 +76,6 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise SystemExit(f"platoon-sim: {err}") from err
 
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 
 def add_detector_argument(p: argparse.ArgumentParser) -> None:
@@ -92,12 +90,13 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
     name = args.detector
     if name == "stochastic":
         return None
-    path = Path(name) if name.endswith(".onnx") else MODELS_DIR / f"{name}.onnx"
-    from onboard.config import CycleConfig
-    from onboard.model_card import ModelCardError, load_card
+    from onboard.core.config import CycleConfig
+    from onboard.runtime.model_card import ModelCardError, load_card
+    from onboard.runtime.resources import ResourceError, resolve_model
 
     try:
+        path = resolve_model(name)
         load_card(path, CycleConfig().window)
-    except ModelCardError as err:
+    except (ModelCardError, ResourceError) as err:
         raise SystemExit(f"platoon-sim: --detector {name}: {err}") from err
     return str(path)

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from onboard.model_card import ModelCardError
-from sim_harness.cli.args import MODELS_DIR, non_negative_float, positive_float
+from onboard.runtime.model_card import ModelCardError
+from sim_harness.cli.args import non_negative_float, positive_float
 from sim_harness.detectors.datagen import (
     RunSpec,
     generate,
@@ -47,7 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     b = dsub.add_parser("build", help="datagen + train both detectors, as committed")
     b.add_argument("--data-dir", type=Path, default=Path("out/data"))
-    b.add_argument("--out-dir", type=Path, default=MODELS_DIR)
+    b.add_argument("--out-dir", type=Path, default=Path("models"),
+                   help="where the models and cards go (default ./models: the repository's "
+                   "when run from its root)")
     b.add_argument("--epochs", type=int, default=40)
     b.set_defaults(func=build_main)
 
@@ -145,8 +147,8 @@ def eval_specs(args: argparse.Namespace) -> list[RunSpec]:
 
 def evaluate_model(model: Path, specs: list[RunSpec], progress: Any = None
                    ) -> tuple[dict[str, Any], Any, dict]:
-    from onboard.config import CycleConfig
-    from onboard.onnx_scorer import OnnxScorer
+    from onboard.core.config import CycleConfig
+    from onboard.runtime.onnx_scorer import OnnxScorer
     from sim_harness.detectors.evaluate import evaluate
     from sim_harness.detectors.train import matrix
 
@@ -170,8 +172,8 @@ def eval_main(args: argparse.Namespace) -> int:
     specs = eval_specs(args)
     metrics, scores, columns = evaluate_model(args.model, specs, _progress(args))
     if args.plot:
+        from onboard.runtime.plotting import PlotUnavailable
         from sim_harness.detectors.evaluate import plot_evaluation
-        from sim_harness.plots import PlotUnavailable
 
         try:
             written = plot_evaluation({args.model.stem: (scores, columns, metrics)},

@@ -6,8 +6,8 @@ import argparse
 import json
 from fractions import Fraction
 
-from onboard.game import GameError, Profile, equilibria, solve
-from onboard.utilities import paper_game
+from onboard.core.game import GameError, Profile, equilibria, solve
+from onboard.core.payoffs import paper_game
 
 KEYS = ("p_attack", "p_acc_given_r", "p_acc_given_nr", "u_defender", "u_attacker",
         "belief_attack_given_nr")

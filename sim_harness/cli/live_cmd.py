@@ -58,9 +58,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def demo_main(args: argparse.Namespace) -> int:
+    from onboard.runtime.plotting import PlotUnavailable
     from sim_harness.live.demo import DemoConfig, Router, plot, run_demo, summary
     from sim_harness.live.harness import LiveError
-    from sim_harness.plots import PlotUnavailable
 
     defended = args.defend or ((2, 3, 4) if args.all else (3,))
     if 3 not in defended:
@@ -122,8 +122,8 @@ def demo_main(args: argparse.Namespace) -> int:
 
 
 def router_main(args: argparse.Namespace) -> int:
-    from onboard.signals import stop_on_signals
-    from onboard.zenoh_config import ZenohConfig, ZenohConfigError, open_session
+    from onboard.runtime.signals import stop_on_signals
+    from onboard.runtime.zenoh_config import ZenohConfig, ZenohConfigError, open_session
 
     try:
         session = open_session(ZenohConfig(mode="router", listen=tuple(args.listen),

@@ -6,8 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from onboard.config import DecisionRule, DefenderKind
-from onboard.utilities import UtilityConfig
+from onboard.core.config import DecisionRule, DefenderKind
+from onboard.core.payoffs import UtilityConfig
+from onboard.runtime.plotting import PlotUnavailable
 from sim_harness.attack import AttackKind
 from sim_harness.cli.args import (
     add_detector_argument,
@@ -17,7 +18,7 @@ from sim_harness.cli.args import (
 )
 from sim_harness.experiments import Job, run_jobs, seeds
 from sim_harness.metrics import window_utilities
-from sim_harness.plots import PlotUnavailable, plot_compare
+from sim_harness.plots import plot_compare
 from sim_harness.scenarios import BASELINES, scenario, with_overrides
 from sim_harness.summary import seeds_summary
 from sim_harness.world import RunResult
@@ -141,7 +142,7 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
     results = run_jobs(jobs)
     tpr, fpr = 0.34, 0.0
     if detector_model is not None:
-        from onboard.model_card import load_card
+        from onboard.runtime.model_card import load_card
 
         card = load_card(Path(detector_model))[0]
         tpr, fpr = card.tpr, card.fpr

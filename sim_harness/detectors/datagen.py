@@ -2,7 +2,7 @@
 
 Each run: 5 km at 90 km/h in light or heavy traffic, no mitigation, a boiling-frog attack
 on the beacons 2 -> 3 from 4,900 m (gamma 0.001, Vmax 10 km/h). One row per beacon vehicle
-3 scored: the detector features the cycle core computed (``onboard.features``), the true
+3 scored: the detector features the cycle core computed (``onboard.core.features``), the true
 falsification and the label. Written as a reproducible .npz with a JSON manifest beside it.
 """
 
@@ -20,8 +20,8 @@ import numpy as np
 
 import onboard
 import sim_harness
-from onboard.config import CycleConfig, DefenderKind, PolicyConfig
-from onboard.features import FEATURE_NAMES
+from onboard.core.config import CycleConfig, DefenderKind, PolicyConfig
+from onboard.core.features import FEATURE_NAMES
 from sim_harness.attack import KMH, AttackConfig, AttackKind
 from sim_harness.detectors.npz import write_npz
 from sim_harness.traffic import TrafficLevel

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from onboard.features import PAPER_FEATURES, WindowConfig
-from onboard.model_card import CARD_FORMAT
+from onboard.core.features import PAPER_FEATURES, WindowConfig
+from onboard.runtime.model_card import CARD_FORMAT
 from sim_harness.detectors.evaluate import evaluate
 from sim_harness.detectors.onnx_build import (
     INPUT_NAME,

@@ -7,15 +7,13 @@ import os
 import signal
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.zenoh_config import free_loopback_port
+from onboard.runtime.resources import model_path
+from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.radio import RX_TEMPLATE
-
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_MODEL = ROOT / "models" / "residual_cusum.onnx"
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,12 +50,12 @@ RIG_VALIDITY = (("beacon_timeout_s", 0.3), ("radar_timeout_s", 0.3), ("fault_rec
 @dataclass(frozen=True, slots=True)
 class DaemonSpec:
     vehicle_id: int
-    defender: str = "game"  # game, rule or none (onboard.config.DefenderKind)
+    defender: str = "game"  # game, rule or none (onboard.core.config.DefenderKind)
     alpha_m: float = 30.0
     rule: str = "sample"
     acc_dwell_s: float = 0.0
     seed: int = 0
-    model: Path = DEFAULT_MODEL
+    model: Path = field(default_factory=model_path)
     record: bool = False
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
     beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
@@ -108,7 +106,7 @@ class DaemonProcess:
         self._log = self.log_path.open("a")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "onboard.cli", "run", "--config", str(self.config),
+            [sys.executable, "-m", "onboard", "run", "--config", str(self.config),
              "--stats-json", str(self.stats_path),
              *(["--fault-stall-ms", str(spec.fault_stall_ms)] if spec.fault_stall_ms else [])],
             stdout=self._log, stderr=subprocess.STDOUT, env=env)

@@ -7,13 +7,14 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from onboard.messages import Mode
-from onboard.zenoh_config import free_loopback_port
-from sim_harness.live.daemons import DEFAULT_MODEL, RIG_VALIDITY, DaemonSpec
+from onboard.core.messages import Mode
+from onboard.runtime.resources import model_path
+from onboard.runtime.zenoh_config import free_loopback_port
+from sim_harness.live.daemons import RIG_VALIDITY, DaemonSpec
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
 from sim_harness.scenarios import defence_for, scenario
@@ -34,7 +35,7 @@ class DemoConfig:
     attach_m: float = 300.0  # the injector process starts when the target has driven this
     onset_m: float | None = None  # default: the scenario's (500 m driven for S1)
     distance_m: float | None = None  # default: the scenario's
-    model: Path = DEFAULT_MODEL
+    model: Path = field(default_factory=model_path)
     router: str | None = None  # a zenoh router endpoint; None: peer-to-peer
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3

@@ -12,11 +12,11 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from onboard.config import DetectorRates
-from onboard.messages import Beacon
-from onboard.rng import STREAM_ATTACKER, uniform
-from onboard.spacing import filter_step
-from onboard.utilities import UtilityConfig
+from onboard.core.config import DetectorRates
+from onboard.core.messages import Beacon
+from onboard.core.payoffs import UtilityConfig
+from onboard.core.rng import STREAM_ATTACKER, uniform
+from onboard.core.spacing import filter_step
 from sim_harness.attack import (
     KMH,
     AttackConfig,

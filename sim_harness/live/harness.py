@@ -26,8 +26,9 @@ from typing import Any
 import can
 import numpy as np
 
-from onboard.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
-from onboard.can_codec import (
+from onboard.core.messages import Beacon, Mode, Reason
+from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
+from onboard.runtime.can_codec import (
     EGO_ID,
     MODE_ID,
     RADAR_ID,
@@ -36,8 +37,7 @@ from onboard.can_codec import (
     CanCodec,
     FrameError,
 )
-from onboard.messages import Beacon, Mode, Reason
-from onboard.timing import LatencyHistogram
+from onboard.runtime.timing import LatencyHistogram
 from sim_harness.controllers import speed_tracking_accel
 from sim_harness.dynamics import advance, clamp_command, engine_alpha
 from sim_harness.live.radio import RadioMedium, listens_to, rx_key

@@ -16,17 +16,22 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from onboard.beacon_wire import (
+from onboard.core.config import DetectorRates
+from onboard.core.payoffs import UtilityConfig
+from onboard.runtime.beacon_wire import (
     BeaconFormatError,
     KeyFileError,
     decode_beacon,
     encode_beacon,
     load_keys,
 )
-from onboard.config import DetectorRates
-from onboard.signals import stop_on_signals
-from onboard.utilities import UtilityConfig
-from onboard.zenoh_config import ZenohConfig, ZenohConfigError, free_loopback_port, open_session
+from onboard.runtime.signals import stop_on_signals
+from onboard.runtime.zenoh_config import (
+    ZenohConfig,
+    ZenohConfigError,
+    free_loopback_port,
+    open_session,
+)
 from sim_harness.attack import KMH, AttackKind
 from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
 from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, tap_key

@@ -21,8 +21,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from onboard.beacon_wire import write_keys
-from onboard.zenoh_config import ZenohConfig, free_loopback_port, open_session
+from onboard.runtime.beacon_wire import write_keys
+from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, StepView
 

@@ -1,0 +1,1 @@
+"""Example daemon configurations, shipped as the package data ``onboard.configs``."""

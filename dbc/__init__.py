@@ -1,0 +1,1 @@
+"""The vehicle-side CAN database, shipped as the package data ``onboard.dbc``."""

@@ -1,0 +1,211 @@
+"""The cycle core: ``step(state, inputs, config, scorer) -> (state, outputs)``.
+
+Pure: every input, the time included, is an argument, and the randomness is a function of
+(seed, cycle). The virtual-time simulator, replay and the live daemon all call this.
+
+validated inputs -> features -> detector -> utilities (eq. 2-6) -> game -> policy -> mode
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+from onboard.core.config import CycleConfig, DefenderKind
+from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
+from onboard.core.features import (
+    EMPTY_WINDOW,
+    Features,
+    WindowState,
+    make_features,
+    speed_residual_mps,
+    update_window,
+)
+from onboard.core.game import Profile
+from onboard.core.messages import (
+    N_REJECT_REASONS,
+    Beacon,
+    CycleInputs,
+    EgoSample,
+    Mode,
+    RadarSample,
+    Reason,
+    Reject,
+)
+from onboard.core.mode import ModeInputs, ModeState, next_mode
+from onboard.core.payoffs import beta_s, solve_paper_cached
+from onboard.core.policy import wants_acc
+from onboard.core.spacing import filter_step, spacing_error_m, warmed_up
+from onboard.core.validity import check_beacon, check_ego, check_radar
+
+
+class CycleState(NamedTuple):
+    cycle: int
+    pred: Beacon | None  # newest accepted beacon of the predecessor
+    leader: Beacon | None
+    radar: RadarSample | None  # newest valid radar sample
+    ego: EgoSample | None
+    eps_filt_m: float | None  # filtered spacing error
+    last_report_s: float | None  # the detector's last report (for the rule baseline)
+    mode: ModeState
+    rejects: tuple[int, ...]  # cumulative, indexed by Reject
+    window: WindowState = EMPTY_WINDOW  # the detector's window over the radar cross-check
+    eps_samples: int = 0  # radar samples the spacing filter has taken in
+
+
+class CycleOutputs(NamedTuple):
+    mode: Mode
+    reason: Reason
+    p_acc: float  # the probability of ACC the decision came from
+    profile: Profile | None  # the selected equilibrium (game defender only)
+    beta_s: float | None
+    eps_filt_m: float | None
+    detection: DetectorOutput
+    rejected: tuple[Reject, ...]  # what this cycle refused
+    features: Features | None  # what the detector scored this cycle (None: nothing to score)
+
+
+def initial_state(now_s: float = 0.0) -> CycleState:
+    return CycleState(0, None, None, None, None, None, None,
+                      ModeState(Mode.FAULT, now_s, None), (0,) * N_REJECT_REASONS)
+
+
+def _count(rejects: tuple[int, ...], reasons: list[Reject]) -> tuple[int, ...]:
+    if not reasons:
+        return rejects
+    counts = list(rejects)
+    for reason in reasons:
+        counts[reason] += 1
+    return tuple(counts)
+
+
+def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+                    rejected: list[Reject]) -> tuple[Beacon | None, Beacon | None]:
+    pred, leader = state.pred, state.leader
+    for beacon in inputs.beacons:
+        if beacon.sender_id == cfg.predecessor_id:
+            last = pred
+        elif beacon.sender_id == cfg.leader_id:
+            last = leader
+        else:
+            rejected.append(Reject.BEACON_UNKNOWN_SENDER)
+            continue
+        reason = check_beacon(beacon, inputs.now_s, None if last is None else last.seq,
+                              cfg.validity)
+        if reason is not None:
+            rejected.append(reason)
+            continue
+        if beacon.sender_id == cfg.predecessor_id:
+            pred = beacon
+        if beacon.sender_id == cfg.leader_id:  # a leader that is also the predecessor
+            leader = beacon
+    return pred, leader
+
+
+# Stage marks for an optional probe (the daemon's timer): the core itself reads no clock.
+STAGE_FEATURES, STAGE_DETECT, STAGE_SOLVE = 1, 2, 3
+
+
+def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+                rejected: list[Reject]) -> tuple[RadarSample | None, float | None, int]:
+    """The newest valid radar sample and the filtered spacing error it updates."""
+    radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
+    if inputs.radar is None:
+        return radar, eps_filt, eps_samples
+    reason = check_radar(inputs.radar, cfg.validity)
+    if reason is not None:
+        rejected.append(reason)
+        return radar, eps_filt, eps_samples
+    if radar is None or inputs.radar.t_s - radar.t_s > cfg.validity.radar_timeout_s:
+        eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
+    raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
+    # each sample weighs one period: samples that arrive bunched after a delay carry no
+    # more information than samples on time
+    eps_filt = filter_step(eps_filt, raw, cfg.period_s, cfg.spacing.filter_tau_s, eps_samples)
+    return inputs.radar, eps_filt, eps_samples + 1
+
+
+def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
+              rejected: list[Reject]) -> EgoSample | None:
+    if inputs.ego is None:
+        return state.ego
+    reason = check_ego(inputs.ego, cfg.validity)
+    if reason is not None:
+        rejected.append(reason)
+        return state.ego
+    return inputs.ego
+
+
+def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleConfig
+           ) -> tuple[float | None, Profile | None]:
+    """bs of eq. 6 and, for the game defender, the selected equilibrium."""
+    if eps_filt is None or not radar_ok:
+        return None, None
+    # Until the filter has one time constant of samples the spacing error is not yet known:
+    # bs is as with no error (-kc), so only a detector report can lead to ACC.
+    if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
+        bs = beta_s(eps_filt, cfg.utilities)
+    else:
+        bs = -cfg.utilities.k_c
+    if cfg.policy.defender is not DefenderKind.GAME:
+        return bs, None
+    u = cfg.utilities
+    return bs, solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
+                                  cfg.rates.tpr, cfg.rates.fpr)
+
+
+def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer,
+         probe: Callable[[int], None] | None = None) -> tuple[CycleState, CycleOutputs]:
+    now = inputs.now_s
+    validity = cfg.validity
+    rejected: list[Reject] = list(inputs.edge_rejects)
+
+    pred, leader = _accept_beacons(state, inputs, cfg, rejected)
+    radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected)
+    ego = _take_ego(state, inputs, cfg, rejected)
+
+    radar_ok = radar is not None and now - radar.t_s <= validity.radar_timeout_s
+    ego_ok = ego is not None and now - ego.t_s <= validity.radar_timeout_s
+    beacons_fresh = (pred is not None and leader is not None
+                     and now - pred.sent_s <= validity.beacon_timeout_s
+                     and now - leader.sent_s <= validity.beacon_timeout_s)
+
+    detection = NO_REPORT
+    features: Features | None = None
+    window = state.window
+    if beacons_fresh and radar_ok and ego_ok:
+        assert pred is not None and leader is not None and radar is not None and ego is not None
+        residual = speed_residual_mps(pred, radar, ego)
+        window = update_window(window, residual, pred.seq, cfg.window)
+        features = make_features(pred, leader, residual, window)
+        if probe is not None:
+            probe(STAGE_FEATURES)
+        detection = scorer.score(features, state.cycle)
+    else:
+        window = EMPTY_WINDOW  # a gap in the inputs starts the window afresh
+        if probe is not None:
+            probe(STAGE_FEATURES)
+    if probe is not None:
+        probe(STAGE_DETECT)
+    last_report_s = now if detection.report else state.last_report_s
+
+    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg)
+    if probe is not None:
+        probe(STAGE_SOLVE)
+    policy = cfg.policy
+    wish, p_acc = False, 0.0
+    if policy.defender is not DefenderKind.GAME or profile is not None:
+        wish, p_acc = wants_acc(policy, detection.report, profile, now, last_report_s,
+                                state.cycle)
+
+    mode_state, reason = next_mode(
+        state.mode, ModeInputs(now, radar_ok and ego_ok, beacons_fresh, wish),
+        policy.acc_dwell_s, validity.fault_recovery_s)
+    if mode_state.mode is Mode.FAULT and radar_ok and not ego_ok:
+        reason = Reason.EGO_INVALID
+
+    new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
+                           mode_state, _count(state.rejects, rejected), window, eps_samples)
+    outputs = CycleOutputs(mode_state.mode, reason, p_acc, profile, bs, eps_filt, detection,
+                           tuple(rejected), features)
+    return new_state, outputs

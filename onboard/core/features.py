@@ -1,0 +1,81 @@
+"""What the detector sees: the paper's beacon fields, and a radar cross-check with a short
+window over it (the window lives in the cycle state, so the ONNX model stays stateless)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from onboard.core.messages import Beacon, EgoSample, RadarSample
+
+
+class Features(NamedTuple):
+    """One row per cycle with a fresh predecessor beacon. Model cards name these fields."""
+
+    # the paper's inputs (section 2.3), as received
+    pred_position_m: float
+    pred_speed_mps: float
+    pred_accel_mps2: float
+    leader_position_m: float
+    leader_speed_mps: float
+    leader_accel_mps2: float
+    # the beacon's claimed speed minus what the radar says it is (ego speed + relative
+    # speed): radar noise around 0 when honest, the falsification when not
+    speed_residual_mps: float
+    residual_mean_mps: float  # mean of the residual over the window
+    residual_cusum_up_mps: float  # one-sided CUSUM statistics of the residual
+    residual_cusum_down_mps: float
+
+
+FEATURE_NAMES: tuple[str, ...] = Features._fields
+PAPER_FEATURES = FEATURE_NAMES[:6]
+RESIDUAL_FEATURES = ("speed_residual_mps", "residual_mean_mps", "residual_cusum_up_mps",
+                     "residual_cusum_down_mps")
+
+
+@dataclass(frozen=True, slots=True)
+class WindowConfig:
+    samples: int = 50  # 0.5 s of beacons at 100 Hz
+    cusum_drift_mps: float = 0.1  # per beacon; below it the CUSUM forgets (radar sd 0.3 m/s)
+    cusum_cap_mps: float = 1000.0  # keeps the statistic bounded through a long attack
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"window samples must be >= 1, got {self.samples}")
+        if self.cusum_drift_mps < 0 or self.cusum_cap_mps <= 0:
+            raise ValueError("cusum_drift_mps must be >= 0 and cusum_cap_mps > 0")
+
+
+class WindowState(NamedTuple):
+    residuals: tuple[float, ...]  # the newest ``samples`` residuals, oldest first
+    cusum_up_mps: float
+    cusum_down_mps: float
+    last_seq: int | None  # the predecessor beacon the window last took in
+
+
+EMPTY_WINDOW = WindowState((), 0.0, 0.0, None)
+
+
+def speed_residual_mps(pred: Beacon, radar: RadarSample, ego: EgoSample) -> float:
+    return pred.speed_mps - (ego.speed_mps + radar.rel_speed_mps)
+
+
+def update_window(window: WindowState, residual_mps: float, seq: int, cfg: WindowConfig
+                  ) -> WindowState:
+    """Take in one beacon's residual (once per beacon: a repeated ``seq`` changes nothing)."""
+    if seq == window.last_seq:
+        return window
+    kept = window.residuals if len(window.residuals) < cfg.samples else window.residuals[1:]
+    cap = cfg.cusum_cap_mps
+    up = min(cap, max(0.0, window.cusum_up_mps + residual_mps - cfg.cusum_drift_mps))
+    down = min(cap, max(0.0, window.cusum_down_mps - residual_mps - cfg.cusum_drift_mps))
+    return WindowState((*kept, residual_mps), up, down, seq)
+
+
+def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState
+                  ) -> Features:
+    residuals = window.residuals
+    mean = sum(residuals) / len(residuals) if residuals else 0.0
+    return Features(pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
+                    leader.speed_mps, leader.accel_mps2, residual_mps, mean,
+                    window.cusum_up_mps, window.cusum_down_mps)

@@ -1,0 +1,83 @@
+"""The data the cycle core consumes and produces. Immutable, typed, cheap to build."""
+
+from __future__ import annotations
+
+from enum import IntEnum, IntFlag
+from typing import NamedTuple
+
+
+class Beacon(NamedTuple):
+    """One V2V beacon as received (the attacker may have falsified any field)."""
+
+    sender_id: int
+    seq: int
+    sent_s: float  # sender's timestamp
+    position_m: float
+    speed_mps: float
+    accel_mps2: float  # the sender's commanded acceleration (as Plexe and SUMO send)
+
+
+class RadarSample(NamedTuple):
+    gap_m: float
+    rel_speed_mps: float  # predecessor speed minus ego speed
+    sensor_ok: bool  # the radar's own status bit
+    t_s: float
+
+
+class EgoSample(NamedTuple):
+    speed_mps: float
+    accel_mps2: float
+    t_s: float
+
+
+class CycleInputs(NamedTuple):
+    now_s: float
+    beacons: tuple[Beacon, ...]  # everything received since the last cycle
+    radar: RadarSample | None  # the newest radar sample, if one arrived
+    ego: EgoSample | None
+    # What the I/O edges refused since the last cycle (malformed beacons and frames), so the
+    # core counts every reject in one place and a replay counts them again.
+    edge_rejects: tuple[Reject, ...] = ()
+
+
+class Mode(IntEnum):
+    CACC = 0
+    ACC = 1
+    FAULT = 2  # an input the controller needs is invalid: the vehicle falls back to ACC
+
+
+class Reason(IntFlag):
+    NONE = 0
+    POLICY = 1  # the decision policy chose ACC
+    DWELL = 2  # ACC held by the minimum dwell time
+    BEACON_LOSS = 4  # no fresh beacon from predecessor or leader
+    RADAR_INVALID = 8  # radar stale, out of range or reporting a fault
+    EGO_INVALID = 16
+    OUTPUT_GUARD = 32  # an output was not finite and was replaced before the bus
+
+
+class Reject(IntEnum):
+    """Why an input was refused; each has its own counter."""
+
+    BEACON_UNKNOWN_SENDER = 0
+    BEACON_NOT_FINITE = 1
+    BEACON_OUT_OF_RANGE = 2
+    BEACON_REPLAYED = 3  # sequence number not newer than the last accepted one
+    BEACON_STALE = 4  # timestamp too old
+    BEACON_FROM_FUTURE = 5
+    RADAR_NOT_FINITE = 6
+    RADAR_OUT_OF_RANGE = 7
+    RADAR_SENSOR_FAULT = 8
+    EGO_NOT_FINITE = 9
+    EGO_OUT_OF_RANGE = 10
+    BEACON_MALFORMED = 11  # wrong length or version on the wire
+    CAN_UNKNOWN_ID = 12
+    CAN_BAD_LENGTH = 13
+    CAN_BAD_CHECKSUM = 14
+    CAN_COUNTER_JUMP = 15
+    CAN_OUT_OF_RANGE = 16
+    BEACON_UNAUTHENTICATED = 17  # no tag, an unknown sender's, or a tag that does not verify
+    CAN_FOREIGN_OWN_ID = 18  # one of the daemon's own frame ids, sent by another node
+
+
+N_REJECT_REASONS = len(Reject)

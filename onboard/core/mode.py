@@ -1,0 +1,58 @@
+"""The mode state machine: CACC, ACC and the fault state, with fail-safe overrides.
+
+Priority, highest first:
+1. radar invalid (stale, out of range, sensor fault) or ego state invalid -> FAULT, and the
+   fault state is left only after the inputs stay valid for ``fault_recovery_s``;
+2. no fresh beacon from predecessor or leader -> ACC (CACC has nothing to follow);
+3. the decision policy wants ACC -> ACC;
+4. in ACC for less than the minimum dwell -> ACC;
+5. otherwise CACC.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from onboard.core.messages import Mode, Reason
+
+
+class ModeState(NamedTuple):
+    mode: Mode
+    since_s: float  # when the current mode was entered
+    sensors_valid_since_s: float | None  # start of the current run of valid radar + ego
+    was_valid: bool = False  # the inputs have been valid at least once since start-up
+
+
+class ModeInputs(NamedTuple):
+    now_s: float
+    sensors_valid: bool
+    beacons_fresh: bool
+    policy_wants_acc: bool
+
+
+def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: float
+              ) -> tuple[ModeState, Reason]:
+    now = inputs.now_s
+    valid_since = state.sensors_valid_since_s
+    if not inputs.sensors_valid:
+        valid_since = None
+    elif valid_since is None:
+        valid_since = now
+
+    # Start-up (no valid input seen yet) leaves FAULT on the first valid cycle; a fault
+    # that interrupted valid inputs needs them valid for ``recovery_s`` (hysteresis).
+    recovered = valid_since is not None and (
+        state.mode is not Mode.FAULT or not state.was_valid or now - valid_since >= recovery_s)
+    if not recovered:
+        mode, reason = Mode.FAULT, Reason.RADAR_INVALID
+    elif not inputs.beacons_fresh:
+        mode, reason = Mode.ACC, Reason.BEACON_LOSS
+    elif inputs.policy_wants_acc:
+        mode, reason = Mode.ACC, Reason.POLICY
+    elif state.mode is Mode.ACC and now - state.since_s < dwell_s:
+        mode, reason = Mode.ACC, Reason.DWELL
+    else:
+        mode, reason = Mode.CACC, Reason.NONE
+
+    since = state.since_s if mode is state.mode else now
+    return ModeState(mode, since, valid_since, state.was_valid or recovered), reason

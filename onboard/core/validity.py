@@ -1,0 +1,51 @@
+"""Plausibility checks of single inputs: each returns None when valid, else the reason."""
+
+from __future__ import annotations
+
+import math
+
+from onboard.core.config import ValidityConfig
+from onboard.core.messages import Beacon, EgoSample, RadarSample, Reject
+
+# A sender clock this far ahead of ours is not believable.
+FUTURE_TOLERANCE_S = 0.05
+
+
+def check_beacon(beacon: Beacon, now_s: float, last_seq: int | None, cfg: ValidityConfig
+                 ) -> Reject | None:
+    values = (beacon.sent_s, beacon.position_m, beacon.speed_mps, beacon.accel_mps2)
+    if not all(math.isfinite(v) for v in values):
+        return Reject.BEACON_NOT_FINITE
+    if not (0.0 <= beacon.speed_mps <= cfg.max_speed_mps
+            and abs(beacon.accel_mps2) <= cfg.max_abs_accel_mps2
+            and abs(beacon.position_m) <= cfg.max_abs_position_m):
+        return Reject.BEACON_OUT_OF_RANGE
+    if last_seq is not None and beacon.seq <= last_seq:
+        return Reject.BEACON_REPLAYED
+    if beacon.sent_s > now_s + FUTURE_TOLERANCE_S:
+        return Reject.BEACON_FROM_FUTURE
+    if now_s - beacon.sent_s > cfg.beacon_timeout_s:
+        return Reject.BEACON_STALE
+    return None
+
+
+def check_radar(radar: RadarSample, cfg: ValidityConfig) -> Reject | None:
+    if not (math.isfinite(radar.gap_m) and math.isfinite(radar.rel_speed_mps)
+            and math.isfinite(radar.t_s)):
+        return Reject.RADAR_NOT_FINITE
+    if not radar.sensor_ok:
+        return Reject.RADAR_SENSOR_FAULT
+    if not (0.0 <= radar.gap_m <= cfg.max_gap_m
+            and abs(radar.rel_speed_mps) <= cfg.max_abs_rel_speed_mps):
+        return Reject.RADAR_OUT_OF_RANGE
+    return None
+
+
+def check_ego(ego: EgoSample, cfg: ValidityConfig) -> Reject | None:
+    if not (math.isfinite(ego.speed_mps) and math.isfinite(ego.accel_mps2)
+            and math.isfinite(ego.t_s)):
+        return Reject.EGO_NOT_FINITE
+    if not (0.0 <= ego.speed_mps <= cfg.max_speed_mps
+            and abs(ego.accel_mps2) <= cfg.max_abs_accel_mps2):
+        return Reject.EGO_OUT_OF_RANGE
+    return None

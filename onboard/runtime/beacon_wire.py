@@ -1,0 +1,111 @@
+"""The V2V beacon on the wire: versioned, fixed-size, little endian (56 bytes).
+
+    u8  version (1)        u8  flags (bit 0: authenticated)   u16 sender id
+    u32 sequence number    f64 sender timestamp, s (shared clock: GNSS time in a car,
+    f64 position, m        f64 speed, m/s                CLOCK_REALTIME in a rig)
+    f64 acceleration, m/s^2 (the sender's command)
+    16 bytes authentication tag: HMAC-SHA256 under the sender's key over bytes 0-39,
+       truncated to 16 bytes (flags bit 0 set); zeros when unauthenticated
+
+Decoding checks length, version and, where keys are configured, the tag: a beacon that
+does not verify never reaches the cycle core. The core checks the values (finite, in
+range, fresh, newer sequence number); since the tag covers the sequence number and the
+timestamp, those checks are the replay window, and an outsider cannot move either.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import struct
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+from onboard.core.messages import Beacon
+
+BEACON_VERSION = 1
+FLAG_AUTHENTICATED = 0x01
+_WIRE = struct.Struct("<BBHIdddd16s")
+BEACON_SIZE = _WIRE.size
+_BODY = BEACON_SIZE - 16
+NO_TAG = bytes(16)
+MIN_KEY_BYTES = 16
+
+
+class BeaconFormatError(ValueError):
+    pass
+
+
+class BeaconAuthError(BeaconFormatError):
+    """Well-formed, but not from whom it claims: no tag, no key for the sender, a bad tag."""
+
+
+def beacon_tag(key: bytes, body: bytes) -> bytes:
+    return hmac.new(key, body, hashlib.sha256).digest()[:16]
+
+
+def encode_beacon(beacon: Beacon, key: bytes | None = None) -> bytes:
+    """Unauthenticated, or with the tag of ``key`` (the sender's own)."""
+    if not 0 <= beacon.sender_id <= 0xFFFF or not 0 <= beacon.seq <= 0xFFFFFFFF:
+        raise BeaconFormatError(f"sender id {beacon.sender_id} or sequence {beacon.seq} "
+                                "does not fit the wire format")
+    flags = 0 if key is None else FLAG_AUTHENTICATED
+    wire = _WIRE.pack(BEACON_VERSION, flags, beacon.sender_id, beacon.seq, beacon.sent_s,
+                      beacon.position_m, beacon.speed_mps, beacon.accel_mps2, NO_TAG)
+    if key is None:
+        return wire
+    return wire[:_BODY] + beacon_tag(key, wire[:_BODY])
+
+
+def decode_beacon(payload: bytes, keys: Mapping[int, bytes] | None = None) -> Beacon:
+    """``keys`` (sender id -> key): every beacon must carry a tag that verifies under its
+    sender's key. None: tags are not checked (a platoon without keys)."""
+    if len(payload) != BEACON_SIZE:
+        raise BeaconFormatError(f"beacon of {len(payload)} bytes, expected {BEACON_SIZE}")
+    version, flags, sender, seq, sent, pos, speed, accel, tag = _WIRE.unpack(payload)
+    if version != BEACON_VERSION:
+        raise BeaconFormatError(f"beacon version {version}, expected {BEACON_VERSION}")
+    if keys is not None:
+        key = keys.get(sender)
+        if key is None:
+            raise BeaconAuthError(f"beacon from sender {sender}, for whom there is no key")
+        if not flags & FLAG_AUTHENTICATED:
+            raise BeaconAuthError(f"unauthenticated beacon claiming sender {sender}")
+        if not hmac.compare_digest(tag, beacon_tag(key, payload[:_BODY])):
+            raise BeaconAuthError(f"beacon claiming sender {sender}: the tag does not verify")
+    return Beacon(sender, seq, sent, pos, speed, accel)
+
+
+class KeyFileError(ValueError):
+    pass
+
+
+def load_keys(path: str) -> dict[int, bytes]:
+    """A TOML file of ``[keys]`` sender id = hex key (at least 16 bytes each)."""
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise KeyFileError(f"beacon keys {path}: {err}") from err
+    table = raw.get("keys")
+    if not isinstance(table, dict) or not table:
+        raise KeyFileError(f"beacon keys {path}: needs a [keys] table of sender id = hex key")
+    keys: dict[int, bytes] = {}
+    for name, value in table.items():
+        try:
+            sender, key = int(name), bytes.fromhex(str(value))
+        except ValueError:
+            raise KeyFileError(f"beacon keys {path}: {name} = ... is not id = hex key") from None
+        if len(key) < MIN_KEY_BYTES:
+            raise KeyFileError(f"beacon keys {path}: the key of sender {sender} has "
+                               f"{len(key)} bytes, fewer than {MIN_KEY_BYTES}")
+        keys[sender] = key
+    return keys
+
+
+def write_keys(path: str, keys: Mapping[int, bytes]) -> None:
+    """Owner-only permissions: these are secrets."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n' for s, k in sorted(keys.items())))

@@ -1,0 +1,89 @@
+"""Model cards: what an ONNX detector expects, checked against what the code computes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from onboard.core.features import FEATURE_NAMES, WindowConfig
+
+CARD_FORMAT = 1
+
+
+class ModelCardError(ValueError):
+    """A model and its card disagree, or the card and the code do; the message says where."""
+
+
+@dataclass(frozen=True, slots=True)
+class ModelCard:
+    name: str
+    input_name: str
+    output_name: str
+    features: tuple[str, ...]
+    threshold: float
+    window: WindowConfig | None  # the feature window it was trained on (None: uses none)
+    model_sha256: str
+    tpr: float  # characterised per-sample rates: the game's chance node
+    fpr: float
+    raw: dict[str, Any]  # everything else the card says (training, metrics, ...)
+
+
+def card_path(model_path: Path) -> Path:
+    return model_path.with_suffix(".json")
+
+
+def load_card(model_path: Path, window: WindowConfig | None = None) -> tuple[ModelCard, bytes]:
+    """The card beside ``model_path`` and the model's bytes, after every check passes.
+
+    ``window``: the cycle's feature window; a model trained on another window is refused.
+    """
+    path = card_path(model_path)
+    try:
+        model_bytes = model_path.read_bytes()
+    except FileNotFoundError as err:
+        raise ModelCardError(f"{model_path}: no such model file") from err
+    try:
+        raw = json.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise ModelCardError(f"{model_path}: no model card at {path}") from err
+    except json.JSONDecodeError as err:
+        raise ModelCardError(f"{path}: not JSON ({err})") from err
+    try:
+        card = _parse(raw)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelCardError(f"{path}: malformed card: {err}") from err
+    digest = hashlib.sha256(model_bytes).hexdigest()
+    if digest != card.model_sha256:
+        raise ModelCardError(f"{model_path}: sha256 {digest[:12]}... is not the card's "
+                             f"{card.model_sha256[:12]}...: model and card do not belong together")
+    unknown = [f for f in card.features if f not in FEATURE_NAMES]
+    if unknown:
+        raise ModelCardError(f"{path}: features {unknown} are not computed by this code "
+                             f"(it computes {list(FEATURE_NAMES)})")
+    if window is not None and card.window is not None and window != card.window:
+        raise ModelCardError(f"{path}: trained on feature window {card.window}, but the cycle "
+                             f"computes {window}")
+    return card, model_bytes
+
+
+def _parse(raw: dict[str, Any]) -> ModelCard:
+    if raw.get("format") != CARD_FORMAT:
+        raise ValueError(f"card format {raw.get('format')!r}, expected {CARD_FORMAT}")
+    inp = raw["input"]
+    if inp["dtype"] != "float32":
+        raise ValueError(f"input dtype {inp['dtype']!r}, expected float32")
+    features = tuple(raw["features"])
+    if list(inp["shape"]) != [None, len(features)]:
+        raise ValueError(f"input shape {inp['shape']} does not fit {len(features)} features")
+    threshold = float(raw["threshold"])
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold {threshold} outside [0, 1]")
+    w = raw["window"]
+    window = None if w is None else WindowConfig(int(w["samples"]), float(w["cusum_drift_mps"]),
+                                                 float(w["cusum_cap_mps"]))
+    rates = raw["rates"]
+    return ModelCard(raw["name"], inp["name"], raw["output"]["name"], features, threshold,
+                     window, raw["model_sha256"], float(rates["tpr"]), float(rates["fpr"]), raw)

@@ -1,0 +1,146 @@
+"""The paper's phenomena in our simulator (closed loop, virtual time, seeded)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from onboard.core.config import SpacingConfig
+from sim_harness.attack import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
+from sim_harness.experiments import Job, run_jobs
+from sim_harness.scenarios import (
+    BASELINES,
+    ScenarioError,
+    defence_for,
+    scenario,
+    with_overrides,
+)
+from sim_harness.traffic import TrafficLevel
+from sim_harness.world import RunResult, run
+
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def s1() -> dict[str, list[RunResult]]:
+    sc = scenario("S1")
+    jobs = [Job(sc, b, seed, record=False) for b in BASELINES for seed in SEEDS]
+    results = run_jobs(jobs, progress=lambda _: None)
+    out: dict[str, list[RunResult]] = {}
+    for job, result in zip(jobs, results, strict=True):
+        out.setdefault(job.baseline, []).append(result)
+    return out
+
+
+def _mean_gap(results: list[RunResult]) -> float:
+    return sum(r.min_gap_m for r in results) / len(results)
+
+
+def test_s1_no_mitigation_collides_several_seconds_after_onset(s1) -> None:
+    for r in s1["none"]:
+        assert r.collided
+        assert r.onset_time_s is not None and r.collision_time_s is not None
+        assert 5.0 < r.collision_time_s - r.onset_time_s < 9.0  # paper: 7.6 s
+
+
+def test_s1_rule_avoids_collision_with_a_small_gap(s1) -> None:
+    for r in s1["rule"]:
+        assert not r.collided
+        assert 0.2 < r.min_gap_m < 1.4
+        # the detector is late: the rule switches seconds after onset, not within 2 s
+        assert r.first_acc_after_onset_s is not None and r.first_acc_after_onset_s > 3.0
+
+
+def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
+    for name in ("game_am10", "game_am30"):
+        assert not any(r.collided for r in s1[name])
+    rule, am10, am30 = (_mean_gap(s1[n]) for n in ("rule", "game_am10", "game_am30"))
+    assert am30 > am10 > rule
+    for r10, r30, rr in zip(s1["game_am10"], s1["game_am30"], s1["rule"], strict=True):
+        assert r30.min_gap_m > r10.min_gap_m > rr.min_gap_m  # seed by seed as well
+    # the game acts on the spacing error before the detector reports
+    for r in s1["game_am30"]:
+        assert r.first_acc_after_onset_s < r.first_report_after_onset_s
+
+
+def test_s1_ideal_never_leaves_cacc(s1) -> None:
+    for r in s1["ideal"]:
+        assert not r.collided
+        assert r.acc_fraction_pre_onset == 0.0 and r.acc_fraction_post_onset == 0.0
+        assert r.min_gap_m > 1.9
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_s3_heavy_traffic_without_attack_rarely_leaves_cacc(seed: int) -> None:
+    sc = with_overrides(scenario("S3"), no_attack=True, traffic=TrafficLevel.HEAVY)
+    result = run(sc.world, sc.attack, defence_for("game_am30", seed=seed), seed, record=False)
+    assert not result.collided
+    assert result.acc_fraction_pre_onset <= 0.001
+    assert result.acc_fraction_post_onset <= 0.001
+
+
+def test_s3_without_the_spacing_filter_braking_causes_false_switches() -> None:
+    """The control experiment for the test above: the raw radar reading is not enough."""
+    sc = with_overrides(scenario("S3"), no_attack=True, traffic=TrafficLevel.HEAVY)
+    defence = defence_for("game_am30", seed=0)
+    raw = replace(defence, cycle=replace(defence.cycle, spacing=SpacingConfig(filter_tau_s=0.0)))
+    result = run(sc.world, sc.attack, raw, 0, record=False)
+    assert result.acc_fraction_pre_onset > 0.001
+
+
+def test_s2_intelligent_attacker_eases_off_once_the_gap_error_grows() -> None:
+    sc = scenario("S2")
+    result = run(sc.world, sc.attack, defence_for("game_am30", seed=0), 0)
+    trace = result.trace
+    assert trace is not None and result.onset_time_s is not None
+    post = trace.t_s >= result.onset_time_s
+    p = trace.attacker_p_attack[post]
+    assert p.max() == 1.0  # full attack while the gap error is small
+    assert p.min() < 0.9  # eases off once it passes eps_max
+    attacked = (trace.offset_mps[post] != 0).mean()
+    assert 0.5 < attacked < 1.0
+    assert not result.collided
+
+
+def test_eq1_boiling_frog_uses_min() -> None:
+    vmax = 10 * KMH
+    assert boiling_frog_offset_mps(0, 0.001, vmax) == 0.0
+    assert boiling_frog_offset_mps(500, 0.001, vmax) == pytest.approx(vmax / 2)
+    assert boiling_frog_offset_mps(5000, 0.001, vmax) == vmax
+
+
+def test_attack_falsifies_only_the_target_link_velocity() -> None:
+    sc = scenario("S1")
+    result = run(sc.world, sc.attack, defence_for("none"), 0)
+    trace = result.trace
+    assert trace is not None
+    post = trace.t_s >= result.onset_time_s
+    offsets = trace.offset_mps[post]
+    assert offsets[0] == pytest.approx(0.001 * 10 * KMH)
+    assert (trace.offset_mps[~post] == 0).all()
+    assert offsets.max() <= 10 * KMH + 1e-12
+
+
+def test_runs_are_reproducible_from_the_seed() -> None:
+    sc = scenario("S1")
+    a = run(sc.world, sc.attack, defence_for("game_am30", seed=4), 4, record=False)
+    b = run(sc.world, sc.attack, defence_for("game_am30", seed=4), 4, record=False)
+    c = run(sc.world, sc.attack, defence_for("game_am30", seed=5), 5, record=False)
+    assert a == b
+    assert a.min_gap_m != c.min_gap_m
+
+
+def test_bad_scenario_parameters_are_refused_by_name() -> None:
+    with pytest.raises(ScenarioError, match="unknown scenario"):
+        scenario("S7")
+    with pytest.raises(ScenarioError, match="gamma"):
+        with_overrides(scenario("S1"), gamma=-1.0)
+    with pytest.raises(ScenarioError, match="unknown baseline"):
+        defence_for("magic")
+    with pytest.raises(ValueError, match="attack link"):
+        sc = scenario("S1")
+        run(sc.world, replace(sc.attack, sender_id=1), defence_for("none"), 0)
+    with pytest.raises(ValueError, match="unknown attack kind"):
+        AttackConfig(kind="loud")  # type: ignore[arg-type]
+    assert AttackKind("greedy") is AttackKind.GREEDY

@@ -1,0 +1,239 @@
+"""The cycle core on hand-built inputs: validity, fail-safes, decisions, replay."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from onboard.core.config import (
+    ConfigError,
+    CycleConfig,
+    DecisionRule,
+    DefenderKind,
+    PolicyConfig,
+    SpacingConfig,
+)
+from onboard.core.cycle import CycleState, initial_state, step
+from onboard.core.features import Features
+from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reason, Reject
+from onboard.core.payoffs import UtilityConfig
+
+DT = 0.01
+SPEED = 25.0
+
+
+class Silent:
+    """A scorer that never reports (an honest world)."""
+
+    def score(self, features: Features, cycle: int):
+        from onboard.core.detector import NO_REPORT
+
+        return NO_REPORT
+
+
+class Always:
+    def score(self, features: Features, cycle: int):
+        from onboard.core.detector import DetectorOutput
+
+        return DetectorOutput(1.0, True)
+
+
+def inputs(k: int, gap_m: float = 2.0, beacons: tuple | None = None,
+           radar: RadarSample | None = None) -> CycleInputs:
+    t = k * DT
+    if beacons is None:
+        beacons = (Beacon(2, k + 1, t, 1000.0 + SPEED * t, SPEED, 0.0),
+                   Beacon(1, k + 1, t, 1100.0 + SPEED * t, SPEED, 0.0))
+    if radar is None:
+        radar = RadarSample(gap_m, 0.0, True, t)
+    return CycleInputs(t, beacons, radar, EgoSample(SPEED, 0.0, t))
+
+
+def drive(cfg: CycleConfig, n: int, make=inputs, scorer=None, state: CycleState | None = None,
+          start: int = 0):
+    scorer = scorer or Silent()
+    state = state or initial_state(0.0)
+    outs = []
+    for k in range(start, start + n):
+        state, out = step(state, make(k), cfg, scorer)
+        outs.append(out)
+    return state, outs
+
+
+def test_honest_steady_state_is_cacc_with_the_expected_equilibrium() -> None:
+    state, outs = drive(CycleConfig(), 50)
+    assert all(o.mode is Mode.CACC for o in outs)
+    last = outs[-1]
+    assert last.profile is not None
+    assert (last.profile.p_attack, last.profile.p_acc_given_nr) == (1, 0)
+    assert last.beta_s == -25.0
+    assert sum(state.rejects) == 0
+    assert state.cycle == 50
+
+
+def test_malformed_beacon_is_rejected_counted_and_the_cycle_goes_on() -> None:
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 10)
+
+    def bad(k: int) -> CycleInputs:
+        good = inputs(k)
+        nan = good.beacons[0]._replace(speed_mps=float("nan"), seq=k + 1)
+        return good._replace(beacons=(nan, good.beacons[1]))
+
+    state, outs = drive(cfg, 5, bad, state=state, start=10)
+    assert all(o.rejected == (Reject.BEACON_NOT_FINITE,) for o in outs)
+    assert state.rejects[Reject.BEACON_NOT_FINITE] == 5
+    # the last good predecessor beacon is 50 ms old: still fresh, still CACC
+    assert outs[-1].mode is Mode.CACC
+
+
+@pytest.mark.parametrize(("mutate", "reason"), [
+    (lambda b, t: b._replace(sender_id=9), Reject.BEACON_UNKNOWN_SENDER),
+    (lambda b, t: b._replace(seq=1), Reject.BEACON_REPLAYED),
+    (lambda b, t: b._replace(sent_s=t - 1.0), Reject.BEACON_STALE),
+    (lambda b, t: b._replace(sent_s=t + 1.0), Reject.BEACON_FROM_FUTURE),
+    (lambda b, t: b._replace(speed_mps=-3.0), Reject.BEACON_OUT_OF_RANGE),
+    (lambda b, t: b._replace(accel_mps2=80.0), Reject.BEACON_OUT_OF_RANGE),
+    (lambda b, t: b._replace(position_m=float("inf")), Reject.BEACON_NOT_FINITE),
+])
+def test_each_beacon_reject_reason(mutate, reason: Reject) -> None:
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 5)
+    good = inputs(5)
+    bad = good._replace(beacons=(mutate(good.beacons[0], good.now_s), good.beacons[1]))
+    state, out = step(state, bad, cfg, Silent())
+    assert out.rejected == (reason,)
+    assert state.rejects[reason] == 1
+
+
+@pytest.mark.parametrize(("radar", "reason"), [
+    (RadarSample(float("nan"), 0.0, True, 0.05), Reject.RADAR_NOT_FINITE),
+    (RadarSample(2.0, 0.0, False, 0.05), Reject.RADAR_SENSOR_FAULT),
+    (RadarSample(-1.0, 0.0, True, 0.05), Reject.RADAR_OUT_OF_RANGE),
+    (RadarSample(2.0, 500.0, True, 0.05), Reject.RADAR_OUT_OF_RANGE),
+])
+def test_invalid_radar_is_rejected_and_leads_to_fault(radar: RadarSample, reason: Reject
+                                                      ) -> None:
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 5)
+    outs = []
+    for k in range(5, 20):
+        state, out = step(state, inputs(k, radar=radar._replace(t_s=k * DT)), cfg, Silent())
+        outs.append(out)
+    assert all(o.rejected == (reason,) for o in outs)
+    # the last valid sample goes stale after radar_timeout_s (50 ms), then FAULT
+    assert outs[0].mode is Mode.CACC
+    assert outs[-1].mode is Mode.FAULT and outs[-1].reason is Reason.RADAR_INVALID
+    # valid radar again: FAULT holds for fault_recovery_s (0.2 s), then CACC
+    state, back = drive(cfg, 30, state=state, start=20)
+    modes = [o.mode for o in back]
+    assert modes[0] is Mode.FAULT
+    assert modes[-1] is Mode.CACC
+    assert modes.index(Mode.CACC) == pytest.approx(20, abs=1)
+
+
+def test_beacon_loss_forces_acc_within_the_timeout_and_recovers() -> None:
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 20)
+    lost = []
+    for k in range(20, 60):
+        state, out = step(state, inputs(k, beacons=()), cfg, Silent())
+        lost.append(out)
+    first_acc = next(i for i, o in enumerate(lost) if o.mode is Mode.ACC)
+    # last beacon sent at k = 19; timeout 0.1 s -> ACC from k = 30 on
+    assert first_acc * DT + 0.2 == pytest.approx(0.3, abs=DT + 1e-9)
+    assert lost[-1].reason is Reason.BEACON_LOSS
+    state, back = drive(cfg, 5, state=state, start=60)
+    assert back[0].mode is Mode.CACC
+
+
+def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
+    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0),
+                      policy=PolicyConfig(rule=DecisionRule.THRESHOLD, threshold=0.5))
+    _, outs = drive(cfg, 400, lambda k: inputs(k, gap_m=2.0 if k < 100 else 1.5))
+    # the filtered error reaches eps_max = 0.1 m a while after the step (tau = 1 s)
+    crossing = next(i for i, o in enumerate(outs) if o.eps_filt_m > 0.1)
+    assert 100 + 15 < crossing < 100 + 40
+    assert outs[crossing].profile.p_acc_given_nr > 0.5
+    assert outs[crossing].mode is Mode.ACC
+    assert outs[-1].eps_filt_m == pytest.approx(0.5, abs=0.05)
+
+
+def test_sample_policy_draws_per_cycle_and_replays_identically() -> None:
+    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0),
+                      policy=PolicyConfig(seed=5), spacing=SpacingConfig(filter_tau_s=0.0))
+    _, first = drive(cfg, 300, lambda k: inputs(k, gap_m=1.6))
+    _, again = drive(cfg, 300, lambda k: inputs(k, gap_m=1.6))
+    assert first == again
+    acc = np.mean([o.mode is Mode.ACC for o in first[10:]])
+    p = first[-1].profile.p_acc_given_nr
+    assert 0 < p < 1
+    assert acc == pytest.approx(p, abs=0.1)
+    other_seed = replace(cfg, policy=PolicyConfig(seed=6))
+    _, other = drive(other_seed, 300, lambda k: inputs(k, gap_m=1.6))
+    assert [o.mode for o in other] != [o.mode for o in first]
+
+
+def test_dwell_holds_acc() -> None:
+    cfg = CycleConfig(policy=PolicyConfig(defender=DefenderKind.RULE, rule_hold_s=0.0,
+                                          acc_dwell_s=0.5))
+    state, outs = drive(cfg, 10, scorer=Always())
+    assert outs[-1].mode is Mode.ACC and outs[-1].reason is Reason.POLICY
+    # ACC was entered at t = 0: the dwell holds it to t = 0.5 s (cycle 50) after the wish ends
+    state, outs = drive(cfg, 80, state=state, start=10)
+    modes = [o.mode for o in outs]
+    assert modes[:40] == [Mode.ACC] * 40
+    assert outs[0].reason is Reason.DWELL
+    assert modes[40:] == [Mode.CACC] * 40
+
+
+def test_rule_baseline_holds_after_a_report_and_none_never_switches() -> None:
+    rule = CycleConfig(policy=PolicyConfig(defender=DefenderKind.RULE, rule_hold_s=0.3))
+    state, outs = drive(rule, 5, scorer=Always())
+    assert outs[-1].mode is Mode.ACC and outs[-1].p_acc == 1.0
+    _, outs = drive(rule, 40, state=state, start=5)
+    modes = [o.mode for o in outs]
+    assert modes[:29] == [Mode.ACC] * 29 and modes[-1] is Mode.CACC
+    none = CycleConfig(policy=PolicyConfig(defender=DefenderKind.NONE))
+    _, outs = drive(none, 20, scorer=Always())
+    assert all(o.mode is Mode.CACC for o in outs)
+
+
+def test_config_errors_name_the_field() -> None:
+    with pytest.raises(ConfigError, match="threshold"):
+        PolicyConfig(threshold=2.0)
+    with pytest.raises(ConfigError, match="beacon_timeout_s"):
+        from onboard.core.config import ValidityConfig
+
+        ValidityConfig(beacon_timeout_s=0.0)
+    with pytest.raises(ConfigError, match="vehicle_id"):
+        CycleConfig(vehicle_id=2)
+    with pytest.raises(ConfigError, match="tpr"):
+        from onboard.core.config import DetectorRates
+
+        DetectorRates(tpr=1.2)
+
+
+def test_a_noisy_first_radar_reading_does_not_start_the_game_in_acc() -> None:
+    """Start-up: one reading 0.3 m too close must not hold the filtered error above
+    eps_max for a second (the filter starts as a running mean and is trusted after tau)."""
+    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0), policy=PolicyConfig(seed=3))
+    gaps = [1.7] + [2.0] * 299
+    _, outs = drive(cfg, 300, lambda k: inputs(k, gap_m=gaps[k]))
+    assert all(o.mode is Mode.CACC for o in outs)
+    assert all(o.beta_s == -25.0 for o in outs[:100])  # not yet trusted: as no error
+    assert abs(outs[5].eps_filt_m) < 0.06  # the running mean of 6 readings, not 0.3
+
+
+def test_the_spacing_filter_restarts_after_a_radar_gap() -> None:
+    """A reading after a gap longer than the radar timeout starts the filter afresh (and
+    its warm-up) instead of jumping the old estimate by a time-weighted step."""
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 200, lambda k: inputs(k, gap_m=2.0))
+    assert state.eps_samples == 200
+    late = inputs(260, gap_m=1.5)
+    state, out = step(state, late, cfg, Silent())
+    assert state.eps_samples == 1 and out.eps_filt_m == pytest.approx(0.5)
+    assert out.beta_s == -25.0  # not trusted until warmed up again
