@@ -51,10 +51,10 @@ def wake_penalty(samples: int = 600) -> dict[str, float]:
 
     from onboard.core.config import CycleConfig, DetectorRates
     from onboard.core.cycle import initial_state, step
-    from onboard.runtime.cli import DEFAULT_MODEL
     from onboard.runtime.onnx_scorer import OnnxScorer
+    from onboard.runtime.resources import model_path
 
-    scorer = OnnxScorer(DEFAULT_MODEL)
+    scorer = OnnxScorer(model_path())
     cfg = replace(CycleConfig(), rates=DetectorRates(scorer.card.tpr, scorer.card.fpr))
     inputs = iter(honest_inputs(2 * samples))
     state = initial_state(0.0)
@@ -96,7 +96,10 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
     FAULT as it would in a car), as configured by default and with the realtime options."""
     import tempfile
 
-    from onboard.runtime.cli import DEFAULT_MODEL, LOOPBACK_CONFIG
+    from onboard.core.schema import to_toml
+    from onboard.runtime.daemon_config import RealtimeConfig
+    from onboard.runtime.profile import loopback_config
+    from onboard.runtime.resources import DEFAULT_MODEL_NAME
     from onboard.runtime.zenoh_config import free_loopback_port
 
     out: dict[str, list[float]] = {}
@@ -106,9 +109,10 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
         with tempfile.TemporaryDirectory() as tmp:
             for _ in range(starts):
                 config, stats = Path(tmp) / "d.toml", Path(tmp) / "stats.json"
-                config.write_text(LOOPBACK_CONFIG.format(
-                    model=DEFAULT_MODEL, v2v=free_loopback_port(), can=free_loopback_port(),
-                    spin=0, **{**rt, "lock": str(rt["lock"]).lower()}))
+                realtime = RealtimeConfig(sched_fifo_priority=rt["fifo"], cpu=rt["cpu"],
+                                          lock_memory=rt["lock"], warm_us=float(rt["warm"]))
+                config.write_text(to_toml(loopback_config(
+                    DEFAULT_MODEL_NAME, free_loopback_port(), free_loopback_port(), realtime)))
                 subprocess.run([sys.executable, "-m", "onboard", "run", "--config",
                                 str(config), "--cycles", "5", "--stats-json", str(stats)],
                                check=True, capture_output=True)

@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -21,19 +22,21 @@ import cantools
 import pytest
 
 from hil_tests.conftest import SLOW
+from onboard.core.config import ValidityConfig
 from onboard.core.messages import Beacon, Reason
 from onboard.runtime.beacon_wire import encode_beacon
 from onboard.runtime.can_codec import (
-    EGO_ID,
-    MODE_ID,
-    RADAR_ID,
-    STATUS_ID,
+    EGO,
+    MODE,
+    RADAR,
     CanCodec,
     FrameError,
 )
+from onboard.runtime.daemon_config import DaemonConfig
 from onboard.runtime.resources import dbc_path
 from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
+from tests.support.configs import config_with, write_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEED = 20.0
@@ -50,23 +53,14 @@ class VcanRig:
         self.bus = can.Bus(interface="socketcan", channel=channel)
         self.codec = CanCodec()
         self.db = cantools.database.load_file(str(dbc_path()), strict=True)
-        config = tmp / "vehicle3-vcan.toml"
         # the input time-outs stretched for the emulated guest (function, not timing)
-        config.write_text(f"""
-vehicle_id = 3
-predecessor_id = 2
-leader_id = 1
-model = "residual_cusum"
-[zenoh]
-connect = ["tcp/127.0.0.1:{port}"]
-[can]
-interface = "socketcan"
-channel = "{channel}"
-[validity]
-beacon_timeout_s = {min(0.1 * SLOW, 2.0)}
-radar_timeout_s = {min(0.05 * SLOW, 2.0)}
-fault_recovery_s = 0.2
-""")
+        cfg = config_with(
+            zenoh={"connect": (f"tcp/127.0.0.1:{port}",)},
+            can={"interface": "socketcan", "channel": channel},
+            cycle=replace(DaemonConfig().cycle, validity=ValidityConfig(
+                beacon_timeout_s=min(0.1 * SLOW, 2.0), radar_timeout_s=min(0.05 * SLOW, 2.0),
+                ego_timeout_s=min(0.05 * SLOW, 2.0), fault_recovery_s=0.2)))
+        config = write_config(tmp / "vehicle3-vcan.toml", cfg)
         self.log = (tmp / "daemon.log").open("w")
         self.proc = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config",
                                       str(config)], stdout=self.log, stderr=subprocess.STDOUT)
@@ -92,18 +86,19 @@ fault_recovery_s = 0.2
                 for sender in (1, 2):
                     self.publishers[sender].put(encode_beacon(Beacon(
                         sender, k, now, 1000.0 + 0.2 * k + 6.0 * (2 - sender), SPEED, 0.0)))
-            radar = self.codec.encode(RADAR_ID, {"gap": 2.0 + rng.gauss(0, 0.1),
-                                                 "rel_speed": rng.gauss(0, 0.1),
-                                                 "status": 0}, k)
-            ego = self.codec.encode(EGO_ID, {"speed": SPEED, "accel": 0.0}, k)
-            self.bus.send(can.Message(arbitration_id=RADAR_ID, data=radar, is_extended_id=False))
-            self.bus.send(can.Message(arbitration_id=EGO_ID, data=ego, is_extended_id=False))
+            radar = self.codec.encode(RADAR, {"gap": 2.0 + rng.gauss(0, 0.1),
+                                              "rel_speed": rng.gauss(0, 0.1), "status": 0}, k)
+            ego = self.codec.encode(EGO, {"speed": SPEED, "accel": 0.0}, k)
+            ids = self.codec.ids
+            self.bus.send(can.Message(arbitration_id=ids.radar, data=radar, is_extended_id=False))
+            self.bus.send(can.Message(arbitration_id=ids.ego, data=ego, is_extended_id=False))
             time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
 
     def _read(self) -> None:
         while not self.stop.is_set():
             msg = self.bus.recv(timeout=0.1)
-            if msg is None or msg.arbitration_id not in (MODE_ID, STATUS_ID):
+            if msg is None or msg.arbitration_id not in (self.codec.ids.mode,
+                                                         self.codec.ids.status):
                 continue
             try:
                 decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
@@ -116,7 +111,7 @@ fault_recovery_s = 0.2
             with self.lock:
                 if strict["counter"] != decoded.counter:  # our codec and cantools disagree
                     self.bad_frames += 1
-                elif decoded.frame_id == MODE_ID:
+                elif decoded.name == MODE:
                     self.modes.append((int(decoded.values["mode"]),
                                        int(decoded.values["reason"])))
                 else:
@@ -176,10 +171,11 @@ def test_mode_frames_on_vcan0_reach_cacc(rig: VcanRig) -> None:
 def test_malformed_frame_rejected_and_counted(rig: VcanRig) -> None:
     rig.wait_for("a status frame", lambda: bool(rig.statuses), 5 * SLOW)
     before = rig.statuses[-1]["rejects"]
-    good = rig.codec.encode(RADAR_ID, {"gap": 2.0, "rel_speed": 0.0, "status": 0}, 0)
-    rig.bus.send(can.Message(arbitration_id=RADAR_ID, data=good[:7] + bytes([good[7] ^ 0xFF]),
+    good = rig.codec.encode(RADAR, {"gap": 2.0, "rel_speed": 0.0, "status": 0}, 0)
+    radar_id = rig.codec.ids.radar
+    rig.bus.send(can.Message(arbitration_id=radar_id, data=good[:7] + bytes([good[7] ^ 0xFF]),
                              is_extended_id=False))
-    rig.bus.send(can.Message(arbitration_id=RADAR_ID, data=good[:3], is_extended_id=False))
+    rig.bus.send(can.Message(arbitration_id=radar_id, data=good[:3], is_extended_id=False))
     n = len(rig.modes)
     rig.wait_for("the rejects counted in the status frame",
                  lambda: rig.statuses[-1]["rejects"] >= before + 2, 5 * SLOW)
@@ -213,9 +209,9 @@ def test_can_utils_interop(rig: VcanRig, vcan0: str, tmp_path: Path) -> None:
         try:
             time.sleep(1.0 * min(SLOW, 5))
             before = rig.statuses[-1]["rejects"]
-            frame = rig.codec.encode(RADAR_ID, {"gap": 2.0, "rel_speed": 0.0, "status": 0}, 5)
+            frame = rig.codec.encode(RADAR, {"gap": 2.0, "rel_speed": 0.0, "status": 0}, 5)
             for data in (frame.hex().upper(), "0102"):  # a well-formed one, then a short one
-                subprocess.run([cansend, vcan0, f"{RADAR_ID:03X}#{data}"], check=True,
+                subprocess.run([cansend, vcan0, f"{rig.codec.ids.radar:03X}#{data}"], check=True,
                                timeout=10 * SLOW)
             rig.wait_for("the malformed frame counted",
                          lambda: rig.statuses[-1]["rejects"] >= before + 1, 5 * SLOW)

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 from onboard.core.config import DetectorRates
-from onboard.core.payoffs import UtilityConfig, beta_s, solve_paper_cached
+from onboard.core.payoffs import PayoffConfig, beta_s, solve_paper_cached
 from onboard.core.rng import STREAM_ATTACKER, uniform
 
 KMH = 1.0 / 3.6  # m/s per km/h
@@ -27,7 +28,7 @@ class AttackConfig:
     sender_id: int = 2
     receiver_id: int = 3
     # what the intelligent attacker assumes of the defender's game
-    utilities: UtilityConfig = field(default_factory=lambda: UtilityConfig(alpha_m=30.0))
+    payoffs: PayoffConfig = field(default_factory=lambda: PayoffConfig(alpha_m=30.0))
     rates: DetectorRates = field(default_factory=DetectorRates)
     spacing_tau_s: float = 1.0  # its own filter on the spacing error it observes
     seed: int = 0
@@ -35,6 +36,9 @@ class AttackConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.kind, AttackKind):
             raise ValueError(f"unknown attack kind {self.kind!r}")
+        for name in ("gamma", "vmax_mps", "onset_m", "spacing_tau_s"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be a finite number, got {getattr(self, name)}")
         if not (0.0 < self.gamma <= 1.0):
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if self.vmax_mps <= 0.0:
@@ -54,7 +58,7 @@ def attack_probability(cfg: AttackConfig, eps_estimate_m: float) -> float:
         return 1.0
     if cfg.kind is AttackKind.NONE:
         return 0.0
-    u = cfg.utilities
+    u = cfg.payoffs
     profile = solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t,
                                  beta_s(eps_estimate_m, u), cfg.rates.tpr, cfg.rates.fpr)
     return float(profile.p_attack)

@@ -8,7 +8,7 @@ import numpy as np
 
 from onboard.core.config import DefenderKind
 from onboard.core.messages import Mode
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
 from sim_harness.trace import Trace
 
 WINDOW_STEPS = 200
@@ -22,7 +22,7 @@ class WindowUtilities(NamedTuple):
     windows: int
 
 
-def _leaf_utilities(cfg: UtilityConfig, bs: np.ndarray, attack: np.ndarray, report: np.ndarray,
+def _leaf_utilities(cfg: PayoffConfig, bs: np.ndarray, attack: np.ndarray, report: np.ndarray,
                     acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Realised (defender, attacker) utilities of eq. 2-5, elementwise."""
     ad, af, am, bt = cfg.alpha_d, cfg.alpha_f, cfg.alpha_m, cfg.beta_t
@@ -33,7 +33,7 @@ def _leaf_utilities(cfg: UtilityConfig, bs: np.ndarray, attack: np.ndarray, repo
     return ud1 + u2, ua1 - u2
 
 
-def _expected(cfg: UtilityConfig, bs: np.ndarray, p: np.ndarray, x_r: np.ndarray,
+def _expected(cfg: PayoffConfig, bs: np.ndarray, p: np.ndarray, x_r: np.ndarray,
               x_n: np.ndarray, tpr: float, fpr: float) -> tuple[np.ndarray, np.ndarray]:
     ud = np.zeros_like(bs)
     ua = np.zeros_like(bs)
@@ -49,7 +49,7 @@ def _expected(cfg: UtilityConfig, bs: np.ndarray, p: np.ndarray, x_r: np.ndarray
     return ud, ua
 
 
-def window_utilities(trace: Trace, cfg: UtilityConfig, defender: DefenderKind, tpr: float,
+def window_utilities(trace: Trace, cfg: PayoffConfig, defender: DefenderKind, tpr: float,
                      fpr: float, window_steps: int = WINDOW_STEPS) -> WindowUtilities:
     """Table 1 analog: utilities after onset, averaged in windows of 200 steps (2 s)."""
     if trace.onset_time_s is None:

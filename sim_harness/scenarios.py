@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack import KMH, AttackConfig, AttackKind
 from sim_harness.traffic import TrafficLevel
 from sim_harness.world import DefenceConfig, WorldConfig
@@ -87,7 +87,7 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
     else:
         raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
     policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed)
-    return DefenceConfig(cycle=CycleConfig(utilities=UtilityConfig(alpha_m=alpha_m),
+    return DefenceConfig(cycle=CycleConfig(payoffs=PayoffConfig(alpha_m=alpha_m),
                                            policy=policy), defended=defended,
                          detector_model=detector_model)
 

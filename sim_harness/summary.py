@@ -20,6 +20,8 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         after = result.collision_time_s - result.onset_time_s
     return {
         "min_gap_m": _round(result.min_gap_m),
+        "min_gap_target_m": _round(result.min_gap_target_m),
+        "min_gap_by_pair_m": {pair: _round(g) for pair, g in result.min_gap_by_pair_m.items()},
         "collided": result.collided,
         "collision_time_s": _round(result.collision_time_s, 2),
         "acc_fraction_pre_onset": _round(result.acc_fraction_pre_onset, 6),
@@ -28,9 +30,14 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         "collision_after_onset_s": _round(after, 2),
         "first_acc_after_onset_s": _round(result.first_acc_after_onset_s, 2),
         "first_report_after_onset_s": _round(result.first_report_after_onset_s, 2),
-        "min_gap_any_m": _round(result.min_gap_any_m),
         "mode_switches": result.mode_switches,
+        "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
     }
+
+
+def _mean(values: list[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return _round(sum(kept) / len(kept)) if kept else None
 
 
 def seeds_summary(results: list[RunResult], first_seed: int) -> dict[str, Any]:
@@ -45,9 +52,13 @@ def seeds_summary(results: list[RunResult], first_seed: int) -> dict[str, Any]:
         if key == "collided":
             out[key] = any(r[key] for r in runs)
             continue
+        if isinstance(runs[0][key], dict):  # per pair or vehicle: the mean of each
+            out[key] = {k: _mean([r[key][k] for r in runs]) for k in runs[0][key]}
+            continue
         values = [r[key] for r in runs if r[key] is not None]
         out[key] = _round(sum(values) / len(values)) if values else None
-    out["min_gap_m_range"] = [min(r["min_gap_m"] for r in runs), max(r["min_gap_m"] for r in runs)]
+    for key in ("min_gap_m", "min_gap_target_m"):
+        out[f"{key}_range"] = [min(r[key] for r in runs), max(r[key] for r in runs)]
     out["collided_runs"] = sum(r["collided"] for r in runs)
     out["runs"] = [{"seed": first_seed + i, **r} for i, r in enumerate(runs)]
     return out

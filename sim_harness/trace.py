@@ -20,6 +20,7 @@ class Trace:
     position_m: np.ndarray  # (steps, vehicles)
     speed_mps: np.ndarray  # (steps, vehicles)
     gap_m: np.ndarray  # (steps, followers): true gap of vehicle i+2 to i+1
+    modes: np.ndarray  # (steps, followers): the Mode each follower drove
     target_mode: np.ndarray  # Mode of the attacked vehicle
     offset_mps: np.ndarray  # falsification of the received beacon (0: genuine)
     attacker_p_attack: np.ndarray  # the attacker's P(a) that step (0 before onset)
@@ -40,8 +41,9 @@ class TraceRecorder:
         self._n = n_vehicles
         self._rows: list[tuple] = []
 
-    def add(self, t_s: float, x: list[float], v: list[float], gaps: list[float], mode: Mode,
-            offset_mps: float, attacker_p: float, out: CycleOutputs | None) -> None:
+    def add(self, t_s: float, x: list[float], v: list[float], gaps: list[float],
+            modes: list[Mode], mode: Mode, offset_mps: float, attacker_p: float,
+            out: CycleOutputs | None) -> None:
         if out is None:
             core = (NAN, NAN, NAN, NAN, NAN, NAN, NAN, False, NO_FEATURES)
         else:
@@ -55,18 +57,19 @@ class TraceRecorder:
                     out.detection.score, out.detection.report,
                     NO_FEATURES if out.features is None else out.features)
         self._rows.append((t_s, tuple(x), tuple(v), tuple(gaps), int(mode), offset_mps,
-                           attacker_p, *core))
+                           attacker_p, *core, tuple(int(m) for m in modes[1:])))
 
     def finish(self, onset_time_s: float | None) -> Trace:
         rows = self._rows
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(16)]
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(17)]
 
         def arr(i: int, dtype: type = float) -> np.ndarray:
             return np.asarray(cols[i], dtype=dtype)
 
         return Trace(arr(0), np.asarray(cols[1], float).reshape(-1, self._n),
                      np.asarray(cols[2], float).reshape(-1, self._n),
-                     np.asarray(cols[3], float).reshape(-1, self._n - 1), arr(4, int), arr(5),
+                     np.asarray(cols[3], float).reshape(-1, self._n - 1),
+                     np.asarray(cols[16], int).reshape(-1, self._n - 1), arr(4, int), arr(5),
                      arr(6), arr(7), arr(8), arr(9), arr(10), arr(11), arr(12), arr(13),
                      arr(14, bool),
                      np.asarray(cols[15], float).reshape(-1, len(FEATURE_NAMES)), onset_time_s)

@@ -3,7 +3,8 @@
 Pure: every input, the time included, is an argument, and the randomness is a function of
 (seed, cycle). The virtual-time simulator, replay and the live daemon all call this.
 
-validated inputs -> features -> detector -> utilities (eq. 2-6) -> game -> policy -> mode
+validated inputs -> features -> detector -> payoffs (eq. 2-6) -> game -> policy -> mode
+-> output guard
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from onboard.core.features import (
     update_window,
 )
 from onboard.core.game import Profile
+from onboard.core.guard import ModeCommand, guard
 from onboard.core.messages import (
     N_REJECT_REASONS,
     Beacon,
@@ -54,7 +56,7 @@ class CycleState(NamedTuple):
 
 
 class CycleOutputs(NamedTuple):
-    mode: Mode
+    mode: Mode  # as guarded: what the vehicle drives
     reason: Reason
     p_acc: float  # the probability of ACC the decision came from
     profile: Profile | None  # the selected equilibrium (game defender only)
@@ -63,6 +65,7 @@ class CycleOutputs(NamedTuple):
     detection: DetectorOutput
     rejected: tuple[Reject, ...]  # what this cycle refused
     features: Features | None  # what the detector scored this cycle (None: nothing to score)
+    command: ModeCommand  # the guarded outputs, as the mode frame carries them
 
 
 def initial_state(now_s: float = 0.0) -> CycleState:
@@ -144,12 +147,12 @@ def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleC
     # Until the filter has one time constant of samples the spacing error is not yet known:
     # bs is as with no error (-kc), so only a detector report can lead to ACC.
     if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
-        bs = beta_s(eps_filt, cfg.utilities)
+        bs = beta_s(eps_filt, cfg.payoffs)
     else:
-        bs = -cfg.utilities.k_c
+        bs = -cfg.payoffs.k_c
     if cfg.policy.defender is not DefenderKind.GAME:
         return bs, None
-    u = cfg.utilities
+    u = cfg.payoffs
     return bs, solve_paper_cached(u.alpha_d, u.alpha_f, u.alpha_m, u.beta_t, bs,
                                   cfg.rates.tpr, cfg.rates.fpr)
 
@@ -165,7 +168,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     ego = _take_ego(state, inputs, cfg, rejected)
 
     radar_ok = radar is not None and now - radar.t_s <= validity.radar_timeout_s
-    ego_ok = ego is not None and now - ego.t_s <= validity.radar_timeout_s
+    ego_ok = ego is not None and now - ego.t_s <= validity.ego_timeout_s
     beacons_fresh = (pred is not None and leader is not None
                      and now - pred.sent_s <= validity.beacon_timeout_s
                      and now - leader.sent_s <= validity.beacon_timeout_s)
@@ -206,6 +209,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
                            mode_state, _count(state.rejects, rejected), window, eps_samples)
-    outputs = CycleOutputs(mode_state.mode, reason, p_acc, profile, bs, eps_filt, detection,
-                           tuple(rejected), features)
+    command = guard(mode_state.mode, reason, p_acc, detection.score,
+                    0.0 if profile is None else float(profile.p_attack))
+    outputs = CycleOutputs(command.mode, command.reason, p_acc, profile, bs, eps_filt,
+                           detection, tuple(rejected), features, command)
     return new_state, outputs

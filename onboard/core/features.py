@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from onboard.core.messages import Beacon, EgoSample, RadarSample
+from onboard.core.schema import spec, validate
 
 
 class Features(NamedTuple):
@@ -35,15 +36,17 @@ RESIDUAL_FEATURES = ("speed_residual_mps", "residual_mean_mps", "residual_cusum_
 
 @dataclass(frozen=True, slots=True)
 class WindowConfig:
-    samples: int = 50  # 0.5 s of beacons at 100 Hz
-    cusum_drift_mps: float = 0.1  # per beacon; below it the CUSUM forgets (radar sd 0.3 m/s)
-    cusum_cap_mps: float = 1000.0  # keeps the statistic bounded through a long attack
+    """The detector's window over the radar cross-check (model cards name the one their
+    model was trained on)."""
+
+    samples: int = spec(50, ge=1, le=100_000, doc="beacons in the window (0.5 s at 100 Hz)")
+    cusum_drift_mps: float = spec(0.1, ge=0, doc="per beacon; below it the CUSUM forgets "
+                                  "(radar sd 0.3 m/s)")
+    cusum_cap_mps: float = spec(1000.0, gt=0, doc="keeps the statistic bounded through a "
+                                "long attack")
 
     def __post_init__(self) -> None:
-        if self.samples < 1:
-            raise ValueError(f"window samples must be >= 1, got {self.samples}")
-        if self.cusum_drift_mps < 0 or self.cusum_cap_mps <= 0:
-            raise ValueError("cusum_drift_mps must be >= 0 and cusum_cap_mps > 0")
+        validate(self)
 
 
 class WindowState(NamedTuple):

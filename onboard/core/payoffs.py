@@ -1,4 +1,4 @@
-"""The paper's utilities (eq. 2-6) and the game they define.
+"""The game's payoffs: the paper's utilities (eq. 2-6) and the game they define.
 
 UD = UD1(a, d) + U2(c, d),  UA = UA1(a, d) - U2(c, d), rows acc / cacc:
 UD1 = [[ad, -af], [-am, 0]] (cols a, na),  UA1 = [[-ad, 0], [am, 0]],
@@ -16,49 +16,43 @@ from fractions import Fraction
 from functools import lru_cache
 
 from onboard.core.game import FLOAT_TIE_REL, Game, Number, Profile, select, select_float
-
-
-class UtilityConfigError(ValueError):
-    """A utility parameter outside what the model allows."""
+from onboard.core.schema import require, spec, validate
 
 
 @dataclass(frozen=True, slots=True)
-class UtilityConfig:
-    """Eq. 2-6 parameters. Defaults: the authors' NumericalExample.py.
+class PayoffConfig:
+    """Eq. 2-6 parameters (TOML ``[game]``). Defaults: the authors' NumericalExample.py.
 
-    ``kc`` (the reward for CACC when the gap is fine) is never published. It must exceed
-    ``ad + am - bt`` or the defender prefers ACC at nr with no spacing error at all
-    (DESIGN.md); 25 clears that for every am below 35 with the defaults (at am = 35
-    nr is an exact tie).
+    ``k_c`` (the reward for CACC when the gap is fine) is never published. It must exceed
+    ``alpha_d + alpha_m - beta_t``, or the defender prefers ACC at nr with no spacing error
+    at all (docs/design.md); 25 clears that for every alpha_m below 35 with the defaults.
     """
 
-    alpha_d: float = 5.0  # reward for ACC under attack
-    alpha_f: float = 9.0  # cost of a false switch to ACC
-    alpha_m: float = 12.0  # cost of staying in CACC under attack
-    beta_t: float = 15.0  # reward for following the report
-    k_s: float = 6.0  # eq. 6 slope
-    k_u: float = 10.0  # eq. 6 scale, 1/m
-    eps_max_m: float = 0.1  # spacing error that starts to count, m
-    k_c: float = 25.0  # -bs while the spacing error is within eps_max
+    alpha_d: float = spec(5.0, doc="reward for ACC under attack")
+    alpha_f: float = spec(9.0, doc="cost of a false switch to ACC")
+    alpha_m: float = spec(12.0, doc="cost of staying in CACC under attack")
+    beta_t: float = spec(15.0, doc="reward for following the report")
+    k_s: float = spec(6.0, doc="eq. 6 slope")
+    k_u: float = spec(10.0, gt=0, doc="eq. 6 scale, 1/m")
+    eps_max_m: float = spec(0.1, gt=0, doc="spacing error that starts to count, m")
+    k_c: float = spec(25.0, doc="-bs while the spacing error is within eps_max")
 
     def __post_init__(self) -> None:
-        for name in ("alpha_d", "alpha_f", "alpha_m", "beta_t", "k_s", "k_u", "eps_max_m",
-                     "k_c"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise UtilityConfigError(f"{name} must be finite, got {value!r}")
-        if self.k_u <= 0 or self.eps_max_m <= 0:
-            raise UtilityConfigError("k_u and eps_max_m must be positive")
+        validate(self)
+        floor = self.alpha_d + self.alpha_m - self.beta_t
+        require(self.k_c > floor,
+                f"k_c must exceed alpha_d + alpha_m - beta_t = {floor:g}, got {self.k_c:g}: "
+                "else the defender sits in ACC with no spacing error at all")
 
 
-def beta_s(eps_radar_m: float, cfg: UtilityConfig) -> float:
+def beta_s(eps_radar_m: float, cfg: PayoffConfig) -> float:
     """Eq. 6: the adaptive payoff for ACC at nr (and for CACC at r).
 
     ``eps_radar_m`` is the (filtered) spacing error: desired gap minus radar gap, positive
     when too close. A NaN here is a bug upstream: it is refused, not turned into a number.
     """
     if eps_radar_m != eps_radar_m:
-        raise UtilityConfigError("spacing error is NaN")
+        raise ValueError("spacing error is NaN")
     if eps_radar_m > cfg.eps_max_m:
         return float(int(cfg.k_s * math.log2(cfg.k_u * eps_radar_m)))
     return -cfg.k_c

@@ -1,20 +1,21 @@
 """The vehicle-side CAN frames (dbc/platoon_vehicle.dbc): strict codec, counters, checksums.
 
 Pure: bytes in, values or a reject reason out; values in, bytes out. The bus is elsewhere.
+Frames are known by their DBC message names; their ids and the enum values of their
+signals (the VAL_ tables) are read from the DBC, never copied into Python.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from onboard.core.messages import Reject
+from onboard.core.messages import Mode, Reject
 from onboard.runtime.resources import dbc_path as dbc_path_default
 
-RADAR_ID, EGO_ID, MODE_ID, STATUS_ID = 0x120, 0x121, 0x200, 0x201
+# The messages the daemon reads and writes, by their DBC names
+RADAR, EGO, MODE, STATUS = "RADAR_TRACK", "EGO_STATE", "GUARD_MODE", "GUARD_STATUS"
 COUNTER_MODULO = 16
-RADAR_STATUS_OK = 0
 
 
 class CanCodecError(ValueError):
@@ -55,8 +56,18 @@ def frame_checksum(frame_id: int, data: bytes) -> int:
 
 class Decoded(NamedTuple):
     frame_id: int
+    name: str  # the DBC message name
     values: dict[str, float]
     counter: int
+
+
+class FrameIds(NamedTuple):
+    """The ids of the daemon's frames, as the DBC gives them."""
+
+    radar: int
+    ego: int
+    mode: int
+    status: int
 
 
 class _Field(NamedTuple):
@@ -129,15 +140,44 @@ class CanCodec:
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
             raise CanCodecError(f"{dbc_path}: cannot load the DBC strictly: {err}") from err
         self._messages = {m.frame_id: m for m in self.db.messages}
-        for frame_id in (RADAR_ID, EGO_ID, MODE_ID, STATUS_ID):
-            if frame_id not in self._messages:
-                raise CanCodecError(f"{dbc_path}: no frame 0x{frame_id:X}")
+        names = {m.name: m for m in self.db.messages}
+        missing = [n for n in (RADAR, EGO, MODE, STATUS) if n not in names]
+        if missing:
+            raise CanCodecError(f"{dbc_path}: no message {', '.join(missing)}")
+        self.ids = FrameIds(*(names[n].frame_id for n in (RADAR, EGO, MODE, STATUS)))
+        self._by_name = {n: m.frame_id for n, m in names.items()}
         try:
             self._compiled = {i: CompiledMessage(m) for i, m in self._messages.items()}
         except ValueError as err:
             raise CanCodecError(f"{dbc_path}: {err}") from err
+        modes = self.choices(MODE, "mode")
+        if modes != {m.name: int(m) for m in Mode}:
+            raise CanCodecError(f"{dbc_path}: {MODE}.mode values {modes} are not the core's "
+                                f"modes {({m.name: int(m) for m in Mode})}")
+        self.radar_ok = self.choice(RADAR, "status", "OK")
+        self.states = self.choices(STATUS, "state")
 
-    def encode(self, frame_id: int, values: dict[str, Any], counter: int) -> bytes:
+    def frame_id(self, name: str) -> int:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise CanCodecError(f"no message {name!r} in the DBC") from None
+
+    def choices(self, message: str, signal: str) -> dict[str, int]:
+        """A signal's value table (VAL_), label -> value."""
+        sig = self._messages[self.frame_id(message)].get_signal_by_name(signal)
+        return {str(label): int(value) for value, label in (sig.choices or {}).items()}
+
+    def choice(self, message: str, signal: str, label: str) -> int:
+        table = self.choices(message, signal)
+        if label not in table:
+            raise CanCodecError(f"{message}.{signal} has no value {label!r} in the DBC "
+                                f"(it has {', '.join(table)})")
+        return table[label]
+
+    def encode(self, frame: int | str, values: dict[str, Any], counter: int) -> bytes:
+        """``frame``: a DBC message name or a frame id."""
+        frame_id = self._by_name[frame] if isinstance(frame, str) else frame
         compiled = self._compiled[frame_id]
         try:
             data = bytearray(compiled.encode({**values, "counter": counter % COUNTER_MODULO,
@@ -147,8 +187,9 @@ class CanCodec:
         data[7] = frame_checksum(frame_id, data)
         return bytes(data)
 
-    def strict_encode(self, frame_id: int, values: dict[str, Any], counter: int) -> bytes:
+    def strict_encode(self, frame: int | str, values: dict[str, Any], counter: int) -> bytes:
         """The same frame through cantools' strict encoder (the reference)."""
+        frame_id = self._by_name[frame] if isinstance(frame, str) else frame
         message = self._messages[frame_id]
         full = {**values, "counter": counter % COUNTER_MODULO, "checksum": 0}
         try:
@@ -179,14 +220,7 @@ class CanCodec:
                 raise FrameError(Reject.CAN_OUT_OF_RANGE,
                                  f"{message.name}.{f.name} = {value} outside "
                                  f"[{f.minimum}, {f.maximum}]")
-        return Decoded(frame_id, values, int(values["counter"]))
-
-
-def clamp_unit(value: float) -> tuple[float, bool]:
-    """A probability-like output made safe for the bus: (value, whether it was finite)."""
-    if not math.isfinite(value):
-        return 1.0, False
-    return min(1.0, max(0.0, value)), True
+        return Decoded(frame_id, message.name, values, int(values["counter"]))
 
 
 class StreamState(NamedTuple):

@@ -3,23 +3,21 @@
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 from typing import Any
 
+from onboard.core.guard import ModeCommand
 from onboard.core.messages import EgoSample, RadarSample, Reject
+from onboard.core.schema import Table, spec, validate
 from onboard.runtime.can_codec import (
-    EGO_ID,
-    MODE_ID,
+    COUNTER_MODULO,
     NEW_STREAM,
-    RADAR_ID,
-    RADAR_STATUS_OK,
-    STATUS_ID,
     CanCodec,
     FrameError,
     StreamState,
     stream_update,
 )
+from onboard.runtime.ratelog import RateLimitedLog
 
 log = logging.getLogger(__name__)
 
@@ -32,43 +30,39 @@ class CanEdgeError(RuntimeError):
 class CanConfig:
     """As python-can's -i/-c/-b; ``options`` go to the interface (zenoh: connect/listen)."""
 
-    interface: str = "zenoh"
-    channel: str = "vehicle3"
-    bitrate: int | None = 500_000
-    dbc: str | None = None  # default: dbc/platoon_vehicle.dbc
-    max_frames_per_cycle: int = 64
-    options: tuple[tuple[str, Any], ...] = ()
+    interface: str = spec("zenoh", doc="a python-can interface: zenoh (this package's), "
+                          "socketcan, virtual, ...")
+    channel: str = spec("", doc="e.g. vcan0; empty: vehicle<vehicle_id> (the zenoh bus)")
+    bitrate: int = spec(500_000, ge=1, le=10_000_000, doc="bit/s, for interfaces that take one")
+    dbc: str = spec("", doc="a DBC file; empty: the shipped dbc/platoon_vehicle.dbc")
+    max_frames_per_cycle: int = spec(64, ge=1, le=100_000, doc="frames drained a cycle at most")
+    options: Table = spec((), doc="keyword arguments of the interface, e.g. "
+                          '{ connect = ["tcp/127.0.0.1:7448"] }')
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
-class RateLimitedLog:
-    """One line per reason per ``interval_s``, with how many were suppressed."""
-
-    def __init__(self, interval_s: float = 5.0) -> None:
-        self.interval_s = interval_s
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def warning(self, key: str, message: str, *args: object) -> None:
-        now = time.monotonic()
-        if now - self._last.get(key, -1e9) >= self.interval_s:
-            n = self._suppressed.pop(key, 0)
-            log.warning(message + (" (%d more since the last report)" if n else ""),
-                        *args, *((n,) if n else ()))
-            self._last[key] = now
-        else:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+# interfaces without a bitrate of their own (python-can would refuse or ignore one)
+_NO_BITRATE = ("zenoh", "virtual", "udp_multicast")
 
 
 def open_bus(cfg: CanConfig) -> Any:
     import can
 
     kwargs = dict(cfg.options)
-    if cfg.bitrate is not None and cfg.interface not in ("zenoh", "virtual", "udp_multicast"):
+    if cfg.interface not in _NO_BITRATE:
         kwargs["bitrate"] = cfg.bitrate
     try:
         return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as err:
         raise CanEdgeError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {err}") from err
+
+
+def mode_values(command: ModeCommand) -> dict[str, float]:
+    """GUARD_MODE's signals from the guarded command (one builder per outgoing frame)."""
+    return {"mode": int(command.mode), "reason": int(command.reason) & 0xFF,
+            "p_acc": command.p_acc, "score": command.score, "p_attack": command.p_attack}
 
 
 class CanEdge:
@@ -78,29 +72,35 @@ class CanEdge:
         self.bus = bus
         self.codec = codec
         self.cfg = cfg
+        self.ids = codec.ids
+        self._own = (codec.ids.mode, codec.ids.status)
+        self._radar_ok = codec.radar_ok
         self.radar_stream: StreamState = NEW_STREAM
         self.ego_stream: StreamState = NEW_STREAM
         self._mode_counter = 0
         self._status_counter = 0
-        self._log = RateLimitedLog()
+        self._log = RateLimitedLog(log)
         self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame that decoded
 
-    def warm(self) -> None:
-        """Decode the newest radar and ego frames again, results dropped (pure), to bring
-        the decoder back into the caches before a deadline."""
+    def warm(self, command: ModeCommand | None = None) -> None:
+        """Decode the newest radar and ego frames again and encode a mode frame, results
+        dropped (pure), to bring the codec back into the caches before a deadline."""
         for frame_id, data in self.last_frames.items():
             self.codec.decode(frame_id, data)
+        if command is not None:
+            self.codec.encode(self.ids.mode, mode_values(command), 0)
 
     def drain(self, now_s: float) -> tuple[RadarSample | None, EgoSample | None, list[Reject]]:
         """Every frame waiting, without blocking; the newest valid radar and ego samples."""
         radar: RadarSample | None = None
         ego: EgoSample | None = None
         rejects: list[Reject] = []
+        radar_id, ego_id = self.ids.radar, self.ids.ego
         for _ in range(self.cfg.max_frames_per_cycle):
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
                 break
-            if msg.arbitration_id in (MODE_ID, STATUS_ID):
+            if msg.arbitration_id in self._own:
                 # no interface we open loops our own frames back (socketcan, virtual and
                 # zenoh all leave them out): another node is sending with our ids
                 rejects.append(Reject.CAN_FOREIGN_OWN_ID)
@@ -114,15 +114,15 @@ class CanEdge:
                 rejects.append(err.reason)
                 self._log.warning(err.reason.name, "CAN frame rejected: %s", err)
                 continue
-            if decoded.frame_id == RADAR_ID:
-                self.last_frames[RADAR_ID] = data
+            if decoded.frame_id == radar_id:
+                self.last_frames[radar_id] = data
                 self.radar_stream, reason = stream_update(self.radar_stream, decoded.counter)
                 if reason is None and self.radar_stream.valid:
                     v = decoded.values
-                    radar = RadarSample(v["gap"], v["rel_speed"], v["status"] == RADAR_STATUS_OK,
+                    radar = RadarSample(v["gap"], v["rel_speed"], v["status"] == self._radar_ok,
                                         now_s)
-            elif decoded.frame_id == EGO_ID:
-                self.last_frames[EGO_ID] = data
+            elif decoded.frame_id == ego_id:
+                self.last_frames[ego_id] = data
                 self.ego_stream, reason = stream_update(self.ego_stream, decoded.counter)
                 if reason is None and self.ego_stream.valid:
                     ego = EgoSample(decoded.values["speed"], decoded.values["accel"], now_s)
@@ -130,17 +130,16 @@ class CanEdge:
                 continue
             if reason is not None:
                 rejects.append(reason)
-                self._log.warning(reason.name, "CAN stream 0x%X: %s", decoded.frame_id,
-                                  reason.name)
+                self._log.warning(reason.name, "CAN stream %s: %s", decoded.name, reason.name)
         return radar, ego, rejects
 
-    def send_mode(self, values: dict[str, float]) -> None:
-        self._send(MODE_ID, values, self._mode_counter)
-        self._mode_counter = (self._mode_counter + 1) % 16
+    def send_mode(self, command: ModeCommand) -> None:
+        self._send(self.ids.mode, mode_values(command), self._mode_counter)
+        self._mode_counter = (self._mode_counter + 1) % COUNTER_MODULO
 
     def send_status(self, values: dict[str, float]) -> None:
-        self._send(STATUS_ID, values, self._status_counter)
-        self._status_counter = (self._status_counter + 1) % 16
+        self._send(self.ids.status, values, self._status_counter)
+        self._status_counter = (self._status_counter + 1) % COUNTER_MODULO
 
     def _send(self, frame_id: int, values: dict[str, float], counter: int) -> None:
         import can

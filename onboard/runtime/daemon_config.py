@@ -1,196 +1,157 @@
 """The daemon's configuration: one TOML file, validated once at start into frozen dataclasses.
 
-    vehicle_id = 3            # this follower; its predecessor and the leader below
-    predecessor_id = 2
-    leader_id = 1
+The dataclasses are the schema (:mod:`onboard.core.schema`): every key, its type, default,
+bounds and meaning are written once, in the fields below and in the core's configs; the
+TOML is parsed from them and rendered from them (``onboard config`` prints every key with
+its default and meaning). The layout:
+
+    vehicle_id = 3            # the core's CycleConfig: this follower, whom it follows, the
+    predecessor_id = 2        # period; its [game] (eq. 2-6), [policy], [validity],
+    leader_id = 1             # [spacing] and [window] sections
     platoon_id = 1
-    model = "models/residual_cusum.onnx"    # relative paths: to the config file
+    model = "residual_cusum"  # a shipped detector, or a path (relative: to this file)
+    [zenoh]                   # V2V: mode, connect, listen, config_file, beacon_key
+    [can]                     # interface, channel, bitrate, dbc, options
+    [auth]                    # beacon_keys: every beacon must carry its sender's HMAC tag
+    [realtime]                # SCHED_FIFO, pinning, mlockall, warm pass
+    [recorder]                # inputs and outputs of the first max_cycles, for replay
 
-    [zenoh]                   # V2V
-    mode = "peer"
-    connect = ["tcp/127.0.0.1:7447"]
-    listen = []
-    config_file = ""          # optional json5 (access control, credentials); flags win
-    beacon_key = "platoon/{platoon}/v2v/{sender}"   # where beacons are heard; a rig's
-                              # radio medium uses "platoon/{platoon}/rx/{receiver}/v2v/{sender}"
-
-    [can]
-    interface = "zenoh"       # or "socketcan" with channel "vcan0"
-    channel = "vehicle3"
-    bitrate = 500000
-    options = { connect = ["tcp/127.0.0.1:7448"] }
-
-    [game]                    # eq. 2-6 (UtilityConfig)
-    alpha_m = 30.0
-
-    [policy]                  # PolicyConfig: defender, rule, threshold, acc_dwell_s, seed
-    defender = "game"
-
-    [validity]                # ValidityConfig: time-outs and plausibility limits
-    beacon_timeout_s = 0.1    # no fresh predecessor/leader beacon this long -> ACC
-    radar_timeout_s = 0.05    # no fresh radar frame this long -> FAULT
-    fault_recovery_s = 0.2
-
-    [auth]
-    beacon_keys = ""          # a TOML file of [keys] sender id = hex key: every beacon heard
-                              # must carry a valid HMAC tag from its sender (0600, secrets)
-
-    [realtime]
-    sched_fifo_priority = 0   # 1-99 asks for SCHED_FIFO (root or CAP_SYS_NICE)
-    cpu = -1                  # >= 0 pins the loop to that CPU and moves the process's
-                              # other threads (the zenoh runtime's) to the rest it may use
-    lock_memory = false       # mlockall: no page of the daemon is paged out (root or
-                              # CAP_IPC_LOCK, or RLIMIT_MEMLOCK above the RSS)
-    spin_us = 0               # > 0 busy-waits the last stretch before each deadline
-    warm_us = 0               # > 0 wakes this early, reruns the last cycle's decode and
-                              # core (pure, results dropped) to warm the caches, then
-                              # busy-waits to the deadline: for guests and shared cores
-
-    [recorder]
-    path = ""                 # a file: record inputs and outputs of the first max_cycles
-    max_cycles = 360000
+A value of the wrong type or out of range, an unknown key or a rule across keys that does
+not hold is a :class:`ConfigError` that names the key; the daemon does not start.
 """
 
 from __future__ import annotations
 
+import os
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
-from onboard.core.config import (
-    ConfigError,
-    CycleConfig,
-    DecisionRule,
-    DefenderKind,
-    PolicyConfig,
-    ValidityConfig,
-)
-from onboard.core.payoffs import UtilityConfig, UtilityConfigError
+from onboard.core.config import CycleConfig
+from onboard.core.schema import ConfigError, from_table, require, spec, to_toml, validate
 from onboard.runtime.can_edge import CanConfig
-from onboard.runtime.resources import ResourceError, resolve_model
-from onboard.runtime.v2v_edge import DEFAULT_BEACON_KEY, check_beacon_key
-from onboard.runtime.zenoh_config import ZenohConfig, ZenohConfigError, config_from_dict
+from onboard.runtime.resources import DEFAULT_MODEL_NAME, ResourceError, resolve_model
+from onboard.runtime.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_beacon_key
+from onboard.runtime.zenoh_config import ZenohConfig
 
-_TOP = {"vehicle_id", "predecessor_id", "leader_id", "platoon_id", "model", "period_s",
-        "zenoh", "can", "game", "policy", "validity", "auth", "realtime", "recorder",
-        "status_every"}
+__all__ = ["AuthConfig", "ConfigError", "DaemonConfig", "RealtimeConfig", "RecorderConfig",
+           "V2VConfig", "load", "parse", "to_toml"]
+
+
+@dataclass(frozen=True, slots=True)
+class V2VConfig(ZenohConfig):
+    """The V2V session (``[zenoh]``) and where beacons are heard."""
+
+    beacon_key: str = spec(DEFAULT_BEACON_KEY, doc="a template with {sender} (and {platoon}, "
+                           "{receiver}); a rig's radio medium delivers on "
+                           "platoon/{platoon}/rx/{receiver}/v2v/{sender}")
+
+    def __post_init__(self) -> None:
+        ZenohConfig.__post_init__(self)
+        try:
+            check_beacon_key(self.beacon_key)
+        except BeaconKeyError as err:
+            raise ConfigError(f"beacon_key: {err}") from None
+
+
+@dataclass(frozen=True, slots=True)
+class AuthConfig:
+    beacon_keys: str = spec("", doc="a TOML file of [keys] sender id = hex key: every beacon "
+                            "heard must carry a valid HMAC tag from its sender (0600: secrets)")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    sched_fifo_priority: int = spec(0, ge=0, le=99, doc="1-99 asks for SCHED_FIFO (root or "
+                                    "CAP_SYS_NICE); 0: the normal scheduler")
+    cpu: int = spec(-1, ge=-1, le=4095, doc=">= 0 pins the loop there and the process's other "
+                    "threads (zenoh's) to the rest")
+    lock_memory: bool = spec(False, doc="mlockall: nothing of the daemon is paged out (root, "
+                             "CAP_IPC_LOCK or ulimit -l)")
+    spin_us: float = spec(0.0, ge=0, doc="busy-wait this long before each deadline")
+    warm_us: float = spec(0.0, ge=0, doc="wake this early, rerun the last cycle (results "
+                          "dropped) to warm the caches, busy-wait to the deadline")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    path: str = spec("", doc="record inputs and outputs here for onboard replay; empty: off")
+    max_cycles: int = spec(360_000, ge=1, le=10**9, doc="cycles recorded at most (1 h)")
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 @dataclass(frozen=True, slots=True)
 class DaemonConfig:
-    cycle: CycleConfig
-    platoon_id: int
-    model: str
-    zenoh: ZenohConfig
-    can: CanConfig
-    beacon_key: str = DEFAULT_BEACON_KEY
-    beacon_keys_path: str | None = None  # authenticated beacons only, keys from this file
-    sched_fifo_priority: int = 0
-    cpu: int = -1
-    lock_memory: bool = False
-    spin_us: float = 0.0  # busy-wait this long before each deadline instead of sleeping
-    warm_us: float = 0.0  # wake this early, rerun the last cycle (dropped), busy-wait
-    record_path: str | None = None
-    record_max_cycles: int = 360_000
-    status_every: int = 10  # cycles between status frames (100 ms)
-    source: str = ""  # the TOML text, kept for recordings
+    cycle: CycleConfig = spec(factory=CycleConfig, flatten=True)
+    platoon_id: int = spec(1, ge=0, le=0xFFFF)
+    model: str = spec(DEFAULT_MODEL_NAME, doc="a shipped detector (residual_cusum, paper_dnn) "
+                      "or a path to an .onnx with its card")
+    status_every: int = spec(10, ge=1, le=1000, doc="cycles between GUARD_STATUS frames")
+    zenoh: V2VConfig = spec(factory=V2VConfig)
+    can: CanConfig = spec(factory=CanConfig)
+    auth: AuthConfig = spec(factory=AuthConfig)
+    realtime: RealtimeConfig = spec(factory=RealtimeConfig)
+    recorder: RecorderConfig = spec(factory=RecorderConfig)
+    source: str = spec("", in_toml=False)  # the TOML text, kept for recordings
+
+    def __post_init__(self) -> None:
+        validate(self)
+        period_us = self.cycle.period_s * 1e6
+        for name in ("spin_us", "warm_us"):
+            lead = getattr(self.realtime, name)
+            require(lead < period_us, f"[realtime] {name} must be shorter than the period "
+                    f"({period_us:.0f} us), got {lead:g}")
+
+    @property
+    def can_channel(self) -> str:
+        return self.can.channel or f"vehicle{self.cycle.vehicle_id}"
 
 
-def _section(raw: dict[str, Any], name: str, allowed: set[str]) -> dict[str, Any]:
-    section = raw.get(name, {})
-    if not isinstance(section, dict):
-        raise ConfigError(f"[{name}] must be a table")
-    unknown = set(section) - allowed
-    if unknown:
-        raise ConfigError(f"[{name}]: unknown keys {sorted(unknown)}; known: {sorted(allowed)}")
-    return section
+def _relative(value: str, base_dir: Path) -> str:
+    if not value or Path(value).is_absolute():
+        return value
+    return str(base_dir / value)
 
 
-def _flag(section: dict[str, Any], key: str) -> bool:
-    value = section.get(key, False)
-    if not isinstance(value, bool):
-        raise ConfigError(f"{key} must be true or false, got {value!r}")
-    return value
+def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
+    """Paths relative to the config file's folder, the model found, the channel named."""
+    try:
+        model = str(resolve_model(cfg.model, base_dir))
+    except ResourceError as err:
+        raise ConfigError(f"model: {err}") from None
+    return replace(
+        cfg, model=model,
+        zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir)),
+        can=replace(cfg.can, channel=cfg.can_channel, dbc=_relative(cfg.can.dbc, base_dir)),
+        auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir)),
+        recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir)))
+
+
+def check_host(cfg: DaemonConfig) -> None:
+    """What only this machine can tell: the CPU to pin to must be one the process may use."""
+    cpu = cfg.realtime.cpu
+    if cpu >= 0 and hasattr(os, "sched_getaffinity"):
+        allowed = sorted(os.sched_getaffinity(0))
+        require(cpu in allowed, f"[realtime] cpu must be one of the CPUs this process may use "
+                f"({', '.join(map(str, allowed))}), got {cpu}")
 
 
 def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"not valid TOML: {err}") from err
-    unknown = set(raw) - _TOP
-    if unknown:
-        raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(_TOP)}")
-    try:
-        game = _section(raw, "game", {f.name for f in fields(UtilityConfig)})
-        utilities = UtilityConfig(**{k: float(v) for k, v in game.items()})
-        pol = _section(raw, "policy", {f.name for f in fields(PolicyConfig)})
-        if "defender" in pol:
-            pol["defender"] = DefenderKind(pol["defender"])
-        if "rule" in pol:
-            pol["rule"] = DecisionRule(pol["rule"])
-        policy = PolicyConfig(**pol)
-        val = _section(raw, "validity", {f.name for f in fields(ValidityConfig)})
-        validity = ValidityConfig(**{k: float(v) for k, v in val.items()})
-        cycle = CycleConfig(vehicle_id=int(raw.get("vehicle_id", 3)),
-                            predecessor_id=int(raw.get("predecessor_id", 2)),
-                            leader_id=int(raw.get("leader_id", 1)),
-                            period_s=float(raw.get("period_s", 0.01)),
-                            utilities=utilities, policy=policy, validity=validity)
-        zen_raw = dict(_section(raw, "zenoh", {"mode", "connect", "listen", "config_file",
-                                               "multicast_scouting", "beacon_key"}))
-        key_template = check_beacon_key(str(zen_raw.pop("beacon_key", DEFAULT_BEACON_KEY)))
-        zen = config_from_dict(zen_raw)
-        if zen.config_file:
-            zen = replace(zen, config_file=str(base_dir / zen.config_file))
-        can_raw = _section(raw, "can", {"interface", "channel", "bitrate", "dbc", "options",
-                                        "max_frames_per_cycle"})
-        options = can_raw.get("options", {})
-        if not isinstance(options, dict):
-            raise ConfigError("[can] options must be a table")
-        can_cfg = CanConfig(interface=str(can_raw.get("interface", "zenoh")),
-                            channel=str(can_raw.get("channel", f"vehicle{cycle.vehicle_id}")),
-                            bitrate=can_raw.get("bitrate", 500_000),
-                            dbc=can_raw.get("dbc"),
-                            max_frames_per_cycle=int(can_raw.get("max_frames_per_cycle", 64)),
-                            options=tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
-                                                 for k, v in options.items())))
-        auth = _section(raw, "auth", {"beacon_keys"})
-        rt = _section(raw, "realtime", {"sched_fifo_priority", "cpu", "spin_us",
-                                          "lock_memory", "warm_us"})
-        rec = _section(raw, "recorder", {"path", "max_cycles"})
-    except (ValueError, TypeError, UtilityConfigError, ZenohConfigError) as err:
-        raise ConfigError(str(err)) from err
-    model = raw.get("model")
-    if not model:
-        raise ConfigError("model: the path of the ONNX detector is required")
-    try:
-        model_path = resolve_model(str(model), base_dir)
-    except ResourceError as err:
-        raise ConfigError(f"model: {err}") from err
-    priority = int(rt.get("sched_fifo_priority", 0))
-    if not 0 <= priority <= 99:
-        raise ConfigError(f"[realtime] sched_fifo_priority must be 0-99, got {priority}")
-    leads_us = {name: float(rt.get(name, 0.0)) for name in ("spin_us", "warm_us")}
-    for name, lead_us in leads_us.items():
-        if not 0 <= lead_us < cycle.period_s * 1e6:
-            raise ConfigError(f"[realtime] {name} must be >= 0 and shorter than the period "
-                              f"({cycle.period_s * 1e6:.0f} us), got {lead_us:g}")
-    keys_path = auth.get("beacon_keys") or None
-    if keys_path and not Path(keys_path).is_absolute():
-        keys_path = str(base_dir / keys_path)
-    record = rec.get("path") or None
-    if record and not Path(record).is_absolute():
-        record = str(base_dir / record)
-    return DaemonConfig(cycle=cycle, platoon_id=int(raw.get("platoon_id", 1)),
-                        model=str(model_path), zenoh=zen, can=can_cfg, beacon_key=key_template,
-                        beacon_keys_path=keys_path,
-                        sched_fifo_priority=priority, cpu=int(rt.get("cpu", -1)),
-                        spin_us=leads_us["spin_us"], warm_us=leads_us["warm_us"],
-                        lock_memory=_flag(rt, "lock_memory"),
-                        record_path=record, record_max_cycles=int(rec.get("max_cycles", 360_000)),
-                        status_every=int(raw.get("status_every", 10)), source=text)
+        raise ConfigError(f"not valid TOML: {err}") from None
+    cfg = resolve(from_table(DaemonConfig, raw), base_dir)
+    check_host(cfg)
+    return replace(cfg, source=text)
 
 
 def load(path: Path | str) -> DaemonConfig:
@@ -202,4 +163,10 @@ def load(path: Path | str) -> DaemonConfig:
     try:
         return parse(text, path.parent)
     except ConfigError as err:
-        raise ConfigError(f"{path}: {err}") from err
+        raise ConfigError(f"{path}: {err}") from None
+
+
+def write(cfg: DaemonConfig, path: Path) -> Path:
+    """The config as TOML (every key), for rigs and tests that start daemons."""
+    path.write_text(to_toml(cfg))
+    return path

@@ -3,7 +3,9 @@ rings in the loop (the zenoh callback thread only enqueues; nothing is decoded t
 
 from __future__ import annotations
 
-from typing import Any
+import logging
+from collections import deque
+from typing import Any, Protocol
 
 from onboard.core.messages import Beacon, Reject
 from onboard.runtime.beacon_wire import (
@@ -12,8 +14,10 @@ from onboard.runtime.beacon_wire import (
     KeyFileError,
     decode_beacon,
 )
-from onboard.runtime.can_edge import RateLimitedLog
+from onboard.runtime.ratelog import RateLimitedLog
 from onboard.runtime.zenoh_config import ZenohConfig, open_session
+
+log = logging.getLogger(__name__)
 
 # Where a sender's beacons are heard. A car hears the sender's own key; a rig with a
 # simulated radio medium (sim_harness.live) delivers to one key per receiver instead.
@@ -65,33 +69,92 @@ def decode_payloads(payloads: list[bytes], keys: dict[int, bytes] | None,
     return beacons, rejects
 
 
-class V2VEdge:
-    def __init__(self, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
-                 ring_size: int = 64, receiver_id: int = 0,
-                 key_template: str = DEFAULT_BEACON_KEY,
-                 beacon_keys: dict[int, bytes] | None = None) -> None:
+class PayloadSource(Protocol):
+    """Where a V2V edge's payloads come from: every payload received since the last take."""
+
+    def take(self) -> list[bytes]: ...
+
+    def close(self) -> None: ...
+
+
+class ZenohBeacons:
+    """Beacons heard on zenoh, one bounded ring per sender's key, pulled with try_recv (the
+    zenoh callback thread only enqueues)."""
+
+    def __init__(self, cfg: ZenohConfig, keys: list[str], ring_size: int = 64) -> None:
         import zenoh
 
-        check_beacon_key(key_template)
+        self.keys = keys
+        self.session = open_session(cfg)
+        self._subscribers = [self.session.declare_subscriber(
+            key, zenoh.handlers.RingChannel(ring_size)) for key in keys]
+
+    def take(self) -> list[bytes]:
+        payloads: list[bytes] = []
+        for sub in self._subscribers:
+            while (sample := sub.try_recv()) is not None:
+                payloads.append(sample.payload.to_bytes())
+        return payloads
+
+    def close(self) -> None:
+        try:
+            for sub in self._subscribers:
+                sub.undeclare()
+        finally:
+            self.session.close()
+
+
+class QueuedPayloads:
+    """A payload source fed by hand: tests, the fuzz rig and in-process rigs put payloads,
+    the edge takes them as it would from zenoh."""
+
+    def __init__(self) -> None:
+        self._queue: deque[bytes] = deque()
+
+    def put(self, payload: bytes) -> None:
+        self._queue.append(payload)
+
+    def take(self) -> list[bytes]:
+        payloads = list(self._queue)
+        self._queue.clear()
+        return payloads
+
+    def close(self) -> None:
+        self._queue.clear()
+
+
+class V2VEdge:
+    """Payloads in, beacons or counted rejects out (the edge's half of validity)."""
+
+    def __init__(self, source: PayloadSource, beacon_keys: dict[int, bytes] | None = None
+                 ) -> None:
+        self.source = source
         self.beacon_keys = beacon_keys
+        self._log = RateLimitedLog(log)
+        self.last_payloads: list[bytes] = []
+
+    @classmethod
+    def over_zenoh(cls, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
+                   ring_size: int = 64, receiver_id: int = 0,
+                   key_template: str = DEFAULT_BEACON_KEY,
+                   beacon_keys: dict[int, bytes] | None = None) -> V2VEdge:
+        """The beacons of ``senders`` as ``receiver_id`` hears them on zenoh."""
+        check_beacon_key(key_template)
         if beacon_keys is not None:
             missing = set(senders) - set(beacon_keys)
             if missing:
                 raise KeyFileError(f"no beacon key for senders {sorted(missing)}: every "
                                    "sender heard must have one")
-        self.keys = [beacon_key(platoon_id, s, receiver_id, key_template)
-                     for s in sorted(set(senders))]
-        self.session = open_session(cfg)
-        self._subscribers = [self.session.declare_subscriber(
-            key, zenoh.handlers.RingChannel(ring_size)) for key in self.keys]
-        self._log = RateLimitedLog()
-        self.last_payloads: list[bytes] = []
+        keys = [beacon_key(platoon_id, s, receiver_id, key_template)
+                for s in sorted(set(senders))]
+        return cls(ZenohBeacons(cfg, keys, ring_size), beacon_keys)
+
+    @property
+    def keys(self) -> list[str]:
+        return list(getattr(self.source, "keys", []))
 
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:
-        payloads: list[bytes] = []
-        for sub in self._subscribers:
-            while (sample := sub.try_recv()) is not None:
-                payloads.append(sample.payload.to_bytes())
+        payloads = self.source.take()
         beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log)
         if payloads:
             self.last_payloads = payloads
@@ -103,11 +166,7 @@ class V2VEdge:
         decode_payloads(self.last_payloads, self.beacon_keys)
 
     def close(self) -> None:
-        try:
-            for sub in self._subscribers:
-                sub.undeclare()
-        finally:
-            self.session.close()
+        self.source.close()
 
 
 def open_publisher(session: Any, platoon_id: int, sender_id: int) -> Any:

@@ -3,33 +3,38 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from onboard.core.schema import ConfigError, require, spec, validate
 
-class ZenohConfigError(ValueError):
-    pass
+
+class ZenohConfigError(ConfigError):
+    """A zenoh configuration that cannot work, or a session that cannot be opened with it."""
 
 
 @dataclass(frozen=True, slots=True)
 class ZenohConfig:
     """Explicit endpoints only: nothing listens on all interfaces unless told to."""
 
-    mode: str = "peer"
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    config_file: str | None = None  # json5; the fields above override it where set
-    multicast_scouting: bool = False
+    mode: str = spec("peer", choices=("peer", "client", "router"))
+    connect: tuple[str, ...] = spec((), doc="endpoints to connect to, e.g. tcp/127.0.0.1:7447")
+    listen: tuple[str, ...] = spec((), doc="endpoints to listen on (nothing unless named)")
+    config_file: str = spec("", doc="a json5 session config (access control, credentials); "
+                            "the keys above override it")
+    multicast_scouting: bool = spec(False, doc="find peers by multicast (off: endpoints only)")
+    connect_timeout_s: float = spec(0.0, ge=0, le=600, doc="> 0: opening fails unless an "
+                                    "endpoint of connect answers within this long (0: keep "
+                                    "trying in the background)")
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client", "router"):
-            raise ZenohConfigError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
+        validate(self)
         for endpoint in (*self.connect, *self.listen):
-            if "/" not in endpoint:
-                raise ZenohConfigError(f"zenoh endpoint {endpoint!r} is not proto/address")
-            if endpoint.split("/", 1)[1].startswith(("0.0.0.0", "[::]")):
-                raise ZenohConfigError(f"{endpoint!r} listens on every interface; name one")
+            require("/" in endpoint, f"zenoh endpoint {endpoint!r} is not proto/address")
+            require(not endpoint.split("/", 1)[1].startswith(("0.0.0.0", "[::]")),
+                    f"{endpoint!r} listens on every interface; name one")
 
 
 def build(cfg: ZenohConfig) -> Any:
@@ -49,6 +54,9 @@ def build(cfg: ZenohConfig) -> Any:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if cfg.connect_timeout_s > 0 and cfg.connect:
+        conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))
+        conf.insert_json5("connect/exit_on_failure", "true")
     return conf
 
 
@@ -59,14 +67,12 @@ def open_session(cfg: ZenohConfig) -> Any:
         return zenoh.open(build(cfg))
     except ZenohConfigError:
         raise
-    except Exception as err:
-        raise ZenohConfigError(f"cannot open a zenoh session ({cfg}): {err}") from err
-
-
-def config_from_dict(raw: dict[str, Any]) -> ZenohConfig:
-    return ZenohConfig(mode=raw.get("mode", "peer"), connect=tuple(raw.get("connect", ())),
-                       listen=tuple(raw.get("listen", ())), config_file=raw.get("config_file"),
-                       multicast_scouting=bool(raw.get("multicast_scouting", False)))
+    except Exception as err:  # zenoh raises ZError, its message ends with a source location
+        reason = re.sub(r" at \S+\.rs:\d+\.?$", "", str(err).strip())
+        where = ", ".join(f"{name} {list(getattr(cfg, name))}" for name in ("connect", "listen")
+                          if getattr(cfg, name))
+        raise ZenohConfigError(f"cannot open a zenoh {cfg.mode} session"
+                               f"{f' ({where})' if where else ''}: {reason}") from err
 
 
 def free_loopback_port() -> int:

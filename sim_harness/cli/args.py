@@ -5,29 +5,16 @@ from __future__ import annotations
 import argparse
 
 from onboard.core.config import DecisionRule
+from onboard.runtime.cliutil import (
+    UsageError,
+    int_at_least,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from sim_harness.attack import AttackKind
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 from sim_harness.traffic import TrafficLevel
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
 
 
 def vehicle_ids(text: str) -> tuple[int, ...]:
@@ -42,8 +29,8 @@ def vehicle_ids(text: str) -> tuple[int, ...]:
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
-    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="first seed (default 0)")
+    p.add_argument("--seeds", type=positive_int, default=1, help="number of seeds (default 1)")
     p.add_argument("--gamma", type=positive_float, help="attack growth per step (default 0.001)")
     p.add_argument("--vmax-kmh", type=positive_float, help="attack cap, km/h (default 10)")
     p.add_argument("--onset-m", type=non_negative_float, help="attack onset, m driven")
@@ -63,19 +50,18 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    if args.seeds < 1:
-        raise SystemExit("platoon-sim: --seeds must be >= 1")
     try:
         base = scenario(args.scenario)
+        if args.onset_m is not None and args.onset_m >= base.world.distance_m:
+            raise UsageError(f"--onset-m {args.onset_m:g}: past the end of the route ({base.name} "
+                             f"ends after {base.world.distance_m:g} m driven)")
         return with_overrides(
             base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
             traffic=None if args.traffic is None else TrafficLevel(args.traffic),
             attacker=None if args.attacker is None else AttackKind(args.attacker),
             no_attack=args.no_attack)
     except ScenarioError as err:
-        raise SystemExit(f"platoon-sim: {err}") from err
-
-
+        raise UsageError(f"{err}") from err
 
 
 def add_detector_argument(p: argparse.ArgumentParser) -> None:
@@ -98,5 +84,5 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
         path = resolve_model(name)
         load_card(path, CycleConfig().window)
     except (ModelCardError, ResourceError) as err:
-        raise SystemExit(f"platoon-sim: --detector {name}: {err}") from err
+        raise UsageError(f"--detector {name}: {err}") from err
     return str(path)

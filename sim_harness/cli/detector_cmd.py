@@ -9,8 +9,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from onboard.runtime.cliutil import (
+    UsageError,
+    int_at_least,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from onboard.runtime.model_card import ModelCardError
-from sim_harness.cli.args import non_negative_float, positive_float
 from sim_harness.detectors.datagen import (
     RunSpec,
     generate,
@@ -33,7 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     d = dsub.add_parser("datagen", help="simulate runs and write a detector dataset")
     d.add_argument("--split", choices=["train", "test"], required=True,
                    help="the paper's protocol: train 6 runs, test 26")
-    d.add_argument("--first-seed", type=int, help="default: 0 for train, 10000 for test")
+    d.add_argument("--first-seed", type=int_at_least(0),
+                   help="default: 0 for train, 10000 for test")
     d.add_argument("--out", type=Path, required=True, help="the .npz to write (+ .json)")
     d.set_defaults(func=datagen_main)
 
@@ -42,7 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--train", type=Path, required=True, help="training .npz")
     t.add_argument("--test", type=Path, help="test .npz (metrics on the card)")
     t.add_argument("--out", type=Path, required=True, help="the .onnx to write (+ .json)")
-    t.add_argument("--epochs", type=int, default=40, help="paper DNN epochs (default 40)")
+    t.add_argument("--epochs", type=positive_int, default=40, help="paper DNN epochs (default 40)")
     t.set_defaults(func=train_main)
 
     b = dsub.add_parser("build", help="datagen + train both detectors, as committed")
@@ -50,13 +57,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--out-dir", type=Path, default=Path("models"),
                    help="where the models and cards go (default ./models: the repository's "
                    "when run from its root)")
-    b.add_argument("--epochs", type=int, default=40)
+    b.add_argument("--epochs", type=positive_int, default=40)
     b.set_defaults(func=build_main)
 
     e = dsub.add_parser("eval", help="evaluate a model on freshly simulated runs")
     e.add_argument("--model", type=Path, required=True, help="an .onnx with its card")
-    e.add_argument("--runs", type=int, default=26, help="runs (default 26, as the paper)")
-    e.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
+    e.add_argument("--runs", type=positive_int, default=26, help="runs (default 26, as the paper)")
+    e.add_argument("--seed", type=int_at_least(0), default=20_000,
+                   help="first seed (default 20000)")
     e.add_argument("--gamma", type=positive_float, default=0.001)
     e.add_argument("--vmax-kmh", type=positive_float, default=10.0)
     e.add_argument("--onset-m", type=non_negative_float, default=4900.0)
@@ -93,7 +101,7 @@ def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epoch
         train, manifest = load_dataset(train_path)
         test = load_dataset(test_path)[0] if test_path else None
     except (OSError, ValueError, KeyError) as err:
-        raise SystemExit(f"platoon-sim detector: cannot read the data: {err}") from err
+        raise UsageError(f"detector: cannot read the data: {err}") from err
     digest = manifest_sha256(manifest)
     try:
         if kind == "paper":
@@ -103,7 +111,7 @@ def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epoch
         else:
             model, card = train_residual_test(train, digest, test)
     except TrainingError as err:
-        raise SystemExit(f"platoon-sim detector: {err}") from err
+        raise UsageError(f"detector: {err}") from err
     write_model(model, card, out)
     split = "test" if "test" in card["metrics"] else "train"
     m = card["metrics"][split]
@@ -130,10 +138,8 @@ def build_main(args: argparse.Namespace) -> int:
 
 
 def eval_specs(args: argparse.Namespace) -> list[RunSpec]:
-    if args.runs < 1:
-        raise SystemExit("platoon-sim detector eval: --runs must be >= 1")
     if args.onset_m >= 5000.0:
-        raise SystemExit("platoon-sim detector eval: --onset-m must be below the 5,000 m run")
+        raise UsageError("detector eval: --onset-m must be below the 5,000 m run")
     specs = []
     for i in range(args.runs):
         if args.traffic == "mixed":
@@ -155,7 +161,7 @@ def evaluate_model(model: Path, specs: list[RunSpec], progress: Any = None
     try:
         scorer = OnnxScorer(model, CycleConfig().window)
     except ModelCardError as err:
-        raise SystemExit(f"platoon-sim detector: {err}") from err
+        raise UsageError(f"detector: {err}") from err
     columns, _ = generate(specs, progress)
     scores = scorer.score_batch(matrix(columns, scorer.card.features))
     metrics = evaluate(scores, scorer.threshold, columns)
@@ -179,7 +185,7 @@ def eval_main(args: argparse.Namespace) -> int:
             written = plot_evaluation({args.model.stem: (scores, columns, metrics)},
                                       Path(args.plot))
         except PlotUnavailable as err:
-            raise SystemExit(f"platoon-sim: {err}") from err
+            raise UsageError(f"{err}") from err
     if args.json:
         out = {key: _clean(metrics[key]) for key in EVAL_KEYS}
         out.update({k: _clean(v) for k, v in metrics.items() if k not in EVAL_KEYS})

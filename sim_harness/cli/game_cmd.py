@@ -8,16 +8,25 @@ from fractions import Fraction
 
 from onboard.core.game import GameError, Profile, equilibria, solve
 from onboard.core.payoffs import paper_game
+from onboard.runtime.cliutil import UsageError
 
 KEYS = ("p_attack", "p_acc_given_r", "p_acc_given_nr", "u_defender", "u_attacker",
         "belief_attack_given_nr")
 
 
 def _number(text: str) -> Fraction:
+    """Read exactly (0.65 is 13/20); what a float cannot hold (1e400) is refused, since every
+    result is printed as a float beside its fraction."""
     try:
-        return Fraction(text)
+        value = Fraction(text)
     except (ValueError, ZeroDivisionError) as err:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
+    try:
+        float(value)
+    except OverflowError:
+        raise argparse.ArgumentTypeError(f"must be a finite number a float can hold, got "
+                                         f"{text}") from None
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -54,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
         game = paper_game(args.alpha_d, args.alpha_f, args.alpha_m, args.beta_t, args.beta_s,
                           args.tpr, args.fpr)
     except GameError as err:
-        raise SystemExit(f"platoon-sim game: {err}") from err
+        raise UsageError(f"game: {err}") from err
     selected = solve(game)
     every = equilibria(game)
     if args.json:

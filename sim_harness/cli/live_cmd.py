@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from onboard.runtime.cliutil import UsageError, int_at_least, non_negative_float, positive_float
 from sim_harness.cli.args import add_detector_argument, detector_model_from_args, vehicle_ids
 
 
@@ -20,14 +21,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "the same scenario in virtual time.")
     p.add_argument("--defenders", default="none,game",
                    help="comma-separated, of none, rule, game, game_am10 (default none,game)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--all", action="store_true",
                    help="one daemon per follower (vehicles 2, 3, 4), each with its own bus")
     p.add_argument("--defend", type=vehicle_ids, metavar="IDS",
                    help="which followers run a daemon (default 3; --all: 2,3,4)")
-    p.add_argument("--distance-m", type=float, help="end of the run (default: S1's 1000 m)")
-    p.add_argument("--onset-m", type=float, help="attack onset, m driven (default 500)")
-    p.add_argument("--attach-m", type=float, default=300.0,
+    p.add_argument("--distance-m", type=positive_float,
+                   help="end of the run (default: S1's 1000 m)")
+    p.add_argument("--onset-m", type=non_negative_float,
+                   help="attack onset, m driven (default 500)")
+    p.add_argument("--attach-m", type=non_negative_float, default=300.0,
                    help="start the injector when the target has driven this far (default 300)")
     p.add_argument("--router", metavar="ENDPOINT",
                    help="every session a client of this zenoh router (e.g. "
@@ -39,7 +42,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeouts", choices=("rig", "vehicle"), default="rig",
                    help="the daemons' input time-outs: rig (0.3 s, for hosts that stall; "
                    "default) or vehicle (the defaults: beacons 0.1 s, radar 0.05 s)")
-    p.add_argument("--heartbeat-timeout-s", type=float, default=0.3,
+    p.add_argument("--heartbeat-timeout-s", type=positive_float, default=0.3,
                    help="a vehicle whose daemon is silent this long drives ACC (default 0.3)")
     add_detector_argument(p)
     p.set_defaults(detector="residual_cusum")
@@ -64,10 +67,10 @@ def demo_main(args: argparse.Namespace) -> int:
 
     defended = args.defend or ((2, 3, 4) if args.all else (3,))
     if 3 not in defended:
-        raise SystemExit("platoon-sim demo: the attacked vehicle 3 must run a daemon")
+        raise UsageError("demo: the attacked vehicle 3 must run a daemon")
     model = detector_model_from_args(args)
     if model is None:
-        raise SystemExit("platoon-sim demo: the daemon needs an ONNX detector "
+        raise UsageError("demo: the daemon needs an ONNX detector "
                          "(--detector residual_cusum, paper_dnn or a path)")
     say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
     router = None
@@ -127,7 +130,7 @@ def router_main(args: argparse.Namespace) -> int:
 
     try:
         session = open_session(ZenohConfig(mode="router", listen=tuple(args.listen),
-                                           config_file=args.zenoh_config))
+                                           config_file=args.zenoh_config or ""))
     except ZenohConfigError as err:
         print(f"platoon-sim router: {err}", file=sys.stderr)
         return 2

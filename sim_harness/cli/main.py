@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from onboard.runtime.cliutil import ArgumentParser, UsageError
 from sim_harness.cli import detector_cmd, game_cmd, live_cmd, scenario_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="platoon-sim",
         description="Simulate a 4-vehicle platoon under a boiling-frog V2V attack, with the "
         "security-game defender and its baselines, in virtual time.")
@@ -21,10 +22,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _errors() -> tuple[type[Exception], ...]:
+    """What the commands report in one line with exit status 2 (no traceback)."""
+    from onboard.core.game import GameError
+    from onboard.core.schema import ConfigError
+    from onboard.runtime.model_card import ModelCardError
+    from onboard.runtime.plotting import PlotUnavailable
+    from onboard.runtime.resources import ResourceError
+    from sim_harness.scenarios import ScenarioError
+
+    return (UsageError, ConfigError, GameError, ModelCardError, PlotUnavailable,
+            ResourceError, ScenarioError)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except _errors() as err:
+        print(f"platoon-sim: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

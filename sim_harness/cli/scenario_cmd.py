@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from onboard.core.config import DecisionRule, DefenderKind
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
+from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
 from onboard.runtime.plotting import PlotUnavailable
 from sim_harness.attack import AttackKind
 from sim_harness.cli.args import (
@@ -41,8 +42,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=compare_main)
 
     p = sub.add_parser("table1", help="Table 1: utilities of attacker x defender pairings")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seed", type=int_at_least(0), default=0)
+    p.add_argument("--seeds", type=positive_int, default=3)
     add_detector_argument(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=table1_main)
@@ -69,15 +70,19 @@ def _grouped(names: list[str], results: list[RunResult]) -> dict[str, list[RunRe
 
 
 def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> None:
-    header = (f"{'baseline':10s} {'min gap m':>9s} {'collided':>8s} {'coll. after onset s':>19s} "
-              f"{'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s} {'switches':>8s}")
+    header = (f"{'baseline':10s} {'min gap m':>9s} {'target m':>8s} {'collided':>8s} "
+              f"{'coll. after onset s':>19s} {'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s} "
+              f"{'switches':>8s}")
     if paper:
         header += "  paper"
     print(header)
+    print("(min gap: over every follower pair; target: the attacked follower to its "
+          "predecessor)")
     for name, s in summaries.items():
         after = s["collision_after_onset_s"]
         first = s["first_acc_after_onset_s"]
-        line = (f"{name:10s} {s['min_gap_m']:9.3f} {('yes' if s['collided'] else 'no'):>8s} "
+        line = (f"{name:10s} {s['min_gap_m']:9.3f} {s['min_gap_target_m']:8.3f} "
+                f"{('yes' if s['collided'] else 'no'):>8s} "
                 f"{'-' if after is None else f'{after:.2f}':>19s} "
                 f"{100 * s['acc_fraction_pre_onset']:7.3f}% "
                 f"{100 * s['acc_fraction_post_onset']:7.2f}% "
@@ -93,7 +98,7 @@ def _maybe_plot(args: argparse.Namespace, runs: dict[str, RunResult], title: str
     try:
         written = plot_compare(runs, title, Path(args.plot))
     except PlotUnavailable as err:
-        raise SystemExit(f"platoon-sim: {err}") from err
+        raise UsageError(f"{err}") from err
     if not args.json:
         for path in written:
             print(f"wrote {path}")
@@ -131,7 +136,7 @@ def compare_main(args: argparse.Namespace) -> int:
 def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
                 ) -> list[dict]:
     base = scenario("S1")
-    utilities = UtilityConfig(alpha_m=30.0)
+    utilities = PayoffConfig(alpha_m=30.0)
     pairings = [(atk, dfn) for atk in ("greedy", "intelligent") for dfn in ("rule", "game")]
     jobs = []
     for atk, dfn in pairings:
@@ -170,8 +175,6 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
 
 
 def table1_main(args: argparse.Namespace) -> int:
-    if args.seeds < 1:
-        raise SystemExit("platoon-sim: --seeds must be >= 1")
     rows = table1_rows(args.seed, args.seeds, detector_model_from_args(args))
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -11,9 +11,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from onboard.core.config import (
+    CycleConfig,
+    DecisionRule,
+    DefenderKind,
+    PolicyConfig,
+    ValidityConfig,
+)
+from onboard.core.payoffs import PayoffConfig
+from onboard.core.schema import to_toml
+from onboard.runtime.can_edge import CanConfig
+from onboard.runtime.daemon_config import (
+    AuthConfig,
+    DaemonConfig,
+    RecorderConfig,
+    V2VConfig,
+)
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.radio import RX_TEMPLATE
+from sim_harness.platoon import LEADER_ID
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,32 +79,34 @@ class DaemonSpec:
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
 
 
-def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
-    quote = json.dumps
-    listen = [f"tcp/127.0.0.1:{free_loopback_port()}"] if transport.mode == "peer" else []
-    lines = [f"vehicle_id = {spec.vehicle_id}", f"predecessor_id = {spec.vehicle_id - 1}",
-             "leader_id = 1", "platoon_id = 1", f"model = {quote(str(spec.model))}",
-             "[zenoh]", f"mode = {quote(transport.mode)}",
-             f"connect = {quote(list(transport.connect))}",
-             # a peer listens (on loopback) so that peers joining later, as an injector
-             # does, can reach it directly: zenoh peers do not route for each other
-             f"listen = {quote(listen)}",
-             f"beacon_key = {quote(RX_TEMPLATE)}",
-             "[can]", f"interface = {quote(transport.can_interface)}",
-             f"channel = {quote(transport.channel(spec.vehicle_id))}"]
+def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> DaemonConfig:
+    """The daemon of one defended follower in a rig."""
+    vid = spec.vehicle_id
+    # a peer listens (on loopback) so that peers joining later, as an injector does, can
+    # reach it directly: zenoh peers do not route for each other
+    listen = (f"tcp/127.0.0.1:{free_loopback_port()}",) if transport.mode == "peer" else ()
+    options: tuple[tuple[str, object], ...] = ()
     if transport.can_interface == "zenoh":
-        lines.append(f"options = {{ connect = {quote(list(transport.connect))}, "
-                     f"mode = {quote(transport.mode)} }}")
-    lines += ["[game]", f"alpha_m = {spec.alpha_m}", "[policy]",
-              f"defender = {quote(spec.defender)}", f"rule = {quote(spec.rule)}",
-              f"acc_dwell_s = {spec.acc_dwell_s}", f"seed = {spec.seed}"]
-    if spec.validity:
-        lines += ["[validity]", *(f"{k} = {v}" for k, v in spec.validity)]
-    if spec.beacon_keys is not None:
-        lines += ["[auth]", f"beacon_keys = {quote(str(spec.beacon_keys))}"]
-    if spec.record:
-        lines += ["[recorder]", f"path = {quote(str(workdir / f'vehicle{spec.vehicle_id}.jsonl'))}"]
-    return "\n".join(lines) + "\n"
+        options = (("connect", tuple(transport.connect)), ("mode", transport.mode))
+    cycle = CycleConfig(
+        vehicle_id=vid, predecessor_id=vid - 1, leader_id=LEADER_ID,
+        payoffs=PayoffConfig(alpha_m=spec.alpha_m),
+        policy=PolicyConfig(defender=DefenderKind(spec.defender), rule=DecisionRule(spec.rule),
+                            acc_dwell_s=spec.acc_dwell_s, seed=spec.seed),
+        validity=ValidityConfig(**dict(spec.validity)))
+    return DaemonConfig(
+        cycle=cycle, platoon_id=1, model=str(spec.model),
+        zenoh=V2VConfig(mode=transport.mode, connect=tuple(transport.connect), listen=listen,
+                        beacon_key=RX_TEMPLATE),
+        can=CanConfig(interface=transport.can_interface, channel=transport.channel(vid),
+                      options=options),
+        auth=AuthConfig(beacon_keys="" if spec.beacon_keys is None else str(spec.beacon_keys)),
+        recorder=RecorderConfig(path=str(workdir / f"vehicle{vid}.jsonl") if spec.record
+                                else ""))
+
+
+def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:
+    return to_toml(daemon_config(spec, transport, workdir))
 
 
 class DaemonProcess:

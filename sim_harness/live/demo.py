@@ -104,13 +104,18 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
     collision_after = (None if r.collision_time_s is None or r.onset_s is None
                        else round(r.collision_time_s - r.onset_s, 3))
     return {
-        "min_gap_m": round(r.min_gap_m, 4), "collided": r.collided,
+        "min_gap_m": round(r.min_gap_m, 4), "min_gap_target_m": round(r.min_gap_target_m, 4),
+        "min_gap_by_pair_m": {k: round(v, 4) for k, v in r.min_gap_by_pair_m.items()},
+        "mode_switches": r.mode_switches, "collided": r.collided,
         "first_acc_s": None if r.first_acc_after_onset_s is None
         else round(r.first_acc_after_onset_s, 3),
         "cycle_p99_us": d.get("total", {}).get("p99_us"),
         "onset_s": r.onset_s, "collision_after_onset_s": collision_after,
         "acc_fraction_pre_onset": round(r.acc_fraction_pre_onset, 4),
-        "virtual": {"min_gap_m": round(vr.min_gap_m, 4), "collided": vr.collided,
+        "virtual": {"min_gap_m": round(vr.min_gap_m, 4),
+                    "min_gap_target_m": round(vr.min_gap_target_m, 4),
+                    "min_gap_by_pair_m": {k: round(v, 4) for k, v in vr.min_gap_by_pair_m.items()},
+                    "mode_switches": vr.mode_switches, "collided": vr.collided,
                     "first_acc_s": vr.first_acc_after_onset_s,
                     "collision_after_onset_s": None if vr.collision_time_s is None
                     or vr.onset_time_s is None

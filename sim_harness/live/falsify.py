@@ -8,13 +8,14 @@ beacon it returns the beacon to deliver instead, or None (suppressed).
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 from onboard.core.config import DetectorRates
 from onboard.core.messages import Beacon
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
 from onboard.core.rng import STREAM_ATTACKER, uniform
 from onboard.core.spacing import filter_step
 from sim_harness.attack import (
@@ -56,11 +57,20 @@ class FalsifierConfig:
     vehicle_length_m: float = 4.0  # for the gap the intelligent attacker estimates
     desired_gap_m: float = 2.0
     spacing_tau_s: float = 1.0
-    utilities: UtilityConfig = field(default_factory=lambda: UtilityConfig(alpha_m=30.0))
+    payoffs: PayoffConfig = field(default_factory=lambda: PayoffConfig(alpha_m=30.0))
     rates: DetectorRates = field(default_factory=DetectorRates)
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for name in ("gamma", "vmax_mps", "speed_offset_mps", "accel_offset_mps2",
+                     "position_shift_m", "replay_delay_s", "loss_p", "burst_s", "period_s",
+                     "vehicle_length_m", "desired_gap_m", "spacing_tau_s"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be a finite number, got {getattr(self, name)}")
+        for name in ("onset_s", "onset_m"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value}")
         if self.strategy not in (AttackKind.GREEDY, AttackKind.INTELLIGENT):
             raise ValueError(f"strategy must be greedy or intelligent, not {self.strategy!r}")
         if not 0.0 < self.gamma <= 1.0 or self.vmax_mps <= 0.0:
@@ -101,7 +111,7 @@ class Falsifier:
         self._attacked = 0  # beacons falsified so far (eq. 1's step count)
         self._history: deque[Beacon] = deque()
         self._attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
-                                    utilities=cfg.utilities, rates=cfg.rates,
+                                    payoffs=cfg.payoffs, rates=cfg.rates,
                                     seed=cfg.seed)
 
     def observe_receiver(self, beacon: Beacon) -> None:

@@ -1,14 +1,12 @@
 """The platoon world in real time around real daemon processes.
 
-Every 10 ms of wall-clock time (absolute deadlines on the monotonic clock; a late step is
-caught up at once, so world time stays wall time): the harness drains the beacons each
-follower *received* from the radio medium and the mode frames each defended follower's
-daemon wrote on its own CAN bus; every follower's controller obeys its mode (CACC on the
-received beacons, ACC on its radar) exactly as in the virtual-time world (same controller
-code, same seeded radar noise and traffic); the harness writes each defended follower's
-radar and ego frames onto that follower's bus and transmits every vehicle's beacon into the
-medium. A defended vehicle whose daemon goes silent for ``heartbeat_timeout_s`` (or says it
-is stopping) reverts to ACC by itself.
+The same platoon model and loop as virtual time (:mod:`sim_harness.platoon`), driven by
+the wall clock (absolute 10 ms deadlines on the monotonic clock; a late step is caught up
+at once, so world time stays wall time), a :class:`RadioLink` (every beacon into the
+simulated radio medium over zenoh, what each follower *received* drained from it) and
+:class:`DaemonModes` (each defended follower's radar and ego frames onto its own CAN bus,
+the mode frames its daemon writes read back). A defended vehicle whose daemon goes silent
+for ``heartbeat_timeout_s`` (or says it is stopping) reverts to ACC by itself.
 
 Before the scenario clock starts, the platoon stands still and beacons until every daemon
 commands CACC (they need a second or two to start and fill their filters).
@@ -19,7 +17,6 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,31 +25,24 @@ import numpy as np
 
 from onboard.core.messages import Beacon, Mode, Reason
 from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
-from onboard.runtime.can_codec import (
-    EGO_ID,
-    MODE_ID,
-    RADAR_ID,
-    RADAR_STATUS_OK,
-    STATUS_ID,
-    CanCodec,
-    FrameError,
-)
-from onboard.runtime.timing import LatencyHistogram
-from sim_harness.controllers import speed_tracking_accel
-from sim_harness.dynamics import advance, clamp_command, engine_alpha
+from onboard.runtime.can_codec import EGO, RADAR, CanCodec, FrameError
 from sim_harness.live.radio import RadioMedium, listens_to, rx_key
-from sim_harness.world import (
+from sim_harness.platoon import (
     LEADER_ID,
+    Link,
+    ModeSource,
+    Platoon,
+    StepClock,
+    StepView,
     WorldConfig,
-    disturbances,
-    follower_command,
-    initial_positions,
+    drive,
 )
+
+__all__ = ["DaemonModes", "LinkStats", "LiveConfig", "LiveError", "LiveResult", "LiveWorld",
+           "RadioLink", "StepView", "WallClock"]
 
 log = logging.getLogger(__name__)
 
-STATE_STOPPING = 3  # GUARD_STATUS.state
-_NO_BEACON = Beacon(0, 0, 0.0, 0.0, 0.0, 0.0)  # ACC reads no beacon
 GENUINE_KEPT = 256  # transmitted beacons remembered per vehicle, to judge deliveries
 DELIVERIES_KEPT = 60_000  # per link: the last 10 minutes at 100 Hz, bounded for long runs
 
@@ -83,6 +73,9 @@ class LiveConfig:
             raise ValueError("heartbeat_timeout_s must be > 0")
 
 
+# ------------------------------------------------------------------------- the channel
+
+
 @dataclass
 class LinkStats:
     """What the medium delivered on one link, judged against what was transmitted."""
@@ -98,115 +91,34 @@ class LinkStats:
         default_factory=lambda: deque(maxlen=DELIVERIES_KEPT))
 
 
-@dataclass
-class VehicleLink:
-    """The harness's side of one defended follower: its bus, codec and heartbeat."""
+class RadioLink:
+    """The live V2V channel: beacons into the radio medium (:mod:`sim_harness.live.radio`),
+    each follower's deliveries drained from its own keys and judged against what was sent;
+    each simulated vehicle's CACC reads the newest beacon it *received*, as its daemon does.
 
-    vehicle_id: int
-    bus: Any
-    mode: Mode = Mode.ACC  # until the daemon says otherwise
-    reason: int = 0
-    last_frame_mono: float | None = None
-    stopping: bool = False
-    heartbeat_lost: bool = True
-    frames: int = 0
-    rejected: int = 0
-    counter: int = 0
-    # (scenario time lost, scenario time back or None)
-    heartbeat_gaps: list[list[float | None]] = field(default_factory=list)
+    ``beacon_keys``: every vehicle signs its beacons, and a simulated vehicle, like its
+    daemon, takes only beacons whose tag verifies."""
 
-
-@dataclass
-class LiveResult:
-    collided: bool
-    collision_time_s: float | None
-    end_time_s: float
-    min_gap_m: float  # of the target, over the run
-    min_gap_any_m: float
-    onset_s: float | None  # scenario time of the first falsified beacon the target received
-    first_acc_after_onset_s: float | None
-    acc_fraction_pre_onset: float
-    links: dict[tuple[int, int], LinkStats]
-    heartbeat_gaps: dict[int, list[list[float | None]]]
-    mode_frames: dict[int, int]
-    mode_frames_rejected: dict[int, int]
-    late_steps: int  # steps that started more than one period late (caught up)
-    max_lag_s: float
-    startup_s: float  # from the first beacon to every daemon in CACC
-    start_wall_s: float  # time.time() at scenario time 0 (medium events are wall times)
-    t_s: np.ndarray  # per step
-    gap_m: np.ndarray  # (steps, followers) true gaps
-    mode: np.ndarray  # (steps, followers) the mode each follower drove in
-    received_offset_mps: np.ndarray  # target's received predecessor speed minus the genuine
-    target_reason: np.ndarray  # the Reason bits of the target's last mode command
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"collided": self.collided, "collision_time_s": self.collision_time_s,
-                "end_time_s": self.end_time_s, "min_gap_m": self.min_gap_m,
-                "min_gap_any_m": self.min_gap_any_m, "onset_s": self.onset_s,
-                "first_acc_after_onset_s": self.first_acc_after_onset_s,
-                "acc_fraction_pre_onset": self.acc_fraction_pre_onset,
-                "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
-                "startup_s": self.startup_s,
-                "links": {f"{s}:{r}": {"genuine": ls.genuine, "falsified": ls.falsified,
-                                       "stale": ls.stale, "unauthentic": ls.unauthentic}
-                          for (s, r), ls in self.links.items()},
-                "heartbeat_gaps": {str(v): g for v, g in self.heartbeat_gaps.items()},
-                "mode_frames": {str(v): n for v, n in self.mode_frames.items()},
-                "mode_frames_rejected": {str(v): n
-                                         for v, n in self.mode_frames_rejected.items()}}
-
-
-@dataclass(frozen=True, slots=True)
-class StepView:
-    """What a ``on_step`` hook sees: scenario time and where the vehicles are."""
-
-    t_s: float
-    k: int
-    position_m: tuple[float, ...]
-    distance_m: tuple[float, ...]  # driven since the start, per vehicle
-    modes: tuple[Mode, ...]
-
-
-class LiveWorld:
-    """One live run. ``buses``: vehicle id -> an open python-can bus to its daemon."""
-
-    def __init__(self, cfg: LiveConfig, session: Any, buses: dict[int, Any],
+    def __init__(self, session: Any, platoon_id: int, n_vehicles: int, target: int,
                  beacon_keys: dict[int, bytes] | None = None) -> None:
-        """``beacon_keys``: every vehicle signs its beacons, and a simulated vehicle, like
-        its daemon, takes only beacons whose tag verifies."""
         import zenoh
 
-        self.cfg = cfg
-        missing = set(cfg.defended) - set(buses)
-        if missing:
-            raise LiveError(f"no CAN bus for defended vehicles {sorted(missing)}")
-        self.session = session
-        n = cfg.world.n_vehicles
-        self.followers = tuple(range(2, n + 1))
-        self.medium = RadioMedium(session, cfg.platoon, self.followers, LEADER_ID)
-        self._rx = {(s, r): session.declare_subscriber(rx_key(cfg.platoon, r, s),
+        followers = tuple(range(2, n_vehicles + 1))
+        self.medium = RadioMedium(session, platoon_id, followers, LEADER_ID)
+        self._rx = {(s, r): session.declare_subscriber(rx_key(platoon_id, r, s),
                                                        zenoh.handlers.RingChannel(64))
-                    for r in self.followers for s in listens_to(r, LEADER_ID)}
+                    for r in followers for s in listens_to(r, LEADER_ID)}
         self.links = {link: LinkStats() for link in self._rx}
-        self.vehicles = {v: VehicleLink(v, buses[v]) for v in cfg.defended}
-        self.codec = CanCodec()
+        self.target_link = (target - 1, target)
+        self.beacon_keys = beacon_keys
         # what each vehicle transmitted, by sequence number, the last GENUINE_KEPT of them
-        self._genuine: dict[int, dict[int, bytes]] = {i: {}
-                                                              for i in range(1, n + 1)}
+        self._genuine: dict[int, dict[int, bytes]] = {i: {} for i in range(1, n_vehicles + 1)}
         self._newest_seq: dict[tuple[int, int], int] = {}
         self._received: dict[tuple[int, int], Beacon] = {}
-        self.beacon_keys = beacon_keys
-        # fault injection on the CAN side, set by an on_step hook: vehicle id -> scenario
-        # time until which its sensor frames are not sent; vehicle id -> junk frames a step
-        self.can_silent_until: dict[int, float] = {}
-        self.can_flood_per_step: dict[int, int] = {}
-        self._now_t = 0.0
-        self.stop = False
-        self.step_work = LatencyHistogram()  # the harness's own work per step
+        self.counting = True  # False while the platoon stands still before the clock starts
+        self._t_s = 0.0
 
-    # --- the edges -----------------------------------------------------------------
-    def _transmit(self, beacons: list[Beacon]) -> None:
+    def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
         keys = self.beacon_keys
         for b in beacons:
             payload = encode_beacon(b, None if keys is None else keys[b.sender_id])
@@ -214,8 +126,11 @@ class LiveWorld:
             sent[b.seq] = payload
             sent.pop(b.seq - GENUINE_KEPT, None)
             self.medium.transmit(b.sender_id, payload)
+        self._t_s = platoon.t_s
+        self._drain()
 
-    def _drain_beacons(self, t_s: float, counting: bool) -> None:
+    def _drain(self) -> None:
+        t_s, counting = self._t_s, self.counting
         for link, sub in self._rx.items():
             stats = self.links[link]
             while (sample := sub.try_recv()) is not None:
@@ -243,11 +158,91 @@ class LiveWorld:
                         stats.first_falsified_s = t_s
                 stats.deliveries.append((t_s, genuine))
 
-    def _drain_modes(self, t_s: float, now_mono: float) -> None:
-        timeout = self.cfg.heartbeat_timeout_s
+    def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
+        rx = self._received
+        return rx.get((vehicle_id - 1, vehicle_id)), rx.get((LEADER_ID, vehicle_id))
+
+    def onset_s(self) -> float | None:
+        return self.links[self.target_link].first_falsified_s
+
+    def close(self) -> None:
+        for sub in self._rx.values():
+            sub.undeclare()
+        self.medium.close()
+
+
+# ----------------------------------------------------------------------- the daemons
+
+
+@dataclass
+class VehicleLink:
+    """The harness's side of one defended follower: its bus, codec and heartbeat."""
+
+    vehicle_id: int
+    bus: Any
+    mode: Mode = Mode.ACC  # until the daemon says otherwise
+    reason: int = 0
+    last_frame_mono: float | None = None
+    stopping: bool = False
+    heartbeat_lost: bool = True
+    frames: int = 0
+    rejected: int = 0
+    counter: int = 0
+    # (scenario time lost, scenario time back or None)
+    heartbeat_gaps: list[list[float | None]] = field(default_factory=list)
+
+
+class DaemonModes:
+    """Each defended follower's mode from its daemon: radar and ego frames out onto its bus
+    every step, its GUARD_MODE frames read back; undefended followers drive CACC."""
+
+    def __init__(self, buses: dict[int, Any], n_vehicles: int, heartbeat_timeout_s: float
+                 ) -> None:
+        self.vehicles = {v: VehicleLink(v, bus) for v, bus in sorted(buses.items())}
+        self.codec = CanCodec()
+        self.ids = self.codec.ids
+        self._stopping = self.codec.states["STOPPING"]
+        self._radar_ok = self.codec.radar_ok
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self._modes = [Mode.CACC] * n_vehicles
+        # fault injection on the CAN side, set by an on_step hook: vehicle id -> scenario
+        # time until which its sensor frames are not sent; vehicle id -> junk frames a step
+        self.can_silent_until: dict[int, float] = {}
+        self.can_flood_per_step: dict[int, int] = {}
+
+    def modes(self, platoon: Platoon, link: Link) -> list[Mode]:
+        self.drain(platoon.t_s, time.monotonic())
+        self.send_sensors(platoon, None)
+        modes = self._modes
+        for vid in self.vehicles:
+            modes[vid - 1] = self.mode_of(vid)
+        return modes
+
+    def reported(self) -> bool:
+        return False  # the mode frame carries the score, not the report
+
+    def mode_of(self, vid: int) -> Mode:
+        veh = self.vehicles.get(vid)
+        if veh is None:
+            return Mode.CACC  # an undefended follower always trusts its beacons
+        if veh.heartbeat_lost:
+            return Mode.ACC
+        return Mode.ACC if veh.mode is Mode.FAULT else veh.mode
+
+    def all_cacc(self) -> bool:
+        return all(not veh.heartbeat_lost and veh.mode is Mode.CACC
+                   for veh in self.vehicles.values())
+
+    def describe(self) -> str:
+        return ", ".join(f"vehicle {veh.vehicle_id}: " + (
+            "silent" if veh.heartbeat_lost else f"{veh.mode.name} ({Reason(veh.reason)!r})")
+            for veh in self.vehicles.values())
+
+    def drain(self, t_s: float, now_mono: float) -> None:
+        timeout = self.heartbeat_timeout_s
         for veh in self.vehicles.values():
             while (msg := veh.bus.recv(timeout=0.0)) is not None:
-                if msg.arbitration_id not in (MODE_ID, STATUS_ID):
+                if msg.arbitration_id not in (self.ids.mode, self.ids.status):
                     continue  # our own radar and ego frames, where the bus loops them back
                 try:
                     decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
@@ -257,8 +252,8 @@ class LiveWorld:
                                 msg.arbitration_id, err)
                     continue
                 veh.last_frame_mono = now_mono
-                if decoded.frame_id == STATUS_ID:
-                    veh.stopping = decoded.values["state"] == STATE_STOPPING
+                if decoded.frame_id == self.ids.status:
+                    veh.stopping = decoded.values["state"] == self._stopping
                     continue
                 veh.frames += 1
                 veh.stopping = False
@@ -274,204 +269,249 @@ class LiveWorld:
                 veh.heartbeat_gaps[-1][1] = t_s
             veh.heartbeat_lost = silent
 
-    def _send_sensors(self, x: list[float], v: list[float], a: list[float],
-                      gaps: list[float], gap_noise: list[float], rel_noise: list[float]) -> None:
+    def send_sensors(self, platoon: Platoon, still_noise: tuple[list[float], list[float]] | None
+                     ) -> None:
+        """Each defended follower's RADAR_TRACK and EGO_STATE of this step (standing still:
+        with ``still_noise``, the radar noise drawn for the wait)."""
+        t_s, v, a = platoon.t_s, platoon.v, platoon.a
         for vid, veh in self.vehicles.items():
             flood = self.can_flood_per_step.get(vid, 0)
             for _ in range(flood):  # an unknown id at full bus load: the daemon must cope
                 veh.bus.send(can.Message(arbitration_id=0x7FF, data=bytes(8),
                                          is_extended_id=False))
-            if self._now_t < self.can_silent_until.get(vid, -1.0):
+            if t_s < self.can_silent_until.get(vid, -1.0):
                 continue
             i = vid - 1
-            radar = self.codec.encode(RADAR_ID, {
-                "gap": min(max(gaps[i - 1] + gap_noise[i], 0.0), 655.0),
-                "rel_speed": v[i - 1] - v[i] + rel_noise[i], "status": RADAR_STATUS_OK},
-                veh.counter)
-            ego = self.codec.encode(EGO_ID, {"speed": v[i], "accel": a[i]}, veh.counter)
+            if still_noise is None:
+                gap, rel = platoon.radar(vid)
+            else:
+                gap = platoon.gaps[i - 1] + still_noise[0][i]
+                rel = v[i - 1] - v[i] + still_noise[1][i]
+            radar = self.codec.encode(RADAR, {"gap": min(max(gap, 0.0), 655.0),
+                                              "rel_speed": rel, "status": self._radar_ok},
+                                      veh.counter)
+            ego = self.codec.encode(EGO, {"speed": v[i], "accel": a[i]}, veh.counter)
             veh.counter = (veh.counter + 1) % 16
-            veh.bus.send(can.Message(arbitration_id=RADAR_ID, data=radar, is_extended_id=False))
-            veh.bus.send(can.Message(arbitration_id=EGO_ID, data=ego, is_extended_id=False))
+            veh.bus.send(can.Message(arbitration_id=self.ids.radar, data=radar,
+                                     is_extended_id=False))
+            veh.bus.send(can.Message(arbitration_id=self.ids.ego, data=ego,
+                                     is_extended_id=False))
 
-    def mode_of(self, vid: int) -> Mode:
-        veh = self.vehicles.get(vid)
-        if veh is None:
-            return Mode.CACC  # an undefended follower always trusts its beacons
-        if veh.heartbeat_lost:
-            return Mode.ACC
-        return Mode.ACC if veh.mode is Mode.FAULT else veh.mode
 
-    # --- the run -------------------------------------------------------------------
-    def run(self, on_step: Callable[[StepView], None] | None = None) -> LiveResult:
-        cfg, world = self.cfg, self.cfg.world
-        dt = world.dt_s
-        n = world.n_vehicles
-        period_ns = int(dt * 1e9)
-        params = world.vehicle
-        alpha = engine_alpha(dt, params.engine_tau_s)
-        length = params.length_m
-        coefficients = world.cacc.coefficients
-        v_ref, a_ref, gap_noise, rel_noise = disturbances(world, cfg.seed)
-        n_steps = len(v_ref)
-        x = initial_positions(world)
-        start_x = list(x)
-        v = [0.0] * n
-        a = [0.0] * n
-        u_prev = [0.0] * n
-        seq = 0
-        still_noise = np.random.default_rng(cfg.seed + 0x5EED)
+# ------------------------------------------------------------------------ the clock
 
-        # --- stand still until every daemon commands CACC
+
+class WallClock:
+    """Step k is due at start + k * dt on the monotonic clock; a step the host made late
+    is run at once (world time stays wall time). Beacons carry CLOCK_REALTIME, which the
+    daemons judge freshness against."""
+
+    def __init__(self, dt_s: float) -> None:
+        self.period_ns = int(dt_s * 1e9)
+        self.start_ns: int | None = None
+        self.start_wall_s = 0.0
+        self.late_steps = 0  # steps that started more than one period late
+        self.max_lag_s = 0.0
+
+    def wait(self, k: int) -> None:
+        if self.start_ns is None:
+            self.start_ns = time.monotonic_ns()
+            self.start_wall_s = time.time()
+        lag = time.monotonic_ns() - (self.start_ns + k * self.period_ns)
+        if lag < 0:
+            time.sleep(-lag / 1e9)
+        elif lag > self.period_ns:
+            self.late_steps += 1
+            self.max_lag_s = max(self.max_lag_s, lag / 1e9)
+
+    def stamp(self, t_s: float) -> float:
+        return time.time()
+
+
+# ------------------------------------------------------------------------ the run
+
+
+@dataclass
+class LiveResult:
+    collided: bool
+    collision_time_s: float | None
+    end_time_s: float
+    min_gap_m: float  # over every follower pair
+    min_gap_target_m: float  # of the target to its predecessor
+    min_gap_by_pair_m: dict[str, float]
+    mode_switches: int  # of the target
+    mode_switches_by_vehicle: dict[str, int]
+    onset_s: float | None  # scenario time of the first falsified beacon the target received
+    first_acc_after_onset_s: float | None
+    acc_fraction_pre_onset: float
+    links: dict[tuple[int, int], LinkStats]
+    heartbeat_gaps: dict[int, list[list[float | None]]]
+    mode_frames: dict[int, int]
+    mode_frames_rejected: dict[int, int]
+    late_steps: int  # steps that started more than one period late (caught up)
+    max_lag_s: float
+    startup_s: float  # from the first beacon to every daemon in CACC
+    start_wall_s: float  # time.time() at scenario time 0 (medium events are wall times)
+    t_s: np.ndarray  # per step
+    gap_m: np.ndarray  # (steps, followers) true gaps
+    mode: np.ndarray  # (steps, followers) the mode each follower drove in
+    received_offset_mps: np.ndarray  # target's received predecessor speed minus the genuine
+    target_reason: np.ndarray  # the Reason bits of the target's last mode command
+    x_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (steps, vehicles)
+    v_mps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"collided": self.collided, "collision_time_s": self.collision_time_s,
+                "end_time_s": self.end_time_s, "min_gap_m": self.min_gap_m,
+                "min_gap_target_m": self.min_gap_target_m,
+                "min_gap_by_pair_m": self.min_gap_by_pair_m,
+                "mode_switches": self.mode_switches,
+                "mode_switches_by_vehicle": self.mode_switches_by_vehicle,
+                "onset_s": self.onset_s,
+                "first_acc_after_onset_s": self.first_acc_after_onset_s,
+                "acc_fraction_pre_onset": self.acc_fraction_pre_onset,
+                "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
+                "startup_s": self.startup_s,
+                "links": {f"{s}:{r}": {"genuine": ls.genuine, "falsified": ls.falsified,
+                                       "stale": ls.stale, "unauthentic": ls.unauthentic}
+                          for (s, r), ls in self.links.items()},
+                "heartbeat_gaps": {str(v): g for v, g in self.heartbeat_gaps.items()},
+                "mode_frames": {str(v): n for v, n in self.mode_frames.items()},
+                "mode_frames_rejected": {str(v): n
+                                         for v, n in self.mode_frames_rejected.items()}}
+
+
+class _Rows:
+    """The per-step record of a live run."""
+
+    def __init__(self, target: int) -> None:
+        self.target = target
+        self.t: list[float] = []
+        self.gap: list[list[float]] = []
+        self.mode: list[list[int]] = []
+        self.offset: list[float] = []
+        self.reason: list[int] = []
+        self.x: list[tuple[float, ...]] = []
+        self.v: list[tuple[float, ...]] = []
+
+    def __call__(self, platoon: Platoon, link: Link, modes: ModeSource) -> None:
+        target = self.target
+        pred, _ = link.received(target)
+        self.t.append(platoon.t_s)
+        self.gap.append(platoon.gaps)
+        self.mode.append([int(m) for m in platoon.modes[1:]])
+        self.offset.append(0.0 if pred is None else pred.speed_mps - platoon.v[target - 2])
+        veh = getattr(modes, "vehicles", {}).get(target)
+        self.reason.append(0 if veh is None else veh.reason)
+        self.x.append(tuple(platoon.x))
+        self.v.append(tuple(platoon.v))
+
+
+class LiveWorld:
+    """One live run: the platoon model driven by a link, a mode source and a clock. By
+    default the rig's: the radio medium on ``session``, the daemons on ``buses``, the
+    wall clock; a test can hand in others (the in-process link, cores and virtual time)."""
+
+    def __init__(self, cfg: LiveConfig, session: Any = None, buses: dict[int, Any] | None = None,
+                 beacon_keys: dict[int, bytes] | None = None, link: Link | None = None,
+                 modes: ModeSource | None = None, clock: StepClock | None = None) -> None:
+        self.cfg = cfg
+        n = cfg.world.n_vehicles
+        if modes is None:
+            missing = set(cfg.defended) - set(buses or {})
+            if missing:
+                raise LiveError(f"no CAN bus for defended vehicles {sorted(missing)}")
+            modes = DaemonModes(buses or {}, n, cfg.heartbeat_timeout_s)
+        self.link = link if link is not None else RadioLink(session, cfg.platoon, n, cfg.target,
+                                                           beacon_keys)
+        self.modes = modes
+        self.clock = clock if clock is not None else WallClock(cfg.world.dt_s)
+        self.platoon = Platoon(cfg.world, cfg.seed, cfg.target)
+        self.stop = False
+
+    # the rig's parts, for hooks and tests
+    @property
+    def medium(self) -> RadioMedium:
+        return self.link.medium  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def can_silent_until(self) -> dict[int, float]:
+        return self.modes.can_silent_until  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def can_flood_per_step(self) -> dict[int, int]:
+        return self.modes.can_flood_per_step  # type: ignore[attr-defined,no-any-return]
+
+    def _stand_still(self) -> float:
+        """Until every daemon commands CACC for ``settle_s``, the platoon standing still and
+        beaconing; how long that took."""
+        cfg, platoon, link, modes = self.cfg, self.platoon, self.link, self.modes
+        if not isinstance(modes, DaemonModes):
+            return 0.0
+        if isinstance(link, RadioLink):
+            link.counting = False
+        noise = np.random.default_rng(cfg.seed + 0x5EED)
+        sd_gap, sd_rel = cfg.world.radar_gap_sd_m, cfg.world.radar_rel_speed_sd_mps
         t_begin = time.monotonic()
         in_cacc_since: float | None = None
-        k_warm = 0
+        k = 0
         while not self.stop:
+            link.transmit(platoon.beacons(time.time()), platoon)
             now = time.monotonic()
-            self._drain_beacons(0.0, counting=False)
-            self._drain_modes(0.0, now)
-            all_cacc = all(not veh.heartbeat_lost and veh.mode is Mode.CACC
-                           for veh in self.vehicles.values())
-            if all_cacc:
+            modes.drain(0.0, now)
+            if modes.all_cacc():
                 in_cacc_since = in_cacc_since or now
                 if now - in_cacc_since >= cfg.settle_s:
                     break
             else:
                 in_cacc_since = None
             if now - t_begin > cfg.startup_timeout_s:
-                states = ", ".join(
-                    f"vehicle {veh.vehicle_id}: " + ("silent" if veh.heartbeat_lost else
-                                                     f"{veh.mode.name} ({Reason(veh.reason)!r})")
-                    for veh in self.vehicles.values())
                 raise LiveError(f"the daemons did not all reach CACC within "
-                                f"{cfg.startup_timeout_s:.0f} s: {states}")
-            gaps = [x[i - 1] - length - x[i] for i in range(1, n)]
-            noise_g = (still_noise.standard_normal(n) * world.radar_gap_sd_m).tolist()
-            noise_r = (still_noise.standard_normal(n) * world.radar_rel_speed_sd_mps).tolist()
-            self._send_sensors(x, v, a, gaps, noise_g, noise_r)
-            seq += 1
-            wall = time.time()
-            self._transmit([Beacon(i + 1, seq, wall, x[i], 0.0, 0.0) for i in range(n)])
-            k_warm += 1
-            wait = t_begin + k_warm * dt - time.monotonic()
+                                f"{cfg.startup_timeout_s:.0f} s: {modes.describe()}")
+            modes.send_sensors(platoon, ((noise.standard_normal(platoon.n) * sd_gap).tolist(),
+                                         (noise.standard_normal(platoon.n) * sd_rel).tolist()))
+            k += 1
+            wait = t_begin + k * cfg.world.dt_s - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
-        startup_s = time.monotonic() - t_begin
+        if isinstance(link, RadioLink):
+            link.counting = True
+        return time.monotonic() - t_begin
 
-        # --- the scenario, in real time
-        modes = [Mode.CACC] * n
-        target_i = cfg.target - 1
-        rows_t: list[float] = []
-        rows_gap: list[list[float]] = []
-        rows_mode: list[list[int]] = []
-        rows_offset: list[float] = []
-        rows_reason: list[int] = []
-        target_link = self.vehicles.get(cfg.target)
-        min_gap_target = min_gap_any = float("inf")
-        collision_time: float | None = None
-        first_acc_after: float | None = None
-        acc_pre = steps_pre = 0
-        late = 0
-        max_lag = 0.0
-        start_ns = time.monotonic_ns()
-        start_wall = time.time()
-        k = 0
-        t = 0.0
-        while k < n_steps and not self.stop:
-            deadline = start_ns + k * period_ns
-            lag = time.monotonic_ns() - deadline
-            if lag < 0:
-                time.sleep(-lag / 1e9)
-            elif lag > period_ns:
-                late += 1
-                max_lag = max(max_lag, lag / 1e9)
-            t = k * dt
-            step_began = time.perf_counter_ns()
-            if x[0] - start_x[0] >= world.distance_m:
-                break
-            now = time.monotonic()
-            self._drain_beacons(t, counting=True)
-            self._drain_modes(t, now)
-            gaps = [x[i - 1] - length - x[i] for i in range(1, n)]
-            onset = self.links[(cfg.target - 1, cfg.target)].first_falsified_s
+    def run(self, on_step: Any = None) -> LiveResult:
+        startup_s = self._stand_still()
+        rows = _Rows(self.cfg.target)
+        outcome = drive(self.platoon, self.link, self.modes, self.clock, rows, on_step,
+                        stopped=lambda: self.stop)
+        return self._result(outcome, rows, startup_s)
 
-            u = [0.0] * n
-            u[0] = speed_tracking_accel(v[0], v_ref[k], a_ref[k])
-            head = 0
-            for i in range(1, n):
-                vid = i + 1
-                mode = self.mode_of(vid)
-                pred = self._received.get((vid - 1, vid))
-                if head == 0:
-                    lead = self._received.get((LEADER_ID, vid))
-                else:  # split: the member that left CACC leads those behind it; the
-                    # harness stands in for the split manoeuvre's beacon with its state
-                    lead = Beacon(head + 1, seq, t, x[head], v[head], u_prev[head])
-                if pred is None or lead is None:
-                    mode = Mode.ACC  # nothing received yet: radar only
-                modes[i] = mode
-                radar_gap = gaps[i - 1] + gap_noise[k][i]
-                radar_rel = (v[i - 1] - v[i]) + rel_noise[k][i]
-                u[i] = follower_command(world, coefficients, mode, v[i], radar_gap, radar_rel,
-                                        pred or _NO_BEACON, lead or _NO_BEACON)
-                if mode is not Mode.CACC:
-                    head = i
-            received_pred = self._received.get((cfg.target - 1, cfg.target))
-            rows_offset.append(0.0 if received_pred is None
-                               else received_pred.speed_mps - v[target_i - 1])
-
-            # --- metrics
-            in_acc = modes[target_i] is not Mode.CACC
-            if onset is None:
-                steps_pre += 1
-                acc_pre += in_acc
-            elif in_acc and first_acc_after is None:
-                first_acc_after = t - onset
-            min_gap_target = min(min_gap_target, gaps[target_i - 1])
-            min_gap_any = min(min_gap_any, min(gaps))
-            rows_t.append(t)
-            rows_gap.append(gaps)
-            rows_mode.append([int(m) for m in modes[1:]])
-            rows_reason.append(0 if target_link is None else target_link.reason)
-            if min(gaps) <= 0.0:
-                collision_time = t
-                break
-            if on_step is not None:
-                on_step(StepView(t, k, tuple(x),
-                                 tuple(xi - si for xi, si in zip(x, start_x, strict=True)),
-                                 tuple(modes)))
-
-            # --- out to the daemons: the sensors now, the beacons of this state
-            self._now_t = t
-            self._send_sensors(x, v, a, gaps, gap_noise[k], rel_noise[k])
-            seq += 1
-            wall = time.time()
-            self._transmit([Beacon(i + 1, seq, wall, x[i], v[i], u_prev[i]) for i in range(n)])
-
-            for i in range(n):
-                command = clamp_command(u[i], params)
-                u_prev[i] = command
-                x[i], v[i], a[i] = advance(x[i], v[i], a[i], command, alpha, dt)
-            self.step_work.record(time.perf_counter_ns() - step_began)
-            k += 1
-
-        onset = self.links[(cfg.target - 1, cfg.target)].first_falsified_s
+    def _result(self, outcome: str, rows: _Rows, startup_s: float) -> LiveResult:
+        m, platoon = self.platoon.metrics, self.platoon
+        n = platoon.n
+        modes = self.modes
+        vehicles = getattr(modes, "vehicles", {})
+        clock = self.clock
         return LiveResult(
-            collided=collision_time is not None, collision_time_s=collision_time,
-            end_time_s=t, min_gap_m=max(min_gap_target, 0.0),
-            min_gap_any_m=max(min_gap_any, 0.0), onset_s=onset,
-            first_acc_after_onset_s=first_acc_after,
-            acc_fraction_pre_onset=acc_pre / steps_pre if steps_pre else 0.0,
-            links=self.links,
-            heartbeat_gaps={v: veh.heartbeat_gaps for v, veh in self.vehicles.items()},
-            mode_frames={v: veh.frames for v, veh in self.vehicles.items()},
-            mode_frames_rejected={v: veh.rejected for v, veh in self.vehicles.items()},
-            late_steps=late, max_lag_s=max_lag, startup_s=startup_s, start_wall_s=start_wall,
-            t_s=np.asarray(rows_t), gap_m=np.asarray(rows_gap).reshape(-1, n - 1),
-            mode=np.asarray(rows_mode, dtype=int).reshape(-1, n - 1),
-            received_offset_mps=np.asarray(rows_offset),
-            target_reason=np.asarray(rows_reason, dtype=int))
+            collided=outcome == "collided", collision_time_s=m.collision_time_s,
+            end_time_s=platoon.k * platoon.dt_s, min_gap_m=m.min_gap_m,
+            min_gap_target_m=m.min_gap_target_m, min_gap_by_pair_m=m.pairs(),
+            mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(),
+            onset_s=self.link.onset_s(), first_acc_after_onset_s=m.first_acc_after_onset_s,
+            acc_fraction_pre_onset=m.acc_fraction_pre_onset,
+            links=getattr(self.link, "links", {}),
+            heartbeat_gaps={v: veh.heartbeat_gaps for v, veh in vehicles.items()},
+            mode_frames={v: veh.frames for v, veh in vehicles.items()},
+            mode_frames_rejected={v: veh.rejected for v, veh in vehicles.items()},
+            late_steps=getattr(clock, "late_steps", 0), max_lag_s=getattr(clock, "max_lag_s",
+                                                                          0.0),
+            startup_s=startup_s, start_wall_s=getattr(clock, "start_wall_s", 0.0),
+            t_s=np.asarray(rows.t), gap_m=np.asarray(rows.gap).reshape(-1, n - 1),
+            mode=np.asarray(rows.mode, dtype=int).reshape(-1, n - 1),
+            received_offset_mps=np.asarray(rows.offset),
+            target_reason=np.asarray(rows.reason, dtype=int),
+            x_m=np.asarray(rows.x).reshape(-1, n), v_mps=np.asarray(rows.v).reshape(-1, n))
 
     def close(self) -> None:
-        for sub in self._rx.values():
-            sub.undeclare()
-        self.medium.close()
+        close = getattr(self.link, "close", None)
+        if close is not None:
+            close()

@@ -17,13 +17,21 @@ from dataclasses import replace
 from typing import Any
 
 from onboard.core.config import DetectorRates
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.beacon_wire import (
     BeaconFormatError,
     KeyFileError,
     decode_beacon,
     encode_beacon,
     load_keys,
+)
+from onboard.runtime.cliutil import (
+    ArgumentParser,
+    finite_float,
+    int_at_least,
+    non_negative_float,
+    positive_float,
+    probability,
 )
 from onboard.runtime.signals import stop_on_signals
 from onboard.runtime.zenoh_config import (
@@ -38,7 +46,7 @@ from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, ta
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="platoon-attack", description=__doc__,
+    p = ArgumentParser(prog="platoon-attack", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
                    help="zenoh endpoint of the run (the harness or a router), repeatable")
@@ -48,53 +56,57 @@ def build_parser() -> argparse.ArgumentParser:
                    help="as a peer, listen here (default: a free port on 127.0.0.1) so the "
                    "receivers' sessions can reach it directly")
     p.add_argument("--zenoh-config", metavar="FILE", help="json5 session config (credentials)")
+    p.add_argument("--connect-timeout-s", type=positive_float, default=5.0, metavar="S",
+                   help="give up unless the run answers within this long (default 5)")
     p.add_argument("--keys", metavar="FILE",
                    help="beacon keys (an insider): sign what it sends as the sender would; "
                    "without, its beacons carry no valid tag")
-    p.add_argument("--platoon", type=int, default=1)
+    p.add_argument("--platoon", type=int_at_least(0), default=1)
     p.add_argument("--link", default="2:3", help="SENDER:RECEIVER (default 2:3, the paper's)")
-    p.add_argument("--duration-s", type=float, help="detach after this long (default: never)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration-s", type=positive_float,
+                   help="detach after this long (default: never)")
+    p.add_argument("--seed", type=int_at_least(0), default=0)
     p.add_argument("--quiet", action="store_true", help="only the attach, onset and exit lines")
-    p.add_argument("--vehicle-length-m", type=float, default=4.0)
+    p.add_argument("--vehicle-length-m", type=positive_float, default=4.0)
     sub = p.add_subparsers(dest="attack", required=True, metavar="ATTACK")
 
     def onset(q: argparse.ArgumentParser) -> None:
-        q.add_argument("--onset-s", type=float, help="start this long after attaching")
-        q.add_argument("--onset-m", type=float,
+        q.add_argument("--onset-s", type=non_negative_float,
+                       help="start this long after attaching")
+        q.add_argument("--onset-m", type=finite_float,
                        help="start when the receiver's route position reaches this "
                        "(with neither: at once)")
 
     q = sub.add_parser("boiling-frog", help="eq. 1: a speed offset growing gamma*Vmax a beacon")
-    q.add_argument("--gamma", type=float, default=0.001)
-    q.add_argument("--vmax-kmh", type=float, default=10.0)
+    q.add_argument("--gamma", type=positive_float, default=0.001)
+    q.add_argument("--vmax-kmh", type=positive_float, default=10.0)
     q.add_argument("--strategy", choices=("greedy", "intelligent"), default="greedy",
                    help="greedy attacks every beacon; intelligent with the game's P(a)")
-    q.add_argument("--alpha-m", type=float, default=30.0,
+    q.add_argument("--alpha-m", type=finite_float, default=30.0,
                    help="the defender's am the intelligent attacker assumes")
-    q.add_argument("--tpr", type=float, default=DetectorRates().tpr)
-    q.add_argument("--fpr", type=float, default=DetectorRates().fpr)
+    q.add_argument("--tpr", type=probability, default=DetectorRates().tpr)
+    q.add_argument("--fpr", type=probability, default=DetectorRates().fpr)
     onset(q)
     q = sub.add_parser("offset", help="a constant speed offset")
-    q.add_argument("--speed-mps", type=float, default=2.0)
+    q.add_argument("--speed-mps", type=finite_float, default=2.0)
     onset(q)
     q = sub.add_parser("accel", help="a constant offset on the acceleration field")
-    q.add_argument("--accel-mps2", type=float, default=1.0)
+    q.add_argument("--accel-mps2", type=finite_float, default=1.0)
     onset(q)
     q = sub.add_parser("position", help="a constant shift of the position field")
-    q.add_argument("--shift-m", type=float, default=-3.0)
+    q.add_argument("--shift-m", type=finite_float, default=-3.0)
     onset(q)
     q = sub.add_parser("replay", help="deliver the genuine beacons of DELAY seconds ago")
-    q.add_argument("--delay-s", type=float, default=1.0)
+    q.add_argument("--delay-s", type=positive_float, default=1.0)
     onset(q)
     q = sub.add_parser("suppress", help="deliver nothing (jamming)")
     onset(q)
     q = sub.add_parser("drop", help="lose each beacon with probability P (a bad channel)")
-    q.add_argument("--p", type=float, default=0.3)
+    q.add_argument("--p", type=probability, default=0.3)
     onset(q)
     q = sub.add_parser("burst", help="deliver nothing for BURST s out of every PERIOD s")
-    q.add_argument("--burst-s", type=float, default=0.5)
-    q.add_argument("--period-s", type=float, default=3.0)
+    q.add_argument("--burst-s", type=positive_float, default=0.5)
+    q.add_argument("--period-s", type=positive_float, default=3.0)
     onset(q)
     return p
 
@@ -106,7 +118,7 @@ def config_from_args(args: argparse.Namespace) -> FalsifierConfig:
     if cfg.kind is Falsification.BOILING_FROG:
         cfg = replace(cfg, gamma=args.gamma, vmax_mps=args.vmax_kmh * KMH,
                       strategy=AttackKind(args.strategy),
-                      utilities=UtilityConfig(alpha_m=args.alpha_m),
+                      payoffs=PayoffConfig(alpha_m=args.alpha_m),
                       rates=DetectorRates(args.tpr, args.fpr))
     elif cfg.kind is Falsification.OFFSET:
         cfg = replace(cfg, speed_offset_mps=args.speed_mps)
@@ -190,8 +202,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.mode == "peer" and not listen:
             listen = (f"tcp/127.0.0.1:{free_loopback_port()}",)
         session = open_session(ZenohConfig(mode=args.mode, connect=tuple(args.connect),
-                                           listen=listen, config_file=args.zenoh_config))
-    except (ValueError, ZenohConfigError, KeyFileError) as err:
+                                           listen=listen, config_file=args.zenoh_config or "",
+                                           connect_timeout_s=args.connect_timeout_s))
+    except ZenohConfigError as err:
+        print(f"platoon-attack: cannot join the run at {', '.join(args.connect)}: {err}",
+              file=sys.stderr)
+        return 2
+    except (ValueError, KeyFileError) as err:
         print(f"platoon-attack: {err}", file=sys.stderr)
         return 2
     stop = stop_on_signals()

@@ -24,7 +24,8 @@ from typing import Any
 from onboard.runtime.beacon_wire import write_keys
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
-from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, StepView
+from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld
+from sim_harness.platoon import StepView
 
 
 class LiveRig:

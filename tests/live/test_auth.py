@@ -73,8 +73,8 @@ def test_edge_accepts_only_beacons_whose_tag_verifies() -> None:
     """A real zenoh session: the genuine sender signs; an outsider sends the same beacon
     unsigned, and one with a key of its own. Only the genuine ones reach the core."""
     port = free_loopback_port()
-    edge = V2VEdge(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)), 1, (1, 2), receiver_id=3,
-                   beacon_keys=KEYS)
+    edge = V2VEdge.over_zenoh(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)), 1, (1, 2),
+                              receiver_id=3, beacon_keys=KEYS)
     session = open_session(ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
     pub = open_publisher(session, 1, 2)
     try:
@@ -101,7 +101,7 @@ def test_edge_accepts_only_beacons_whose_tag_verifies() -> None:
 
 def test_edge_needs_a_key_for_every_sender_it_hears() -> None:
     with pytest.raises(KeyFileError, match=r"senders \[1\]"):
-        V2VEdge(ZenohConfig(), 1, (1, 2), beacon_keys={2: KEYS[2]})
+        V2VEdge.over_zenoh(ZenohConfig(), 1, (1, 2), beacon_keys={2: KEYS[2]})
 
 
 def _client(tmp: Path, endpoint: str, user: str, password: str) -> ZenohConfig:
@@ -124,7 +124,7 @@ def test_router_acl_drops_a_publisher_that_is_not_the_sender(tmp_path: Path) -> 
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
     router = zenoh.open(conf)
-    edge = V2VEdge(_client(tmp_path, endpoint, "vehicle3", "pw-three"), 1, (1, 2),
+    edge = V2VEdge.over_zenoh(_client(tmp_path, endpoint, "vehicle3", "pw-three"), 1, (1, 2),
                    receiver_id=3)
     genuine = open_session(_client(tmp_path, endpoint, "vehicle2", "pw-two"))
     intruder = open_session(_client(tmp_path, endpoint, "vehicle4", "pw-four"))

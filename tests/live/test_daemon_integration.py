@@ -12,17 +12,21 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import can
 import pytest
 
 from onboard.core.messages import Beacon, Reason
+from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.beacon_wire import encode_beacon
-from onboard.runtime.can_codec import EGO_ID, MODE_ID, RADAR_ID, STATUS_ID, CanCodec, FrameError
+from onboard.runtime.can_codec import EGO, MODE, RADAR, STATUS, CanCodec, FrameError
+from onboard.runtime.daemon_config import DaemonConfig
 from onboard.runtime.resources import model_path
 from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
+from tests.support.configs import config_with, write_config
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = model_path()
@@ -33,7 +37,7 @@ SPEED = 25.0
 class Rig:
     """The world around one daemon (vehicle 3)."""
 
-    def __init__(self, tmp: Path, realtime: str = "") -> None:
+    def __init__(self, tmp: Path, realtime: DaemonConfig | None = None) -> None:
         v2v, can_port = free_loopback_port(), free_loopback_port()
         self.session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{v2v}",)))
         self.publishers = {s: open_publisher(self.session, 1, s) for s in (1, 2)}
@@ -41,23 +45,14 @@ class Rig:
                            listen=[f"tcp/127.0.0.1:{can_port}"])
         self.codec = CanCodec()
         self.recording = tmp / "run.jsonl"
-        config = tmp / "daemon.toml"
-        config.write_text(f"""
-vehicle_id = 3
-predecessor_id = 2
-leader_id = 1
-model = "{MODEL}"
-[zenoh]
-connect = ["tcp/127.0.0.1:{v2v}"]
-[can]
-interface = "zenoh"
-channel = "vehicle3"
-options = {{ connect = ["tcp/127.0.0.1:{can_port}"] }}
-[game]
-alpha_m = 30.0
-[recorder]
-path = "{self.recording}"
-{realtime}""")
+        cfg = config_with(
+            realtime, model=str(MODEL),
+            zenoh={"connect": (f"tcp/127.0.0.1:{v2v}",)},
+            can={"interface": "zenoh", "channel": "vehicle3",
+                 "options": (("connect", (f"tcp/127.0.0.1:{can_port}",)),)},
+            cycle=replace(DaemonConfig().cycle, payoffs=PayoffConfig(alpha_m=30.0)),
+            recorder={"path": str(self.recording)})
+        config = write_config(tmp / "daemon.toml", cfg)
         self.proc = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config",
                                       str(config)], stderr=subprocess.PIPE, text=True)
         self.k = 0
@@ -78,14 +73,15 @@ path = "{self.recording}"
                                                                  speed, 0.0)))
         if bad_beacon:
             self.publishers[2].put(b"\x01short")
-        radar = self.codec.encode(RADAR_ID, {"gap": 2.0 + self.rng.gauss(0, 0.3),
+        radar = self.codec.encode(RADAR, {"gap": 2.0 + self.rng.gauss(0, 0.3),
                                              "rel_speed": self.rng.gauss(0, 0.3),
                                              "status": 0}, self.k)
-        ego = self.codec.encode(EGO_ID, {"speed": SPEED, "accel": 0.0}, self.k)
+        ego = self.codec.encode(EGO, {"speed": SPEED, "accel": 0.0}, self.k)
         if bad_frame:
             radar = radar[:7] + bytes([radar[7] ^ 0x5A])  # a wrong checksum
-        self.bus.send(can.Message(arbitration_id=RADAR_ID, data=radar, is_extended_id=False))
-        self.bus.send(can.Message(arbitration_id=EGO_ID, data=ego, is_extended_id=False))
+        ids = self.codec.ids
+        self.bus.send(can.Message(arbitration_id=ids.radar, data=radar, is_extended_id=False))
+        self.bus.send(can.Message(arbitration_id=ids.ego, data=ego, is_extended_id=False))
         self._read()
 
     def _read(self) -> None:
@@ -95,10 +91,10 @@ path = "{self.recording}"
             except FrameError:
                 self.bad_frames += 1
                 continue
-            if decoded.frame_id == MODE_ID:
+            if decoded.name == MODE:
                 self.modes.append((time.monotonic(), int(decoded.values["mode"]),
                                    int(decoded.values["reason"])))
-            elif decoded.frame_id == STATUS_ID:
+            elif decoded.name == STATUS:
                 self.statuses.append(decoded.values)
 
     def run(self, seconds: float, **kwargs: bool | float) -> list[tuple[float, int, int]]:
@@ -122,8 +118,8 @@ path = "{self.recording}"
 
 # as configured by default, and with the loop pinned (zenoh threads on the other CPUs) and
 # warmed before each deadline: the same behaviour, frame for frame
-REALTIME = {"default": "", "pinned_warm": (
-    f"[realtime]\ncpu = {max(os.sched_getaffinity(0))}\nwarm_us = 500\n")}
+REALTIME = {"default": None, "pinned_warm": config_with(realtime={
+    "cpu": max(os.sched_getaffinity(0)), "warm_us": 500.0})}
 
 
 @pytest.fixture(params=sorted(REALTIME))
@@ -273,7 +269,7 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
 
 PLACEMENT = """
 import json, os, sys, threading
-from onboard.runtime.daemon import apply_realtime
+from onboard.runtime.realtime import apply_realtime
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 session = open_session(ZenohConfig(listen=(f"tcp/127.0.0.1:{free_loopback_port()}",)))
 done = apply_realtime(0, int(sys.argv[1]), lock=True)
@@ -309,7 +305,7 @@ def test_pinning_moves_the_zenoh_threads_off_the_loops_cpu() -> None:
 
 
 def test_pinning_to_a_cpu_it_may_not_use_says_so() -> None:
-    from onboard.runtime.daemon import apply_realtime
+    from onboard.runtime.realtime import apply_realtime
 
     before = os.sched_getaffinity(0)
     done = apply_realtime(0, max(before) + 64)

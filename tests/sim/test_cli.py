@@ -40,9 +40,9 @@ def test_game_lists_every_equilibrium_of_a_degenerate_game(
     assert out["equilibria"][0]["p_attack"] == out["p_attack"]
 
 
-def test_game_refuses_a_bad_probability() -> None:
-    with pytest.raises(SystemExit, match="tpr must be a probability"):
-        main(["game", "--tpr", "1.5"])
+def test_game_refuses_a_bad_probability(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["game", "--tpr", "1.5"]) == 2
+    assert "tpr must be a probability" in capsys.readouterr().err
 
 
 def test_compare_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
@@ -84,17 +84,25 @@ def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["compare", "S9"], "unknown scenario 'S9'"),
-    (["compare", "S1", "--seeds", "0"], "--seeds must be >= 1"),
+    (["compare", "S1", "--seeds", "0"], "argument --seeds: must be >= 1, got 0"),
+    (["compare", "S1", "--gamma", "-0.1"], "argument --gamma: must be > 0"),
+    (["compare", "S1", "--gamma", "nan"], "argument --gamma: must be a finite number"),
+    (["compare", "S1", "--onset-m", "5000"], "--onset-m 5000: past the end of the route"),
+    (["run", "S3", "--onset-m", "5000"], "--onset-m 5000: past the end of the route"),
+    (["game", "--beta-s", "1e400"], "argument --beta-s: must be a finite number"),
+    (["table1", "--seeds", "x"], "argument --seeds: not an integer"),
+    (["compare", "S1", "--defend", "1,5"], "followers are vehicles 2, 3 and 4"),
 ])
-def test_clear_errors(argv: list[str], message: str) -> None:
-    with pytest.raises(SystemExit, match=message):
-        main(argv)
-
-
-def test_argparse_rejects_bad_numbers(capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit):
-        main(["compare", "S1", "--gamma", "-0.1"])
-    assert "must be > 0" in capsys.readouterr().err
+def test_clear_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+                      ) -> None:
+    """One line that names the flag, exit status 2 (argparse's own errors included)."""
+    try:
+        rc = main(argv)
+    except SystemExit as done:
+        rc = done.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_module_entry_point_runs() -> None:
@@ -107,6 +115,4 @@ def test_every_follower_can_run_a_defender(capsys: pytest.CaptureFixture[str]) -
     out = _json(capsys, ["compare", "S1", "--defend", "2,3,4", "--json"])
     assert out["none"]["collided"] and not out["game_am30"]["collided"]
     assert out["ideal"]["acc_fraction_post_onset"] == 0.0
-    with pytest.raises(SystemExit):
-        main(["compare", "S1", "--defend", "1,5"])
-    assert "followers are vehicles 2, 3 and 4" in capsys.readouterr().err
+

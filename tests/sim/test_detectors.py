@@ -262,14 +262,14 @@ def test_compare_with_an_onnx_detector(capsys: pytest.CaptureFixture[str]) -> No
     out = json.loads(capsys.readouterr().out)
     assert out["none"]["collided"] and not out["rule"]["collided"]
     assert out["rule"]["first_acc_after_onset_s"] < 1.5  # the early detector's rule
-    with pytest.raises(SystemExit, match="no shipped detector 'nonexistent'"):
-        main(["compare", "S1", "--detector", "nonexistent"])
-    with pytest.raises(SystemExit, match="no such model file"):
-        main(["compare", "S1", "--detector", "elsewhere/nonexistent.onnx"])
+    assert main(["compare", "S1", "--detector", "nonexistent"]) == 2
+    assert "no shipped detector 'nonexistent'" in capsys.readouterr().err
+    assert main(["compare", "S1", "--detector", "elsewhere/nonexistent.onnx"]) == 2
+    assert "no such model file" in capsys.readouterr().err
 
 
-def test_bad_eval_arguments() -> None:
-    with pytest.raises(SystemExit, match="onset-m must be below"):
-        main(["detector", "eval", "--model", str(RESIDUAL), "--onset-m", "6000"])
-    with pytest.raises(SystemExit, match="no model card"):
-        main(["detector", "eval", "--model", str(MODELS / "README.md")])
+def test_bad_eval_arguments(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["detector", "eval", "--model", str(RESIDUAL), "--onset-m", "6000"]) == 2
+    assert "onset-m must be below" in capsys.readouterr().err
+    assert main(["detector", "eval", "--model", str(MODELS / "README.md")]) == 2
+    assert "no model card" in capsys.readouterr().err

@@ -1,16 +1,17 @@
 """Hostile inputs for the daemon's boundaries, with the reject each one must produce.
 
-``FuzzRig`` is vehicle 3's daemon core between fuzzed inputs and its mode frames: the real
-``CanEdge`` draining a python-can ``virtual`` bus, the V2V edge's decode
-(``decode_payloads``, with beacon authentication), the real cycle core and ONNX detector,
-and the guarded mode frame through the strict codec. Every cycle it also sends the genuine
-radar and ego frames and the genuine beacons of vehicles 1 and 2, so the core really runs
-(CACC, detector, game) while the bad inputs arrive beside them.
+``FuzzRig`` is vehicle 3's daemon cycle between fuzzed inputs and its mode frames: the
+daemon's own ``Cycle.tick`` over the real ``CanEdge`` on a python-can ``virtual`` bus and
+the real ``V2VEdge`` (with beacon authentication) fed by hand, the real cycle core and
+ONNX detector; every mode frame it writes is read back off the bus and decoded strictly.
+Every cycle it also sends the genuine radar and ego frames and the genuine beacons of
+vehicles 1 and 2, so the core really runs (CACC, detector, game) while the bad inputs
+arrive beside them.
 
 Each generated input carries the reason the daemon must give for refusing it; the rig
 checks, over the run, that the daemon counted exactly those reasons, that the state the
-mode frame is built from only ever holds genuine inputs, and that every mode frame encodes
-within the DBC's ranges. Time is the rig's own (10 ms a cycle), so results do not depend on
+mode frame is built from only ever holds genuine inputs, and that every frame it writes
+decodes within the DBC's ranges. Time is the rig's own (10 ms a cycle), so results do not depend on
 the host's clock; cycle cost is measured beside it.
 """
 
@@ -27,22 +28,14 @@ from typing import NamedTuple
 import can
 
 from onboard.core.config import CycleConfig, DetectorRates
-from onboard.core.cycle import CycleState, initial_state, step
+from onboard.core.cycle import CycleState, step
 from onboard.core.messages import Beacon, CycleInputs, Reject
 from onboard.runtime.beacon_wire import BEACON_SIZE, encode_beacon
-from onboard.runtime.can_codec import (
-    EGO_ID,
-    MODE_ID,
-    RADAR_ID,
-    STATUS_ID,
-    CanCodec,
-    CanCodecError,
-    frame_checksum,
-)
+from onboard.runtime.can_codec import CanCodec, frame_checksum
 from onboard.runtime.can_edge import CanConfig, CanEdge
-from onboard.runtime.daemon import mode_frame_values
 from onboard.runtime.resources import model_path
-from onboard.runtime.v2v_edge import decode_payloads
+from onboard.runtime.tick import BusEdges, Cycle
+from onboard.runtime.v2v_edge import QueuedPayloads, V2VEdge, decode_payloads
 
 SPEED = 25.0
 GAP = 2.0
@@ -88,6 +81,7 @@ class FuzzReport:
     counted: Counter[str] = field(default_factory=Counter)
     bad_state: list[str] = field(default_factory=list)  # an invalid input reached the state
     bad_frames: list[str] = field(default_factory=list)  # a mode frame outside the DBC
+    mode_frames: int = 0  # read back off the bus, each decoded strictly
     cycle_s: list[float] = field(default_factory=list)
     over_budget_input: int = 0  # cycles over 10 ms that stay over when timed again
     over_budget_stall: int = 0  # cycles over 10 ms that were the host, not the input
@@ -113,14 +107,19 @@ class FuzzRig:
         self._tx = can.Bus(interface="virtual", channel=channel)
         self._rx = can.Bus(interface="virtual", channel=channel)
         self.codec = CanCodec()
+        self.ids = self.codec.ids
         self.edge = CanEdge(self._rx, self.codec, CanConfig(interface="virtual"))
         self.keys = keys or {v: bytes([v]) * 32 for v in (1, 2, 3, 4)}
+        self.payloads = QueuedPayloads()
+        self.v2v = V2VEdge(self.payloads, self.keys)
         cfg = CycleConfig()
         self.scorer = scorer if scorer is not None else OnnxScorer(model_path(), cfg.window)
         card = self.scorer.card  # type: ignore[attr-defined]
         self.cfg = CycleConfig(rates=DetectorRates(card.tpr, card.fpr))
         self.t0 = 1_800_000_000.0
-        self.state = initial_state(self.t0)
+        # the daemon's cycle; it keeps each cycle's inputs, as the warm pass needs them
+        self.daemon_cycle = Cycle(self.cfg, self.scorer, BusEdges(self.v2v, self.edge),
+                                  self.t0, keep_last=True)
         self.k = 0
         self.pending = 0  # frames on the bus the edge has not drained yet (64 a cycle)
         self.genuine_radar: set[tuple[float, float]] = set()
@@ -142,8 +141,9 @@ class FuzzRig:
     def frames_of(self, kind: str, counter: int) -> list[Frame]:
         """One hostile frame (a flood: many) and its reason; ``counter`` is the cycle's."""
         rng, codec = self.rng, self.codec
-        fid = rng.choice((RADAR_ID, EGO_ID))
-        good = codec.encode(fid, self._radar_values() if fid == RADAR_ID
+        ids = self.ids
+        fid = rng.choice((ids.radar, ids.ego))
+        good = codec.encode(fid, self._radar_values() if fid == ids.radar
                             else {"speed": SPEED, "accel": 0.0}, counter)
         if kind == "random":
             fid = rng.randrange(0x800)
@@ -154,10 +154,10 @@ class FuzzRig:
             return [Frame(fid, good[:n], Reject.CAN_BAD_LENGTH)]
         if kind == "unknown_id":
             other = rng.choice([i for i in range(0x100, 0x140)
-                                if i not in (RADAR_ID, EGO_ID)])
+                                if i not in (ids.radar, ids.ego)])
             return [Frame(other, good, Reject.CAN_UNKNOWN_ID)]
         if kind == "own_id":
-            return [Frame(rng.choice((MODE_ID, STATUS_ID)), good, Reject.CAN_FOREIGN_OWN_ID)]
+            return [Frame(rng.choice((ids.mode, ids.status)), good, Reject.CAN_FOREIGN_OWN_ID)]
         if kind == "bad_checksum":
             data = bytearray(good)
             data[rng.randrange(8)] ^= 1 << rng.randrange(8)
@@ -172,9 +172,10 @@ class FuzzRig:
     def classify(self, fid: int, data: bytes) -> Frame:
         """Random bytes on a random id: which reject they must get (a checksum that happens
         to be right is made wrong: valid frames are the structured classes' business)."""
-        if fid in (MODE_ID, STATUS_ID):
+        ids = self.ids
+        if fid in (ids.mode, ids.status):
             return Frame(fid, data, Reject.CAN_FOREIGN_OWN_ID)
-        if fid not in (RADAR_ID, EGO_ID):
+        if fid not in (ids.radar, ids.ego):
             return Frame(fid, data, Reject.CAN_UNKNOWN_ID)
         if len(data) != 8:
             return Frame(fid, data, Reject.CAN_BAD_LENGTH)
@@ -190,14 +191,15 @@ class FuzzRig:
             values = rng.choice(({"gap": 655.35, "rel_speed": 0.0, "status": 0},
                                  {"gap": 2.0, "rel_speed": -327.68, "status": 0},
                                  {"gap": 2.0, "rel_speed": 327.67, "status": 0}))
-            return Frame(RADAR_ID, codec.encode(RADAR_ID, values, counter),
+            return Frame(self.ids.radar, codec.encode(self.ids.radar, values, counter),
                          Reject.RADAR_OUT_OF_RANGE)
         if kind == "radar_fault":
             values = {"gap": 2.0, "rel_speed": 0.0, "status": rng.choice((1, 2, 3))}
-            return Frame(RADAR_ID, codec.encode(RADAR_ID, values, counter),
+            return Frame(self.ids.radar, codec.encode(self.ids.radar, values, counter),
                          Reject.RADAR_SENSOR_FAULT)
         values = {"speed": rng.choice((70.5, 655.35)), "accel": 0.0}
-        return Frame(EGO_ID, codec.encode(EGO_ID, values, counter), Reject.EGO_OUT_OF_RANGE)
+        return Frame(self.ids.ego, codec.encode(self.ids.ego, values, counter),
+                     Reject.EGO_OUT_OF_RANGE)
 
     def payload_of(self, kind: str, now: float) -> Payload:
         rng, keys = self.rng, self.keys
@@ -268,13 +270,14 @@ class FuzzRig:
                 frames.append(f)
                 replaced_ids.add(f.frame_id)
         radar_values = self._radar_values()
-        if RADAR_ID not in replaced_ids:
-            data = self.codec.encode(RADAR_ID, radar_values, counter)
-            sent = self.codec.decode(RADAR_ID, data).values  # as the wire quantises them
+        radar_id, ego_id = self.ids.radar, self.ids.ego
+        if radar_id not in replaced_ids:
+            data = self.codec.encode(radar_id, radar_values, counter)
+            sent = self.codec.decode(radar_id, data).values  # as the wire quantises them
             self.genuine_radar.add((sent["gap"], sent["rel_speed"]))
-            frames.append(Frame(RADAR_ID, data, None))
-        if EGO_ID not in replaced_ids:
-            frames.append(Frame(EGO_ID, self.codec.encode(EGO_ID, {"speed": SPEED,
+            frames.append(Frame(radar_id, data, None))
+        if ego_id not in replaced_ids:
+            frames.append(Frame(ego_id, self.codec.encode(ego_id, {"speed": SPEED,
                                                                    "accel": 0.0}, counter),
                                 None))
         for kind in frame_kinds:
@@ -305,23 +308,17 @@ class FuzzRig:
                 rep.beacons += 1
 
         wire = [p.data for p in payloads]
+        for data in wire:
+            self.payloads.put(data)
         t_start = time.perf_counter()
-        state_before = self.state
-        self.edge.warm()  # as the daemon's warm pass does (warm_us): it must count nothing
-        radar, ego, can_rejects = self.edge.drain(now)
-        beacons, v2v_rejects = decode_payloads(wire, self.keys)
-        inputs = CycleInputs(now, tuple(beacons), radar, ego,
-                             tuple(v2v_rejects + can_rejects))
-        self.state, out = step(self.state, inputs, self.cfg, self.scorer)
-        values = mode_frame_values(out)
-        try:
-            self.codec.encode(MODE_ID, values, self.k)
-        except CanCodecError as err:
-            rep.bad_frames.append(f"cycle {self.k}: {err}")
+        self.daemon_cycle.warm()  # the daemon's warm pass (warm_us): it must count nothing
+        self.daemon_cycle.tick(now)
         elapsed = time.perf_counter() - t_start
         rep.cycle_s.append(elapsed)
+        self._read_back()
         if elapsed > BUDGET_S:
-            self._attribute(state_before, inputs, wire)
+            assert self.daemon_cycle.last is not None
+            self._attribute(*self.daemon_cycle.last, wire)
         self.pending = max(0, self.pending - self.edge.cfg.max_frames_per_cycle)
         self._check_state()
         self.k += 1
@@ -341,6 +338,23 @@ class FuzzRig:
         decode_payloads(wire, self.keys)
         step(state, inputs, self.cfg, self.scorer)  # type: ignore[arg-type]
         return time.perf_counter() - t
+
+    def _read_back(self) -> None:
+        """Every frame the cycle wrote, off the bus: each must decode strictly in the DBC."""
+        while (msg := self._tx.recv(timeout=0.0)) is not None:
+            try:
+                self.codec.decode(msg.arbitration_id, bytes(msg.data))
+                self.codec.strict_decode(msg.arbitration_id, bytes(msg.data))
+            except Exception as err:
+                self.report.bad_frames.append(f"cycle {self.k}: 0x{msg.arbitration_id:X} "
+                                              f"{bytes(msg.data).hex()}: {err}")
+            else:
+                if msg.arbitration_id == self.ids.mode:
+                    self.report.mode_frames += 1
+
+    @property
+    def state(self) -> CycleState:
+        return self.daemon_cycle.state
 
     def _check_state(self) -> None:
         s, rep = self.state, self.report

@@ -18,7 +18,7 @@ from onboard.core.config import (
 from onboard.core.cycle import CycleState, initial_state, step
 from onboard.core.features import Features
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reason, Reject
-from onboard.core.payoffs import UtilityConfig
+from onboard.core.payoffs import PayoffConfig
 
 DT = 0.01
 SPEED = 25.0
@@ -150,7 +150,7 @@ def test_beacon_loss_forces_acc_within_the_timeout_and_recovers() -> None:
 
 
 def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
-    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0),
+    cfg = CycleConfig(payoffs=PayoffConfig(alpha_m=30.0),
                       policy=PolicyConfig(rule=DecisionRule.THRESHOLD, threshold=0.5))
     _, outs = drive(cfg, 400, lambda k: inputs(k, gap_m=2.0 if k < 100 else 1.5))
     # the filtered error reaches eps_max = 0.1 m a while after the step (tau = 1 s)
@@ -162,7 +162,7 @@ def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
 
 
 def test_sample_policy_draws_per_cycle_and_replays_identically() -> None:
-    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0),
+    cfg = CycleConfig(payoffs=PayoffConfig(alpha_m=30.0),
                       policy=PolicyConfig(seed=5), spacing=SpacingConfig(filter_tau_s=0.0))
     _, first = drive(cfg, 300, lambda k: inputs(k, gap_m=1.6))
     _, again = drive(cfg, 300, lambda k: inputs(k, gap_m=1.6))
@@ -219,7 +219,7 @@ def test_config_errors_name_the_field() -> None:
 def test_a_noisy_first_radar_reading_does_not_start_the_game_in_acc() -> None:
     """Start-up: one reading 0.3 m too close must not hold the filtered error above
     eps_max for a second (the filter starts as a running mean and is trusted after tau)."""
-    cfg = CycleConfig(utilities=UtilityConfig(alpha_m=30.0), policy=PolicyConfig(seed=3))
+    cfg = CycleConfig(payoffs=PayoffConfig(alpha_m=30.0), policy=PolicyConfig(seed=3))
     gaps = [1.7] + [2.0] * 299
     _, outs = drive(cfg, 300, lambda k: inputs(k, gap_m=gaps[k]))
     assert all(o.mode is Mode.CACC for o in outs)

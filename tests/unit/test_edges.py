@@ -1,19 +1,15 @@
-"""The daemon's edges, one at a time: DBC codec, beacon wire format, the zenoh CAN bus,
-latency histograms, output guard and configuration."""
+"""The daemon's edges, one at a time: DBC codec, beacon wire format, latency histograms and
+the output guard."""
 
 from __future__ import annotations
 
 import math
 import random
 import struct
-import time
 
-import can
 import pytest
 
-from onboard.core.config import ConfigError
-from onboard.core.cycle import CycleOutputs
-from onboard.core.detector import DetectorOutput
+from onboard.core.guard import guard
 from onboard.core.messages import Beacon, Mode, Reason, Reject
 from onboard.runtime.beacon_wire import (
     BEACON_SIZE,
@@ -22,21 +18,19 @@ from onboard.runtime.beacon_wire import (
     encode_beacon,
 )
 from onboard.runtime.can_codec import (
-    EGO_ID,
-    MODE_ID,
+    EGO,
+    MODE,
     NEW_STREAM,
-    RADAR_ID,
-    STATUS_ID,
+    RADAR,
+    STATUS,
     CanCodec,
     CanCodecError,
     FrameError,
     crc8_j1850,
     stream_update,
 )
-from onboard.runtime.daemon import mode_frame_values
-from onboard.runtime.daemon_config import parse
+from onboard.runtime.can_edge import mode_values
 from onboard.runtime.timing import LatencyHistogram
-from onboard.runtime.zenoh_config import free_loopback_port
 
 
 @pytest.fixture(scope="module")
@@ -45,10 +39,10 @@ def codec() -> CanCodec:
 
 
 SAMPLES = {
-    RADAR_ID: {"gap": 2.37, "rel_speed": -1.25, "status": 0},
-    EGO_ID: {"speed": 24.99, "accel": -3.142},
-    MODE_ID: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52},
-    STATUS_ID: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
+    RADAR: {"gap": 2.37, "rel_speed": -1.25, "status": 0},
+    EGO: {"speed": 24.99, "accel": -3.142},
+    MODE: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52},
+    STATUS: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
                 "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450},
 }
 
@@ -57,22 +51,43 @@ def test_crc8_j1850_check_value() -> None:
     assert crc8_j1850(b"123456789") == 0x4B  # the catalogue's check value
 
 
-@pytest.mark.parametrize("frame_id", sorted(SAMPLES))
-def test_every_message_round_trips(codec: CanCodec, frame_id: int) -> None:
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_every_message_round_trips(codec: CanCodec, name: str) -> None:
+    frame_id = codec.frame_id(name)
     for counter in (0, 7, 15, 16):
-        data = codec.encode(frame_id, SAMPLES[frame_id], counter)
+        data = codec.encode(name, SAMPLES[name], counter)
         decoded = codec.decode(frame_id, data)
-        assert decoded.counter == counter % 16
-        for name, value in SAMPLES[frame_id].items():
-            assert decoded.values[name] == pytest.approx(value, abs=0.0021)
+        assert decoded.counter == counter % 16 and decoded.name == name
+        for signal, value in SAMPLES[name].items():
+            assert decoded.values[signal] == pytest.approx(value, abs=0.0021)
 
 
 def test_dbc_documents_cycle_times_and_senders(codec: CanCodec) -> None:
-    by_id = {m.frame_id: m for m in codec.db.messages}
-    assert by_id[RADAR_ID].cycle_time == 10 and by_id[RADAR_ID].senders == ["RADAR"]
-    assert by_id[MODE_ID].cycle_time == 10 and by_id[MODE_ID].senders == ["GUARD"]
-    assert by_id[STATUS_ID].cycle_time == 100
-    assert by_id[MODE_ID].comment and "CACC" in by_id[MODE_ID].comment
+    by_name = {m.name: m for m in codec.db.messages}
+    assert by_name[RADAR].cycle_time == 10 and by_name[RADAR].senders == ["RADAR"]
+    assert by_name[MODE].cycle_time == 10 and by_name[MODE].senders == ["GUARD"]
+    assert by_name[STATUS].cycle_time == 100
+    assert by_name[MODE].comment and "CACC" in by_name[MODE].comment
+
+
+def test_ids_and_enum_values_come_from_the_dbc(codec: CanCodec, tmp_path) -> None:
+    """Frame ids and value tables are read from the DBC; the modes must be the core's."""
+    assert codec.ids == (0x120, 0x121, 0x200, 0x201)
+    assert codec.radar_ok == 0
+    assert codec.states == {"STARTING": 0, "RUNNING": 1, "DEGRADED": 2, "STOPPING": 3}
+    assert codec.choices(MODE, "mode") == {m.name: int(m) for m in Mode}
+    from onboard.runtime.resources import dbc_path
+
+    text = dbc_path().read_text()
+    moved = tmp_path / "moved.dbc"  # the same bus with the radar on another id
+    moved.write_text(text.replace("BO_ 288 RADAR_TRACK", "BO_ 300 RADAR_TRACK")
+                     .replace(" 288 ", " 300 ").replace("BO_ 288", "BO_ 300"))
+    assert CanCodec(moved).ids.radar == 300
+    swapped = tmp_path / "swapped.dbc"  # a mode table that is not the core's
+    swapped.write_text(text.replace('VAL_ 512 mode 0 "CACC" 1 "ACC"',
+                                    'VAL_ 512 mode 0 "ACC" 1 "CACC"'))
+    with pytest.raises(CanCodecError, match="not the core's modes"):
+        CanCodec(swapped)
 
 
 @pytest.mark.parametrize(("mutate", "reason"), [
@@ -83,7 +98,8 @@ def test_dbc_documents_cycle_times_and_senders(codec: CanCodec) -> None:
 ])
 def test_malformed_frames_are_refused_by_reason(codec: CanCodec, mutate, reason: Reject
                                                 ) -> None:
-    frame_id, data = mutate(RADAR_ID, codec.encode(RADAR_ID, SAMPLES[RADAR_ID], 3))
+    radar_id = codec.ids.radar
+    frame_id, data = mutate(radar_id, codec.encode(RADAR, SAMPLES[RADAR], 3))
     with pytest.raises(FrameError) as err:
         codec.decode(frame_id, data)
     assert err.value.reason is reason
@@ -91,19 +107,20 @@ def test_malformed_frames_are_refused_by_reason(codec: CanCodec, mutate, reason:
 
 def test_out_of_range_values(codec: CanCodec) -> None:
     with pytest.raises(CanCodecError, match="GUARD_MODE"):
-        codec.encode(MODE_ID, {**SAMPLES[MODE_ID], "p_acc": 1.5}, 0)
+        codec.encode(MODE, {**SAMPLES[MODE], "p_acc": 1.5}, 0)
     # a frame with a valid checksum but mode 3 (undefined): refused on decode
     import cantools
 
-    message = codec.db.get_message_by_frame_id(MODE_ID)
-    raw = bytearray(message.encode({**SAMPLES[MODE_ID], "counter": 0, "checksum": 0},
+    mode_id = codec.ids.mode
+    message = codec.db.get_message_by_frame_id(mode_id)
+    raw = bytearray(message.encode({**SAMPLES[MODE], "counter": 0, "checksum": 0},
                                    strict=False))
     raw[0] = (raw[0] & ~0x3) | 3
     from onboard.runtime.can_codec import frame_checksum
 
-    raw[7] = frame_checksum(MODE_ID, raw)
+    raw[7] = frame_checksum(mode_id, raw)
     with pytest.raises(FrameError) as err:
-        codec.decode(MODE_ID, bytes(raw))
+        codec.decode(mode_id, bytes(raw))
     assert err.value.reason is Reject.CAN_OUT_OF_RANGE
     assert cantools  # the real library, not a stand-in
 
@@ -141,13 +158,14 @@ def test_beacon_wire_format() -> None:
 
 
 def test_output_guard_never_lets_nan_reach_the_bus() -> None:
-    out = CycleOutputs(Mode.CACC, Reason.NONE, float("nan"), None, None, None,
-                       DetectorOutput(float("inf"), False), (), None)
-    values = mode_frame_values(out)
+    command = guard(Mode.CACC, Reason.NONE, float("nan"), float("inf"), 0.3)
+    values = mode_values(command)
     assert values["mode"] == int(Mode.FAULT)
     assert values["reason"] & Reason.OUTPUT_GUARD
-    assert values["p_acc"] == 1.0 and values["score"] == 1.0
-    CanCodec().encode(MODE_ID, values, 0)  # and it encodes strictly
+    assert values["p_acc"] == 1.0 and values["score"] == 1.0 and values["p_attack"] == 0.3
+    CanCodec().strict_encode(MODE, values, 0)  # and it encodes strictly
+    fine = guard(Mode.ACC, Reason.POLICY, 0.25, 1.2, -0.0)
+    assert fine == (Mode.ACC, Reason.POLICY, 0.25, 1.0, 0.0)  # clamped, not a fault
 
 
 def test_latency_histogram_quantiles() -> None:
@@ -164,70 +182,10 @@ def test_latency_histogram_quantiles() -> None:
 
 
 
-def test_zenoh_can_bus_carries_frames_between_buses() -> None:
-    port = free_loopback_port()
-    a = can.Bus(interface="zenoh", channel="t1", listen=[f"tcp/127.0.0.1:{port}"])
-    b = can.Bus(interface="zenoh", channel="t1", connect=[f"tcp/127.0.0.1:{port}"])
-    try:
-        time.sleep(0.5)
-        sent = [can.Message(arbitration_id=0x120 + i, data=bytes([i] * 8),
-                            is_extended_id=False) for i in range(5)]
-        for m in sent:
-            a.send(m)
-        got = []
-        deadline = time.monotonic() + 3
-        while len(got) < 5 and time.monotonic() < deadline:
-            m = b.recv(timeout=0.1)
-            if m is not None:
-                got.append(m)
-        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [
-            (m.arbitration_id, bytes(m.data)) for m in sent]
-        assert a.recv(timeout=0.2) is None  # a bus does not hear itself
-    finally:
-        a.shutdown()
-        b.shutdown()
-
-
-@pytest.mark.parametrize(("text", "message"), [
-    ('model = "m.onnx"\nwarp = 1\n', "unknown keys"),
-    ('vehicle_id = 3\n', "model: the path"),
-    ('model = "m.onnx"\n[game]\nalpha_z = 1\n', r"\[game\]: unknown keys \['alpha_z'\]"),
-    ('model = "m.onnx"\n[policy]\ndefender = "magic"\n', "magic"),
-    ('model = "m.onnx"\n[zenoh]\nmode = "hub"\n', "peer, client or router"),
-    ('model = "m.onnx"\n[realtime]\nsched_fifo_priority = 120\n', "0-99"),
-    ('model = "m.onnx"\n[realtime]\nlock_memory = "yes"\n', "lock_memory must be true or"),
-    ('model = "m.onnx"\n[realtime]\nwarm_us = 20000\n', r"warm_us must be >= 0 and shorter"),
-    ('model = "m.onnx"\nvehicle_id = 2\n', "vehicle_id must differ"),
-    ("model = \n", "not valid TOML"),
-])
-def test_config_errors_name_what_is_wrong(text: str, message: str) -> None:
-    with pytest.raises(ConfigError, match=message):
-        parse(text)
-
-
-def test_config_defaults_are_loopback_safe() -> None:
-    cfg = parse('model = "models/residual_cusum.onnx"\n')
-    assert cfg.zenoh.listen == () and cfg.zenoh.multicast_scouting is False
-    assert cfg.can.interface == "zenoh" and cfg.can.channel == "vehicle3"
-    assert cfg.cycle.vehicle_id == 3 and cfg.cycle.period_s == 0.01
-
-
-def test_shipped_configs_parse() -> None:
-    from pathlib import Path
-
-    from onboard.runtime.daemon_config import load
-
-    root = Path(__file__).resolve().parents[2] / "configs"
-    zen = load(root / "vehicle3.toml")
-    assert Path(zen.model).is_file()
-    assert zen.can.interface == "zenoh" and zen.cycle.policy.acc_dwell_s == 1.0
-    vcan = load(root / "vehicle3-vcan.toml")
-    assert vcan.can.interface == "socketcan" and vcan.can.channel == "vcan0"
-
-
-@pytest.mark.parametrize("frame_id", sorted(SAMPLES))
-def test_compiled_codec_equals_cantools_strict(codec: CanCodec, frame_id: int) -> None:
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_compiled_codec_equals_cantools_strict(codec: CanCodec, name: str) -> None:
     """The per-cycle codec is derived from the DBC; cantools' strict codec is the reference."""
+    frame_id = codec.frame_id(name)
     rng = random.Random(frame_id)
     message = codec.db.get_message_by_frame_id(frame_id)
     signals = [s for s in message.signals if s.name not in ("counter", "checksum")]

@@ -101,7 +101,7 @@ def test_rig_daemon_config_parses_with_its_key_and_timeouts(tmp_path) -> None:
     text = config_text(DaemonSpec(4, defender="rule"),
                        Transport("peer", ("tcp/127.0.0.1:7447",)), tmp_path)
     cfg = daemon_config.parse(text)
-    assert cfg.beacon_key == RX_TEMPLATE
+    assert cfg.zenoh.beacon_key == RX_TEMPLATE
     assert cfg.cycle.vehicle_id == 4 and cfg.cycle.predecessor_id == 3
     assert cfg.cycle.validity.radar_timeout_s == 0.3
     assert cfg.zenoh.listen and cfg.zenoh.listen[0].startswith("tcp/127.0.0.1:")
@@ -111,7 +111,7 @@ def test_rig_daemon_config_parses_with_its_key_and_timeouts(tmp_path) -> None:
     assert vehicle.cycle.validity.radar_timeout_s == 0.05 and vehicle.zenoh.listen == ()
     bare = config_text(DaemonSpec(3, validity=()), Transport("peer", ("tcp/127.0.0.1:1",)),
                        tmp_path)
-    with pytest.raises(ConfigError, match=r"\[validity\]: unknown keys \['radar_timeout'\]"):
-        daemon_config.parse(bare + "[validity]\nradar_timeout = 1.0\n")
+    with pytest.raises(ConfigError, match=r"\[validity\] unknown key 'radar_timeout'"):
+        daemon_config.parse(bare.replace("[validity]\n", "[validity]\nradar_timeout = 1.0\n"))
     with pytest.raises(ConfigError, match="beacon key"):
         daemon_config.parse(text.replace(RX_TEMPLATE, "platoon/v2v"))

@@ -46,6 +46,7 @@ def test_every_hostile_input_is_refused_by_its_reason(seed: int, cycles: list) -
         rig.close()
     assert report.mismatched == {}, report.mismatched
     assert report.bad_state == [] and report.bad_frames == []
+    assert report.mode_frames == report.cycles  # one mode frame a cycle, read back off the bus
     assert report.over_budget_input == 0
 
 

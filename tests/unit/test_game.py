@@ -1,4 +1,4 @@
-"""The solver on the paper's test vector and on the degenerate games DESIGN.md lists."""
+"""The solver on the paper's test vector and on the degenerate games docs/design.md lists."""
 
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ import pytest
 from onboard.core.game import Game, GameError, equilibria, is_equilibrium, solve
 from onboard.core.payoffs import (
     FIGURE1,
-    UtilityConfig,
-    UtilityConfigError,
+    PayoffConfig,
     beta_s,
     paper_game,
     solve_paper,
@@ -130,17 +129,17 @@ def test_float_grid_never_fails_or_returns_nan() -> None:
     (0.8, 18.0), (0.15, 3.0),
 ])
 def test_beta_s_eq6(eps_m: float, expected: float) -> None:
-    assert beta_s(eps_m, UtilityConfig()) == expected
+    assert beta_s(eps_m, PayoffConfig()) == expected
 
 
 def test_beta_s_refuses_nan() -> None:
-    with pytest.raises(UtilityConfigError, match="NaN"):
-        beta_s(float("nan"), UtilityConfig())
+    with pytest.raises(ValueError, match="NaN"):
+        beta_s(float("nan"), PayoffConfig())
 
 
 def test_kc_default_keeps_cacc_with_no_spacing_error() -> None:
     """kc > ad + am - bt: with no spacing error P(acc | nr) = 0 for every am below 35."""
-    cfg = UtilityConfig()
+    cfg = PayoffConfig()
     for am in (10.0, 12.0, 30.0, 34.0):
         profile = solve_paper(cfg.alpha_d, cfg.alpha_f, am, cfg.beta_t, beta_s(0.0, cfg),
                               0.34, 0.0)
@@ -150,7 +149,7 @@ def test_kc_default_keeps_cacc_with_no_spacing_error() -> None:
 def test_kc_at_the_tie_lets_the_defender_mix() -> None:
     """am = 35 makes bt - bs = ad + am exactly: nr is a tie and the selection rule (most
     cautious defence) picks the largest P(acc | nr) the attacker's condition allows."""
-    cfg = UtilityConfig()
+    cfg = PayoffConfig()
     profile = solve_paper(cfg.alpha_d, cfg.alpha_f, 35.0, cfg.beta_t, beta_s(0.0, cfg), 0.34, 0.0)
     assert profile.p_attack == 1
     assert 0 < profile.p_acc_given_nr < 1

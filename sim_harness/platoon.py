@@ -1,0 +1,379 @@
+"""The one platoon model both worlds drive: the vehicles' state, their sensing (radar with its
+noise, ego), their beacons, leader tracking and splits, the controllers' commands per mode,
+the integration and the run's metrics, in one loop (:func:`drive`).
+
+Every 10 ms step: each vehicle beacons its state into a :class:`Link` (the virtual world's
+in-process channel with its attacker, or the live rig's radio medium over zenoh); each
+follower's mode comes from a :class:`ModeSource` (the cycle core in-process, or the daemons'
+mode frames); every follower's controller obeys its mode (CACC on the beacons it received,
+ACC on its radar; a member that leaves CACC splits the platoon, and those behind it follow
+it as their leader until it rejoins); the engines lag; a collision ends the run. The
+drivers (``sim_harness.world.run``, ``sim_harness.live.harness.LiveWorld``) differ only in
+the link, the mode source and the clock (:class:`VirtualClock`, or the wall clock).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from onboard.core.messages import Beacon, Mode
+from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
+from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
+from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
+
+LEADER_ID = 1
+NO_BEACON = Beacon(0, 0, 0.0, 0.0, 0.0, 0.0)  # what ACC reads of a beacon: nothing
+
+
+class SimulationError(RuntimeError):
+    """The simulation cannot go on (e.g. it ran past its time limit)."""
+
+
+@dataclass(frozen=True, slots=True)
+class WorldConfig:
+    n_vehicles: int = 4
+    dt_s: float = 0.01
+    distance_m: float = 1000.0  # the run ends when the leader has driven this far
+    cruise_mps: float = 25.0
+    leader_accel_mps2: float = 2.0  # start from rest at this rate
+    initial_gap_m: float = 3.0  # > 2.5 m, settles to the CACC gap
+    radar_gap_sd_m: float = 0.3
+    radar_rel_speed_sd_mps: float = 0.3
+    traffic: TrafficLevel = TrafficLevel.NONE
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    cacc: CaccGains = field(default_factory=CaccGains)
+    acc: AccGains = field(default_factory=AccGains)
+
+    def __post_init__(self) -> None:
+        if self.n_vehicles < 3:
+            raise ValueError(f"a platoon needs at least 3 vehicles, got {self.n_vehicles}")
+        if self.dt_s <= 0 or self.distance_m <= 0 or self.cruise_mps <= 0:
+            raise ValueError("dt_s, distance_m and cruise_mps must be > 0")
+
+    @property
+    def max_time_s(self) -> float:
+        return (self.cruise_mps / self.leader_accel_mps2
+                + 2.0 * self.distance_m / self.cruise_mps + 60.0)
+
+
+class Disturbances(NamedTuple):
+    """Everything random about a world, drawn once from its seed, step by step."""
+
+    v_ref_mps: list[float]  # the leader's reference speed and acceleration
+    a_ref_mps2: list[float]
+    gap_noise_m: list[list[float]]  # [step][vehicle index] radar noise
+    rel_noise_mps: list[list[float]]
+
+
+def disturbances(world: WorldConfig, seed: int) -> Disturbances:
+    """The same draws for a seed in virtual time and in a live run."""
+    n_steps = int(world.max_time_s / world.dt_s) + 1
+    rng = np.random.default_rng(seed)
+    merges = sample_merges(world.traffic, world.max_time_s, rng)
+    t_grid = np.arange(n_steps) * world.dt_s
+    v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2, merges)
+    shape = (n_steps, world.n_vehicles)
+    return Disturbances(v_ref.tolist(), a_ref.tolist(),
+                        (rng.standard_normal(shape) * world.radar_gap_sd_m).tolist(),
+                        (rng.standard_normal(shape) * world.radar_rel_speed_sd_mps).tolist())
+
+
+def initial_positions(world: WorldConfig) -> list[float]:
+    """Front bumpers at rest, the leader (index 0) at 0 m, the initial gap between each."""
+    return [-(world.vehicle.length_m + world.initial_gap_m) * i for i in range(world.n_vehicles)]
+
+
+def follower_command(world: WorldConfig, coefficients: tuple[float, float, float, float, float],
+                     mode: Mode, v_mps: float, radar_gap_m: float, radar_rel_mps: float,
+                     pred: Beacon, lead: Beacon) -> float:
+    """What a follower's controller commands in its mode: CACC on the beacons it received,
+    ACC on its radar (the fault state falls back to ACC as well). ``coefficients``:
+    ``world.cacc.coefficients``, computed once per run by the caller."""
+    if mode is Mode.CACC:
+        return cacc_accel(coefficients, v_mps, radar_gap_m, world.cacc.desired_gap_m,
+                          pred.speed_mps, pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
+    return acc_accel(world.acc, v_mps, radar_gap_m, radar_rel_mps)
+
+
+# ------------------------------------------------------------------------------ metrics
+
+
+@dataclass
+class RunMetrics:
+    """What a run measures, step by step, the same in both worlds. Pairs are indexed by the
+    follower (index 0: vehicle 2 to the leader); the target is the attacked follower."""
+
+    target: int  # vehicle id
+    n_followers: int
+    min_gap_by_pair_m: list[float] = field(default_factory=list)
+    collision_time_s: float | None = None
+    onset_s: float | None = None  # the attack's onset, as the link tells it
+    steps_pre: int = 0
+    acc_pre: int = 0
+    steps_post: int = 0
+    acc_post: int = 0
+    first_acc_after_onset_s: float | None = None
+    first_report_after_onset_s: float | None = None
+    switches_by_vehicle: list[int] = field(default_factory=list)
+    _in_acc: list[bool] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.min_gap_by_pair_m = [float("inf")] * self.n_followers
+        self.switches_by_vehicle = [0] * self.n_followers
+        self._in_acc = [False] * self.n_followers
+
+    def step(self, t_s: float, gaps: list[float], modes: list[Mode], onset_s: float | None,
+             reported: bool) -> None:
+        """``modes``: of every vehicle (index 0 the leader); ``reported``: the target's
+        detector reported this step (where the mode source knows it)."""
+        in_acc = self._in_acc
+        mins = self.min_gap_by_pair_m
+        for j in range(self.n_followers):
+            now = modes[j + 1] is not Mode.CACC
+            if now != in_acc[j]:
+                self.switches_by_vehicle[j] += 1
+                in_acc[j] = now
+            if gaps[j] < mins[j]:
+                mins[j] = gaps[j]
+        target_acc = in_acc[self.target - 2]
+        if onset_s is None:
+            self.steps_pre += 1
+            self.acc_pre += target_acc
+            return
+        self.onset_s = onset_s
+        self.steps_post += 1
+        self.acc_post += target_acc
+        since = t_s - onset_s
+        if target_acc and self.first_acc_after_onset_s is None:
+            self.first_acc_after_onset_s = since
+        if reported and self.first_report_after_onset_s is None:
+            self.first_report_after_onset_s = since
+
+    @property
+    def min_gap_m(self) -> float:
+        """Over every follower pair."""
+        return max(min(self.min_gap_by_pair_m), 0.0)
+
+    @property
+    def min_gap_target_m(self) -> float:
+        return max(self.min_gap_by_pair_m[self.target - 2], 0.0)
+
+    @property
+    def mode_switches(self) -> int:
+        """CACC <-> ACC/FAULT changes of the target (chattering)."""
+        return self.switches_by_vehicle[self.target - 2]
+
+    def pairs(self) -> dict[str, float]:
+        """``"3:2"``: the least gap of vehicle 3 to vehicle 2 over the run."""
+        return {f"{j + 2}:{j + 1}": max(g, 0.0) for j, g in enumerate(self.min_gap_by_pair_m)}
+
+    def switches(self) -> dict[str, int]:
+        return {str(j + 2): n for j, n in enumerate(self.switches_by_vehicle)}
+
+    @property
+    def acc_fraction_pre_onset(self) -> float:
+        return self.acc_pre / self.steps_pre if self.steps_pre else 0.0
+
+    @property
+    def acc_fraction_post_onset(self) -> float:
+        return self.acc_post / self.steps_post if self.steps_post else 0.0
+
+
+# ---------------------------------------------------------------------------- the model
+
+
+class Platoon:
+    """The vehicles of one run (index 0 the leader; vehicle id = index + 1)."""
+
+    def __init__(self, world: WorldConfig, seed: int, target: int) -> None:
+        n = world.n_vehicles
+        if not 2 <= target <= n:
+            raise ValueError(f"target must be a follower 2..{n}, got {target}")
+        self.world = world
+        self.n = n
+        self.dt_s = world.dt_s
+        self.v_ref, self.a_ref, self.gap_noise, self.rel_noise = disturbances(world, seed)
+        self.n_steps = len(self.v_ref)
+        self.params = world.vehicle
+        self.alpha = engine_alpha(world.dt_s, world.vehicle.engine_tau_s)
+        self.coefficients = world.cacc.coefficients
+        self.x = initial_positions(world)
+        self.start_x = list(self.x)
+        self.v = [0.0] * n
+        self.a = [0.0] * n
+        self.u_prev = [0.0] * n
+        self.seq = 0
+        self.k = 0
+        self.gaps: list[float] = []
+        self.modes: list[Mode] = [Mode.CACC] * n
+        self.metrics = RunMetrics(target, n - 1)
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.dt_s
+
+    def arrived(self) -> bool:
+        return self.x[0] - self.start_x[0] >= self.world.distance_m
+
+    def driven_m(self, vehicle_id: int) -> float:
+        i = vehicle_id - 1
+        return self.x[i] - self.start_x[i]
+
+    def beacons(self, stamp_s: float) -> list[Beacon]:
+        """Every vehicle's beacon of this step's state (and the gaps it has), sequence
+        numbers counting up; ``stamp_s``: the sender timestamp (virtual or wall time)."""
+        x, v, u = self.x, self.v, self.u_prev
+        self.seq += 1
+        seq = self.seq
+        length = self.params.length_m
+        self.gaps = [x[i - 1] - length - x[i] for i in range(1, self.n)]
+        return [Beacon(i + 1, seq, stamp_s, x[i], v[i], u[i]) for i in range(self.n)]
+
+    def radar(self, vehicle_id: int) -> tuple[float, float]:
+        """(gap, relative speed) vehicle ``vehicle_id``'s radar measures this step."""
+        i, k = vehicle_id - 1, self.k
+        return (self.gaps[i - 1] + self.gap_noise[k][i],
+                (self.v[i - 1] - self.v[i]) + self.rel_noise[k][i])
+
+    def control(self, modes: list[Mode], received: Callable[[int], tuple[Beacon | None,
+                                                                         Beacon | None]],
+                sent: list[Beacon]) -> list[float]:
+        """The commands of this step. ``modes``: what each follower's mode source says
+        (index 0 unused); ``received(vid)``: the newest (predecessor, leader) beacons the
+        vehicle holds. What each vehicle drives is left in ``self.modes``."""
+        k, v, n = self.k, self.v, self.n
+        world, coefficients = self.world, self.coefficients
+        gap_noise, rel_noise, gaps = self.gap_noise[k], self.rel_noise[k], self.gaps
+        driven = [Mode.CACC] * n
+        u = [0.0] * n
+        u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
+        head = 0  # the head of the (sub-)platoon vehicle i follows
+        for i in range(1, n):
+            mode = modes[i]
+            pred, lead = received(i + 1)
+            if head:
+                # a split: the member that left CACC leads those behind it (its beacon
+                # stands in for the split manoeuvre's)
+                lead = sent[head]
+            if pred is None or lead is None:
+                mode = Mode.ACC  # nothing received yet: radar only
+            driven[i] = mode
+            u[i] = follower_command(world, coefficients, mode, v[i],
+                                    gaps[i - 1] + gap_noise[i],
+                                    (v[i - 1] - v[i]) + rel_noise[i],
+                                    pred or NO_BEACON, lead or NO_BEACON)
+            if mode is not Mode.CACC:
+                head = i
+        self.modes = driven
+        return u
+
+    def advance(self, u: list[float]) -> None:
+        """The engines lag, the vehicles move one step."""
+        params, alpha, dt = self.params, self.alpha, self.dt_s
+        x, v, a, u_prev = self.x, self.v, self.a, self.u_prev
+        for i in range(self.n):
+            command = clamp_command(u[i], params)
+            u_prev[i] = command
+            x[i], v[i], a[i] = advance(x[i], v[i], a[i], command, alpha, dt)
+        self.k += 1
+
+
+# --------------------------------------------------------------------- what drives it
+
+
+class Link(Protocol):
+    """The V2V channel of a run: beacons in, what each follower received out."""
+
+    def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None: ...
+
+    def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
+        """The newest (predecessor, leader) beacons the vehicle holds."""
+        ...
+
+    def onset_s(self) -> float | None:
+        """When the attack began on the target's link (None: not yet)."""
+        ...
+
+
+class ModeSource(Protocol):
+    """Where the followers' modes come from."""
+
+    def modes(self, platoon: Platoon, link: Link) -> list[Mode]:
+        """Each vehicle's mode this step (index 0, the leader, unused)."""
+        ...
+
+    def reported(self) -> bool:
+        """Whether the target's detector reported this step (False where unknown)."""
+        ...
+
+
+class StepClock(Protocol):
+    def wait(self, k: int) -> None:
+        """Until step ``k`` is due."""
+        ...
+
+    def stamp(self, t_s: float) -> float:
+        """The sender timestamp of a beacon sent at scenario time ``t_s``."""
+        ...
+
+
+class VirtualClock:
+    """Virtual time: every step is due at once; beacons carry scenario time."""
+
+    def wait(self, k: int) -> None:
+        pass
+
+    def stamp(self, t_s: float) -> float:
+        return t_s
+
+
+@dataclass(frozen=True, slots=True)
+class StepView:
+    """What an ``on_step`` hook sees: scenario time and where the vehicles are."""
+
+    t_s: float
+    k: int
+    position_m: tuple[float, ...]
+    distance_m: tuple[float, ...]  # driven since the start, per vehicle
+    modes: tuple[Mode, ...]
+
+
+Recorder = Callable[[Platoon, Link, ModeSource], None]
+
+
+def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
+          record: Recorder | None = None, on_step: Callable[[StepView], None] | None = None,
+          stopped: Callable[[], bool] | None = None) -> str:
+    """The run, step by step, until the leader arrives ("arrived"), two vehicles touch
+    ("collided"), the time limit ("timeout") or ``stopped()`` ("stopped")."""
+    metrics = platoon.metrics
+    dt = platoon.dt_s
+    while platoon.k < platoon.n_steps:
+        if stopped is not None and stopped():
+            return "stopped"
+        k = platoon.k
+        clock.wait(k)
+        t = k * dt
+        if platoon.arrived():
+            return "arrived"
+        sent = platoon.beacons(clock.stamp(t))
+        link.transmit(sent, platoon)
+        u = platoon.control(modes.modes(platoon, link), link.received, sent)
+        gaps = platoon.gaps
+        metrics.step(t, gaps, platoon.modes, link.onset_s(), modes.reported())
+        if record is not None:
+            record(platoon, link, modes)
+        if min(gaps) <= 0.0:
+            metrics.collision_time_s = t
+            return "collided"
+        if on_step is not None:
+            x, start = platoon.x, platoon.start_x
+            on_step(StepView(t, k, tuple(x), tuple(xi - si for xi, si in zip(x, start,
+                                                                             strict=True)),
+                             tuple(platoon.modes)))
+        platoon.advance(u)
+    return "timeout"

@@ -1,0 +1,29 @@
+"""Fixtures and helpers every layer of the suite shares: daemon configs written through the
+schema (never from string templates), the shipped model, loopback endpoints."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from onboard.runtime.zenoh_config import free_loopback_port
+from tests.support.configs import config_with, write_config
+
+
+@pytest.fixture
+def daemon_toml(tmp_path: Path) -> Callable[..., Path]:
+    """``daemon_toml(**sections)``: a config file in the test's folder (see config_with)."""
+    count = iter(range(1000))
+
+    def make(**sections: Any) -> Path:
+        return write_config(tmp_path / f"daemon{next(count)}.toml", config_with(**sections))
+
+    return make
+
+
+@pytest.fixture
+def loopback_endpoint() -> Callable[[], str]:
+    return lambda: f"tcp/127.0.0.1:{free_loopback_port()}"

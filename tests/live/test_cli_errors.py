@@ -1,0 +1,50 @@
+"""The commands as a user runs them: a bad flag or a run that is not there is one line that
+names it, exit status 2, no traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from onboard.runtime.zenoh_config import free_loopback_port
+
+ATTACK = [sys.executable, "-m", "sim_harness.live.injector"]
+
+
+def _one_line_error(argv: list[str]) -> str:
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, (done.returncode, done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["boiling-frog", "--vmax-kmh", "nan"], "argument --vmax-kmh: must be a finite number"),
+    (["offset", "--speed-mps", "nan"], "argument --speed-mps: must be a finite number"),
+    (["drop", "--p", "1.5"], "argument --p: must be a probability in [0, 1]"),
+    (["boiling-frog", "--gamma", "0"], "argument --gamma: must be > 0"),
+])
+def test_platoon_attack_refuses_bad_numbers(args: list[str], message: str) -> None:
+    line = _one_line_error([*ATTACK, "--connect", "tcp/127.0.0.1:1", "--link", "2:3", *args])
+    assert message in line
+
+
+def test_platoon_attack_says_when_no_run_answers() -> None:
+    """Today's behaviour was to print 'attached' to an endpoint nothing listens on."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    line = _one_line_error([*ATTACK, "--connect", endpoint, "--connect-timeout-s", "1",
+                            "--link", "2:3", "boiling-frog"])
+    assert f"cannot join the run at {endpoint}" in line and "Timeout" in line
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["profile", "--cycles", "0"], "argument --cycles: must be >= 1, got 0"),
+    (["profile", "--warm-us", "inf"], "argument --warm-us: must be a finite number"),
+    (["run", "--config", "/nonexistent.toml"], "/nonexistent.toml"),
+    (["profile", "--model", "nothing"], "no shipped detector 'nothing'"),
+])
+def test_onboard_refuses_bad_flags(args: list[str], message: str) -> None:
+    assert message in _one_line_error([sys.executable, "-m", "onboard", *args])

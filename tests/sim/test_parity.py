@@ -1,0 +1,42 @@
+"""One platoon model for both worlds: the live driver (``LiveWorld``), run in virtual time
+with the in-process link and cores in place of the radio medium and daemon processes,
+gives the same trajectory and metrics as ``world.run``, bit for bit, for the same seed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_harness.live.harness import LiveConfig, LiveWorld
+from sim_harness.platoon import VirtualClock
+from sim_harness.scenarios import defence_for, scenario, scenario_for_baseline
+from sim_harness.world import CoreModes, InProcessLink, run
+
+CASES = [("S1", "game_am30", 0, (3,)), ("S1", "none", 1, (3,)),  # the none run collides
+         ("S2", "rule", 2, (3,)), ("S3", "game_am10", 3, (2, 3, 4))]
+
+
+@pytest.mark.parametrize(("name", "baseline", "seed", "defended"), CASES)
+def test_live_driver_in_virtual_time_is_the_virtual_world(name: str, baseline: str, seed: int,
+                                                          defended: tuple[int, ...]) -> None:
+    sc = scenario_for_baseline(scenario(name), baseline)
+    defence = defence_for(baseline, seed=seed, defended=defended)
+    virtual = run(sc.world, sc.attack, defence, seed, record=True)
+    n, target = sc.world.n_vehicles, sc.attack.receiver_id
+    live = LiveWorld(LiveConfig(sc.world, seed=seed, defended=defended, target=target),
+                     link=InProcessLink(sc.attack, seed, n),
+                     modes=CoreModes(defence, seed, n, target), clock=VirtualClock())
+    result = live.run()
+    trace = virtual.trace
+    assert trace is not None
+    assert np.array_equal(result.t_s, trace.t_s)
+    assert np.array_equal(result.x_m, trace.position_m)
+    assert np.array_equal(result.v_mps, trace.speed_mps)
+    assert np.array_equal(result.gap_m, trace.gap_m)
+    assert np.array_equal(result.mode, trace.modes)
+    for key in ("collided", "collision_time_s", "end_time_s", "min_gap_m", "min_gap_target_m",
+                "min_gap_by_pair_m", "mode_switches", "mode_switches_by_vehicle",
+                "first_acc_after_onset_s", "acc_fraction_pre_onset"):
+        assert getattr(result, key) == getattr(virtual, key), key
+    assert result.onset_s == virtual.onset_time_s
+    assert virtual.collided == (baseline == "none")

@@ -1,0 +1,26 @@
+"""Daemon configs for tests and rigs, written through the schema (never from templates)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from onboard.core.schema import to_toml
+from onboard.runtime.daemon_config import DaemonConfig
+
+
+def config_with(base: DaemonConfig | None = None, **sections: Any) -> DaemonConfig:
+    """A daemon config from its defaults with fields replaced; a section takes a dict,
+    e.g. ``config_with(can={"interface": "virtual"}, cycle={"vehicle_id": 4})``."""
+    cfg = base or DaemonConfig()
+    for name, value in sections.items():
+        if isinstance(value, dict):
+            value = replace(getattr(cfg, name), **value)
+        cfg = replace(cfg, **{name: value})
+    return cfg
+
+
+def write_config(path: Path, cfg: DaemonConfig) -> Path:
+    path.write_text(to_toml(cfg))
+    return path
