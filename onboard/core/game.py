@@ -424,6 +424,15 @@ def _box_vertices(red: _Reduced, box_r: tuple[int, int], box_n: tuple[int, int],
     return out
 
 
+def _midpoint(hi: Number, lo: Number) -> Number:
+    """Between two candidate p values, in the arithmetic of the game: exact for ints and
+    Fractions (``(1 + 0) / 2`` would be the float 0.5, and signs of tiny exact payoffs taken
+    against it would round to zero), float for floats."""
+    if isinstance(hi, float) or isinstance(lo, float):
+        return (hi + lo) / 2
+    return (Fraction(hi) + Fraction(lo)) / 2
+
+
 def equilibria(game: Game) -> list[Profile]:
     """Every extreme point of the equilibrium set, in behaviour strategies.
 
@@ -443,7 +452,7 @@ def equilibria(game: Game) -> list[Profile]:
     for hi, lo in itertools.pairwise(ps):
         if hi == lo:
             continue
-        mid = (hi + lo) / 2
+        mid = _midpoint(hi, lo)
         box_r = _box_side(red.w_r_na, red.w_r_a, mid, False)
         box_n = _box_side(red.w_n_na, red.w_n_a, mid, False)
         for x_r, x_n in _box_vertices(red, box_r, box_n, _EQ):

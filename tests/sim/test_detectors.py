@@ -192,7 +192,8 @@ def test_labels_follow_the_falsification(small_data: dict) -> None:
 # --------------------------------------------------------------------- training
 
 
-def test_training_pipeline_from_scratch(tmp_path: Path, small_data: dict) -> None:
+def test_training_pipeline_from_scratch(tmp_path: Path, small_data: dict,
+                                       fresh_test_runs: dict) -> None:
     pytest.importorskip("torch")
     pytest.importorskip("onnx")
     model, card, diff = train_paper_dnn(small_data, "test-manifest", small_data,
@@ -208,9 +209,16 @@ def test_training_pipeline_from_scratch(tmp_path: Path, small_data: dict) -> Non
     write_model(model, card, tmp_path / "residual.onnx")
     scorer = OnnxScorer(tmp_path / "residual.onnx", CycleConfig().window)
     assert scorer.card.features == CUSUM_FEATURES
-    benign = small_data["label"] == 0
-    scores = scorer.score_batch(matrix(small_data, scorer.card.features))
-    assert not (scores[benign] >= 0.5).any()  # tuned above every benign excursion
+    # trained on two short runs (3 km), judged on four full runs it never saw: the
+    # threshold, 1.25 x the largest benign excursion in training, mostly holds (heavy traffic
+    # over 20 km reaches excursions 3 km did not: why the committed model trains on six full
+    # runs; it meets its card on the same runs, test_committed_residual_detector_meets_...)
+    held_out = fresh_test_runs
+    scores = scorer.score_batch(matrix(held_out, scorer.card.features))
+    benign = held_out["label"] == 0
+    assert benign.sum() > 50_000
+    assert (scores[benign] >= 0.5).mean() < 1e-3  # measured: 16 of 85,014
+    assert (scores[~benign] >= 0.5).mean() > 0.6  # and it reports the attacks (0.80)
 
 
 # --------------------------------------------------------- the committed models, fresh data

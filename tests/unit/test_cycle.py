@@ -14,6 +14,7 @@ from onboard.core.config import (
     DefenderKind,
     PolicyConfig,
     SpacingConfig,
+    ValidityConfig,
 )
 from onboard.core.cycle import CycleState, initial_state, step
 from onboard.core.features import Features
@@ -237,3 +238,39 @@ def test_the_spacing_filter_restarts_after_a_radar_gap() -> None:
     state, out = step(state, late, cfg, Silent())
     assert state.eps_samples == 1 and out.eps_filt_m == pytest.approx(0.5)
     assert out.beta_s == -25.0  # not trusted until warmed up again
+
+
+def test_ego_has_a_time_out_of_its_own() -> None:
+    """Ego samples every 0.1 s beside a radar every cycle: a fault under the default ego
+    time-out (0.05 s), fine once ego_timeout_s allows for its rate; the radar's is unmoved."""
+
+    def slow_ego(k: int) -> CycleInputs:
+        base = inputs(k)
+        return base._replace(ego=base.ego if k % 10 == 0 else None)
+
+    _, outs = drive(CycleConfig(), 200, slow_ego)
+    assert any(o.mode is Mode.FAULT and o.reason is Reason.EGO_INVALID for o in outs[100:])
+    tolerant = CycleConfig(validity=ValidityConfig(ego_timeout_s=0.15))
+    _, outs = drive(tolerant, 200, slow_ego)
+    assert all(o.mode is Mode.CACC for o in outs[50:])
+    # and a radar at the same slow rate still faults: the two time-outs are separate
+    _, outs = drive(tolerant, 200, lambda k: inputs(k)._replace(
+        radar=inputs(k).radar if k % 10 == 0 else None))
+    assert any(o.mode is Mode.FAULT and o.reason is Reason.RADAR_INVALID for o in outs[100:])
+
+
+class NaNScorer:
+    def score(self, features: Features, cycle: int):
+        from onboard.core.detector import DetectorOutput
+
+        return DetectorOutput(float("nan"), False)
+
+
+def test_the_output_guard_is_the_cores_last_stage() -> None:
+    """A scorer that returns NaN: what leaves the core is FAULT with OUTPUT_GUARD, and the
+    command carries only values the bus can hold; so the simulator drives the same."""
+    _, outs = drive(CycleConfig(), 30, scorer=NaNScorer())
+    guarded = [o for o in outs if o.features is not None]
+    assert guarded and all(o.mode is Mode.FAULT and o.reason & Reason.OUTPUT_GUARD
+                           for o in guarded)
+    assert all(o.command.mode is o.mode and 0.0 <= o.command.score <= 1.0 for o in outs)

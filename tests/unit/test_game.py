@@ -213,3 +213,28 @@ def test_float_path_matches_exact_on_continuous_games() -> None:
                                                                      abs=1e-9)
         stayed_in_floats += select_float(*reduce_game(paper_game(*params)), 1e-12) is not None
     assert stayed_in_floats > 2900  # the exact fallback is for ties, not the common case
+
+
+def test_equilibria_stay_exact_on_tiny_fraction_payoffs() -> None:
+    """Scaling every payoff by a positive constant changes no equilibrium. At 1e-400 a
+    float midpoint between two candidate P(a) values rounds the payoffs' signs to zero and
+    lists profiles that are not equilibria; in exact arithmetic nothing changes."""
+    import random
+
+    rng = random.Random(1)
+    tiny = Fraction(1, 10**400)
+    for _ in range(200):
+        ints = [rng.randint(-20, 20) for _ in range(16)]
+
+        def tables(scale: Fraction, ints: list[int] = ints) -> tuple:
+            v = [Fraction(i) * scale for i in ints]
+            return ((((v[0], v[1]), (v[2], v[3])), ((v[4], v[5]), (v[6], v[7]))),
+                    (((v[8], v[9]), (v[10], v[11])), ((v[12], v[13]), (v[14], v[15]))))
+
+        t, f = Fraction(rng.randint(0, 100), 100), Fraction(rng.randint(0, 100), 100)
+        plain = Game(*tables(Fraction(1)), t, f)
+        scaled = Game(*tables(tiny), t, f)
+        found = equilibria(scaled)
+        for e in found:
+            assert is_equilibrium(scaled, e.p_attack, e.p_acc_given_r, e.p_acc_given_nr)
+        assert [e[:3] for e in found] == [e[:3] for e in equilibria(plain)]
