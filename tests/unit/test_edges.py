@@ -203,3 +203,23 @@ def test_compiled_codec_equals_cantools_strict(codec: CanCodec, name: str) -> No
         codec.strict_encode(frame_id, {**values, signals[0].name: signals[0].maximum + 1}, 0)
     with pytest.raises(CanCodecError):
         codec.encode(frame_id, {**values, signals[0].name: signals[0].maximum + 1}, 0)
+
+
+def test_v2v_edge_decodes_a_fake_source_and_counts_each_reject() -> None:
+    """The V2V edge over a payload queue (the zenoh rings' stand-in): every payload becomes a
+    beacon or exactly one reject; the warm pass decodes again and counts nothing."""
+    from onboard.runtime.v2v_edge import QueuedPayloads, V2VEdge
+
+    keys = {1: bytes([1]) * 32, 2: bytes([2]) * 32}
+    source = QueuedPayloads()
+    edge = V2VEdge(source, keys)
+    genuine = Beacon(2, 7, 100.0, 50.0, 20.0, 0.0)
+    source.put(encode_beacon(genuine, keys[2]))
+    source.put(encode_beacon(genuine))  # unsigned
+    source.put(encode_beacon(genuine, bytes(32)))  # a stranger's key
+    source.put(b"\x01short")
+    beacons, rejects = edge.drain()
+    assert beacons == (genuine,)
+    assert sorted(rejects) == [Reject.BEACON_MALFORMED] + [Reject.BEACON_UNAUTHENTICATED] * 2
+    edge.warm()
+    assert edge.drain() == ((), [])  # taken once; the warm pass added nothing
