@@ -23,7 +23,7 @@ from onboard.runtime.resources import model_path
 
 def single_row(scorer: OnnxScorer, n: int = 20_000) -> dict[str, float]:
     rng = np.random.default_rng(0)
-    rows = [Features(*rng.normal(0, 1, len(FEATURE_NAMES)).tolist(), None) for _ in range(256)]
+    rows = [Features(*rng.normal(0, 1, len(FEATURE_NAMES)).tolist()) for _ in range(256)]
     for f in rows:  # warm up
         scorer.score_value(f)
     durations = np.empty(n)

@@ -17,14 +17,14 @@ from sim_harness.world import run
 TAUS_S = (0.0, 0.2, 0.5, 1.0, 2.0)
 
 
-def _job(args: tuple[str, float, int, bool]) -> tuple[float, float, bool]:
+def _job(args: tuple[str, float, int, bool]) -> tuple[float, float, bool, float]:
     name, tau, seed, attack = args
     sc = scenario(name) if attack else with_overrides(scenario(name), no_attack=True)
     defence = defence_for("game_am30", seed=seed)
     defence = replace(defence, cycle=replace(defence.cycle,
                                              spacing=SpacingConfig(filter_tau_s=tau)))
     r = run(sc.world, sc.attack, defence, seed, record=False)
-    return r.acc_fraction_pre_onset, r.min_gap_m, r.collided
+    return r.acc_fraction_pre_onset, r.min_gap_m, r.collided, r.min_gap_target_m
 
 
 def main() -> int:
@@ -44,6 +44,7 @@ def main() -> int:
                 "s3_heavy_no_attack_acc_fraction_mean": sum(b[0] for b in benign) / len(benign),
                 "s3_heavy_no_attack_acc_fraction_max": max(b[0] for b in benign),
                 "s1_attack_min_gap_m_mean": sum(a[1] for a in attacked) / len(attacked),
+                "s1_attack_min_gap_target_m_mean": sum(a[3] for a in attacked) / len(attacked),
                 "s1_attack_collisions": sum(a[2] for a in attacked),
             })
     if args.json:
@@ -51,11 +52,12 @@ def main() -> int:
         return 0
     print(f"game am=30, sample policy, {args.seeds} seeds each")
     print(f"{'tau s':>6s} {'S3 heavy, no attack: ACC mean':>30s} {'max':>8s} "
-          f"{'S1 attack: min gap m':>21s} {'collisions':>10s}")
+          f"{'S1 attack: min gap m':>21s} {'3 to 2':>7s} {'collisions':>10s}")
     for r in rows:
         print(f"{r['filter_tau_s']:6.1f} {100 * r['s3_heavy_no_attack_acc_fraction_mean']:29.3f}% "
               f"{100 * r['s3_heavy_no_attack_acc_fraction_max']:7.3f}% "
-              f"{r['s1_attack_min_gap_m_mean']:21.3f} {r['s1_attack_collisions']:10d}")
+              f"{r['s1_attack_min_gap_m_mean']:21.3f} {r['s1_attack_min_gap_target_m_mean']:7.3f} "
+              f"{r['s1_attack_collisions']:10d}")
     return 0
 
 

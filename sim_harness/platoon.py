@@ -201,6 +201,8 @@ class Platoon:
         self.params = world.vehicle
         self.alpha = engine_alpha(world.dt_s, world.vehicle.engine_tau_s)
         self.coefficients = world.cacc.coefficients
+        self._desired_gap_m = world.cacc.desired_gap_m
+        self._acc = world.acc
         self.x = initial_positions(world)
         self.start_x = list(self.x)
         self.v = [0.0] * n
@@ -246,9 +248,10 @@ class Platoon:
         (index 0 unused); ``received(vid)``: the newest (predecessor, leader) beacons the
         vehicle holds. What each vehicle drives is left in ``self.modes``."""
         k, v, n = self.k, self.v, self.n
-        world, coefficients = self.world, self.coefficients
+        coefficients, desired_gap, acc = self.coefficients, self._desired_gap_m, self._acc
         gap_noise, rel_noise, gaps = self.gap_noise[k], self.rel_noise[k], self.gaps
-        driven = [Mode.CACC] * n
+        cacc = Mode.CACC
+        driven = [cacc] * n
         u = [0.0] * n
         u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
         head = 0  # the head of the (sub-)platoon vehicle i follows
@@ -259,15 +262,16 @@ class Platoon:
                 # a split: the member that left CACC leads those behind it (its beacon
                 # stands in for the split manoeuvre's)
                 lead = sent[head]
-            if pred is None or lead is None:
+            gap = gaps[i - 1] + gap_noise[i]
+            if mode is cacc and pred is not None and lead is not None:
+                u[i] = cacc_accel(coefficients, v[i], gap, desired_gap, pred.speed_mps,
+                                  pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
+                continue
+            if mode is cacc:
                 mode = Mode.ACC  # nothing received yet: radar only
             driven[i] = mode
-            u[i] = follower_command(world, coefficients, mode, v[i],
-                                    gaps[i - 1] + gap_noise[i],
-                                    (v[i - 1] - v[i]) + rel_noise[i],
-                                    pred or NO_BEACON, lead or NO_BEACON)
-            if mode is not Mode.CACC:
-                head = i
+            u[i] = acc_accel(acc, v[i], gap, (v[i - 1] - v[i]) + rel_noise[i])
+            head = i
         self.modes = driven
         return u
 

@@ -145,6 +145,9 @@ class InProcessLink:
         return self._onset_s
 
 
+_new = tuple.__new__
+
+
 class CoreModes:
     """Each defended follower's mode from the cycle core, run in-process on what the vehicle
     received and sensed; the others always trust their beacons (CACC)."""
@@ -163,23 +166,29 @@ class CoreModes:
         self.states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in self.configs}
         self.outputs: dict[int, CycleOutputs] = {}
         self._modes = [Mode.CACC] * n_vehicles
+        # (vehicle id, config, scorer, whether it needs the ground truth), once per run
+        self._cores = [(vid, cfg, self.scorers[vid],
+                        isinstance(self.scorers[vid], StochasticDetector))
+                       for vid, cfg in self.configs.items()]
 
     def modes(self, platoon: Platoon, link: InProcessLink) -> list[Mode]:
         t = platoon.t_s
-        modes = self._modes
-        for vid, cfg in self.configs.items():
+        modes, states, outputs = self._modes, self.states, self.outputs
+        v, a = platoon.v, platoon.a
+        for vid, cfg, scorer, needs_truth in self._cores:
             pred, lead = link.received(vid)
             assert pred is not None and lead is not None
             gap, rel = platoon.radar(vid)
             i = vid - 1
-            inputs = CycleInputs(t, (pred,) if pred.sender_id == lead.sender_id else (pred, lead),
-                                 RadarSample(max(gap, 0.0), rel, True, t),
-                                 EgoSample(platoon.v[i], platoon.a[i], t))
-            scorer = self.scorers[vid]
-            if isinstance(scorer, StochasticDetector):
-                scorer.set_truth(link.truth_offset_mps(vid))
-            self.states[vid], out = step(self.states[vid], inputs, cfg, scorer)
-            self.outputs[vid] = out
+            # tuple.__new__: the same NamedTuples without their Python-level __new__ (hot)
+            inputs = _new(CycleInputs, (
+                t, (pred,) if pred.sender_id == lead.sender_id else (pred, lead),
+                _new(RadarSample, (max(gap, 0.0), rel, True, t)),
+                _new(EgoSample, (v[i], a[i], t)), ()))
+            if needs_truth:
+                scorer.set_truth(link.truth_offset_mps(vid))  # type: ignore[attr-defined]
+            states[vid], out = step(states[vid], inputs, cfg, scorer)
+            outputs[vid] = out
             modes[i] = out.mode
         return modes
 

@@ -30,8 +30,13 @@ def clamp_unit(value: float) -> tuple[float, bool]:
     return min(1.0, max(0.0, value)), True
 
 
+_new = tuple.__new__  # skips the NamedTuple's Python-level __new__: this runs every cycle
+
+
 def guard(mode: Mode, reason: Reason, p_acc: float, score: float, p_attack: float
           ) -> ModeCommand:
+    if 0.0 <= p_acc <= 1.0 and 0.0 <= score <= 1.0 and 0.0 <= p_attack <= 1.0:
+        return _new(ModeCommand, (mode, reason, p_acc, score, p_attack))  # NaN never here
     p_acc, ok_p = clamp_unit(p_acc)
     score, ok_s = clamp_unit(score)
     p_attack, ok_a = clamp_unit(p_attack)

@@ -13,8 +13,9 @@ FUTURE_TOLERANCE_S = 0.05
 
 def check_beacon(beacon: Beacon, now_s: float, last_seq: int | None, cfg: ValidityConfig
                  ) -> Reject | None:
-    values = (beacon.sent_s, beacon.position_m, beacon.speed_mps, beacon.accel_mps2)
-    if not all(math.isfinite(v) for v in values):
+    isfinite = math.isfinite
+    if not (isfinite(beacon.sent_s) and isfinite(beacon.position_m)
+            and isfinite(beacon.speed_mps) and isfinite(beacon.accel_mps2)):
         return Reject.BEACON_NOT_FINITE
     if not (0.0 <= beacon.speed_mps <= cfg.max_speed_mps
             and abs(beacon.accel_mps2) <= cfg.max_abs_accel_mps2

@@ -35,7 +35,7 @@ from onboard.runtime.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_b
 from onboard.runtime.zenoh_config import ZenohConfig
 
 __all__ = ["AuthConfig", "ConfigError", "DaemonConfig", "RealtimeConfig", "RecorderConfig",
-           "V2VConfig", "load", "parse", "to_toml"]
+           "V2VConfig", "load", "parse", "to_toml"]  # to_toml renders a config back
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,9 +164,3 @@ def load(path: Path | str) -> DaemonConfig:
         return parse(text, path.parent)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
-
-
-def write(cfg: DaemonConfig, path: Path) -> Path:
-    """The config as TOML (every key), for rigs and tests that start daemons."""
-    path.write_text(to_toml(cfg))
-    return path

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 
 import pytest
-
-from onboard.runtime.zenoh_config import free_loopback_port
 
 ATTACK = [sys.executable, "-m", "sim_harness.live.injector"]
 
@@ -32,9 +31,9 @@ def test_platoon_attack_refuses_bad_numbers(args: list[str], message: str) -> No
     assert message in line
 
 
-def test_platoon_attack_says_when_no_run_answers() -> None:
-    """Today's behaviour was to print 'attached' to an endpoint nothing listens on."""
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+def test_platoon_attack_says_when_no_run_answers(loopback_endpoint: Callable[[], str]) -> None:
+    """It used to print 'attached' to an endpoint nothing listens on."""
+    endpoint = loopback_endpoint()
     line = _one_line_error([*ATTACK, "--connect", endpoint, "--connect-timeout-s", "1",
                             "--link", "2:3", "boiling-frog"])
     assert f"cannot join the run at {endpoint}" in line and "Timeout" in line

@@ -212,7 +212,8 @@ def test_the_defaults_are_written_once_and_round_trip() -> None:
         assert f"[{section}]" in text
 
 
-def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[str]) -> None:
+def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[str],
+                                                daemon_toml: Any) -> None:
     from onboard.runtime.cli import main
 
     assert main(["config"]) == 0
@@ -220,6 +221,10 @@ def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[st
     assert parse(printed).cycle == CycleConfig()
     assert main(["config", "--config", str(ROOT / "configs" / "vehicle3.toml")]) == 0
     assert 'defender = "game"' in capsys.readouterr().out
+    path = daemon_toml(realtime={"warm_us": 500.0}, can={"max_frames_per_cycle": 9})
+    assert main(["config", "--config", str(path)]) == 0
+    shown = parse(capsys.readouterr().out)
+    assert shown.realtime.warm_us == 500.0 and shown.can.max_frames_per_cycle == 9
 
 
 def test_shipped_configs_keep_their_keys_and_parse() -> None:
