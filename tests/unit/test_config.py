@@ -83,6 +83,20 @@ def test_bad_values_are_refused_by_name(text: str, message: str) -> None:
     assert "\n" not in str(err.value)  # one line
 
 
+@pytest.mark.parametrize(("text", "message"), BAD, ids=[b[1][:40] for b in BAD])
+def test_onboard_run_stops_at_each_bad_value(text: str, message: str, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """The command's side of the same table: exit status 2 and one line, before any
+    session, bus or model is opened."""
+    from onboard.runtime.cli import main
+
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    assert main(["run", "--config", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and str(path) in err[0]
+
+
 def test_the_second_follower_follows_the_leader_directly() -> None:
     """predecessor_id == leader_id is the platoon's second vehicle, not a mistake."""
     cfg = parse("vehicle_id = 2\npredecessor_id = 1\nleader_id = 1\n")
