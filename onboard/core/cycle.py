@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
-from onboard.core.config import CycleConfig, DefenderKind
+from onboard.core.config import CycleConfig, DefenderKind, ValidityConfig
 from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
 from onboard.core.features import (
     EMPTY_WINDOW,
@@ -157,6 +157,33 @@ def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleC
                                   cfg.rates.tpr, cfg.rates.fpr)
 
 
+class InputHealth(NamedTuple):
+    """Whether each input stream is valid and fresh at a given time (what the status frame's
+    flags report, and what the mode machine's fail-safes act on)."""
+
+    radar_valid: bool
+    ego_valid: bool
+    beacons_fresh: bool  # both the predecessor's and the leader's
+
+
+def _health(pred: Beacon | None, leader: Beacon | None, radar: RadarSample | None,
+            ego: EgoSample | None, now: float, validity: ValidityConfig) -> InputHealth:
+    return _new_tuple(InputHealth, (
+        radar is not None and now - radar.t_s <= validity.radar_timeout_s,
+        ego is not None and now - ego.t_s <= validity.ego_timeout_s,
+        pred is not None and leader is not None
+        and now - pred.sent_s <= validity.beacon_timeout_s
+        and now - leader.sent_s <= validity.beacon_timeout_s))
+
+
+def input_health(state: CycleState, now_s: float, cfg: CycleConfig) -> InputHealth:
+    """The streams' health in a state, judged at ``now_s``, by the same rules as ``step``."""
+    return _health(state.pred, state.leader, state.radar, state.ego, now_s, cfg.validity)
+
+
+_new_tuple = tuple.__new__
+
+
 def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer,
          probe: Callable[[int], None] | None = None) -> tuple[CycleState, CycleOutputs]:
     now = inputs.now_s
@@ -167,11 +194,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected)
     ego = _take_ego(state, inputs, cfg, rejected)
 
-    radar_ok = radar is not None and now - radar.t_s <= validity.radar_timeout_s
-    ego_ok = ego is not None and now - ego.t_s <= validity.ego_timeout_s
-    beacons_fresh = (pred is not None and leader is not None
-                     and now - pred.sent_s <= validity.beacon_timeout_s
-                     and now - leader.sent_s <= validity.beacon_timeout_s)
+    radar_ok, ego_ok, beacons_fresh = _health(pred, leader, radar, ego, now, validity)
 
     detection = NO_REPORT
     features: Features | None = None

@@ -22,6 +22,7 @@ from onboard.core.cycle import (
     CycleOutputs,
     CycleState,
     initial_state,
+    input_health,
     step,
 )
 from onboard.core.detector import Scorer
@@ -30,9 +31,7 @@ from onboard.core.messages import (
     Beacon,
     CycleInputs,
     EgoSample,
-    Mode,
     RadarSample,
-    Reason,
     Reject,
 )
 from onboard.runtime.can_edge import CanEdge
@@ -91,6 +90,7 @@ class RecordedEdges:
         self._next = 0
         self.current: CycleInputs | None = None
         self.commands: list[ModeCommand] = []
+        self.statuses: list[dict[str, float]] = []
 
     def now_s(self) -> float:
         """The recorded time of the next cycle."""
@@ -113,7 +113,7 @@ class RecordedEdges:
         self.commands.append(command)
 
     def send_status(self, values: dict[str, float]) -> None:
-        pass
+        self.statuses.append(values)
 
     def warm(self, command: ModeCommand | None) -> None:
         pass
@@ -192,7 +192,7 @@ class Cycle:
         t3 = clock()
         edges.send_mode(out.command)
         if stats.cycles % self.status_every == 0:
-            edges.send_status(self.status_values(out))
+            edges.send_status(self.status_values(now_s))
         t4 = clock()
         for hist, ns in zip(self._stages, (t1 - t0, t2 - t1, marks[STAGE_FEATURES] - t2,
                                            marks[STAGE_DETECT] - marks[STAGE_FEATURES],
@@ -225,17 +225,23 @@ class Cycle:
         self.stats.deadline_misses += 1
         self._missed_since_status = True
 
-    def status_values(self, out: CycleOutputs) -> dict[str, float]:
+    def status_values(self, now_s: float) -> dict[str, float]:
         """GUARD_STATUS: the heartbeat, whether a deadline was missed since the last one,
-        the saturating totals and the longest cycle since the last one (10 us steps)."""
-        degraded = out.mode is not Mode.CACC and out.reason & (Reason.BEACON_LOSS
-                                                               | Reason.RADAR_INVALID)
+        the saturating totals and the longest cycle since the last one (10 us steps). Each
+        flag comes from the state it names: STARTING until the inputs have been valid once,
+        DEGRADED while any input stream is invalid or stale, else RUNNING."""
+        health = input_health(self.state, now_s, self.cfg)
+        if not self.state.mode.was_valid:
+            state = "STARTING"
+        elif health.radar_valid and health.ego_valid and health.beacons_fresh:
+            state = "RUNNING"
+        else:
+            state = "DEGRADED"
         longest, self._longest_ns = self._longest_ns, 0
         missed, self._missed_since_status = self._missed_since_status, False
-        return {"state": self.states["DEGRADED" if degraded else "RUNNING"],
-                "deadline_miss": int(missed), "model_loaded": 1,
-                "beacons_fresh": int(not out.reason & Reason.BEACON_LOSS),
-                "radar_valid": int(out.mode is not Mode.FAULT),
+        return {"state": self.states[state], "deadline_miss": int(missed), "model_loaded": 1,
+                "beacons_fresh": int(health.beacons_fresh),
+                "radar_valid": int(health.radar_valid),
                 "deadline_misses": min(self.stats.deadline_misses, 65535),
                 "rejects": min(sum(self.state.rejects), 65535),
                 "cycle_max": min(2550.0, 10.0 * round(longest / 1e4))}

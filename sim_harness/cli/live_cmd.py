@@ -35,6 +35,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--router", metavar="ENDPOINT",
                    help="every session a client of this zenoh router (e.g. "
                    "tcp/127.0.0.1:7447 from `platoon-sim router`)")
+    p.add_argument("--listen", metavar="ENDPOINT",
+                   help="peer-to-peer: the harness's zenoh endpoint, for bus viewers and "
+                   "injectors to connect to (default: a free port on 127.0.0.1, printed)")
     p.add_argument("--with-router", action="store_true",
                    help="start a router of our own on loopback and use it")
     p.add_argument("--can", choices=("auto", "zenoh", "vcan"), default="auto",
@@ -83,7 +86,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          onset_m=args.onset_m, distance_m=args.distance_m,
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
-                         heartbeat_timeout_s=args.heartbeat_timeout_s,
+                         heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
             f"{args.onset_m or 500:.0f} m driven; the run takes about a minute per defender")

@@ -87,7 +87,12 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
     listen = (f"tcp/127.0.0.1:{free_loopback_port()}",) if transport.mode == "peer" else ()
     options: tuple[tuple[str, object], ...] = ()
     if transport.can_interface == "zenoh":
-        options = (("connect", tuple(transport.connect)), ("mode", transport.mode))
+        # the CAN session listens too (peers): a bus viewer that joins the run through the
+        # harness's endpoint then reaches it directly, as later peers reach the V2V session
+        can_listen = (f"tcp/127.0.0.1:{free_loopback_port()}",) if transport.mode == "peer" \
+            else ()
+        options = (("connect", tuple(transport.connect)), ("listen", can_listen),
+                   ("mode", transport.mode))
     cycle = CycleConfig(
         vehicle_id=vid, predecessor_id=vid - 1, leader_id=LEADER_ID,
         payoffs=PayoffConfig(alpha_m=spec.alpha_m),

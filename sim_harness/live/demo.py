@@ -40,6 +40,7 @@ class DemoConfig:
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
+    listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
 
 
 def vcan_channels(defended: tuple[int, ...]) -> dict[int, str] | None:
@@ -48,6 +49,20 @@ def vcan_channels(defended: tuple[int, ...]) -> dict[int, str] | None:
     if all(Path(f"/sys/class/net/{n}").exists() for n in names.values()):
         return names
     return None
+
+
+def watch_lines(endpoint: str, defended: tuple[int, ...], channels: dict[int, str] | None,
+                client: bool) -> list[str]:
+    """How to watch each defended vehicle's bus while the run goes on."""
+    lines = []
+    for vid in defended:
+        if channels:
+            lines.append(f"watch vehicle {vid}'s bus: candump {channels[vid]}")
+            continue
+        mode = " mode=client" if client else ""
+        lines.append(f"watch vehicle {vid}'s bus: python -m can.logger -i zenoh -c vehicle{vid} "
+                     f"--bus-kwargs connect={endpoint}{mode}")
+    return lines
 
 
 def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
@@ -78,12 +93,15 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
 
     rig = LiveRig(live_cfg, workdir / name, specs, router=cfg.router,
                   can_interface="zenoh" if channels is None else "socketcan",
-                  can_channels=channels)
+                  can_channels=channels, listen=cfg.listen)
     with rig:
         say(f"{name}: daemon{'s' if len(specs) > 1 else ''} of vehicle"
             f"{'s' if len(specs) > 1 else ''} {', '.join(map(str, cfg.defended))} started "
             f"({'vcan' if channels else 'zenoh CAN'}, "
-            f"{'router ' + cfg.router if cfg.router else 'peer-to-peer'})")
+            f"{'router ' + cfg.router if cfg.router else 'peer-to-peer'}); zenoh at "
+            f"{rig.endpoint}")
+        for line in watch_lines(rig.endpoint, cfg.defended, channels, cfg.router is not None):
+            say(f"  {line}")
         result = rig.run(on_step)
         stats = rig.stop_daemons()
     virtual = run(sc.world if cfg.distance_m is None else world,

@@ -31,9 +31,11 @@ from sim_harness.platoon import StepView
 class LiveRig:
     def __init__(self, cfg: LiveConfig, workdir: Path, specs: list[DaemonSpec],
                  router: str | None = None, can_interface: str = "zenoh",
-                 can_channels: dict[int, str] | None = None, auth: bool = False) -> None:
+                 can_channels: dict[int, str] | None = None, auth: bool = False,
+                 listen: str | None = None) -> None:
         """``auth``: fresh beacon keys for every vehicle (``keys_path``); the harness signs,
-        the daemons and simulated vehicles take only beacons that verify."""
+        the daemons and simulated vehicles take only beacons that verify. ``listen``: the
+        harness's endpoint in peer mode (default: a free loopback port)."""
         import can
 
         if sorted(s.vehicle_id for s in specs) != sorted(cfg.defended):
@@ -49,7 +51,7 @@ class LiveRig:
             write_keys(str(self.keys_path), keys)
             specs = [replace(s, beacon_keys=self.keys_path) for s in specs]
         if router is None:
-            self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+            self.endpoint = listen or f"tcp/127.0.0.1:{free_loopback_port()}"
             self.session = open_session(ZenohConfig(listen=(self.endpoint,)))
             self.transport_mode = "peer"
         else:
