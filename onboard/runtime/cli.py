@@ -67,6 +67,10 @@ def run_main(args: argparse.Namespace) -> int:
         daemon.close()
     summary = {**profile.loop_summary(stats, daemon.state),
                "realtime": daemon.realtime.to_dict()}
+    if daemon.recorder is not None:
+        summary["recorder"] = {"path": str(daemon.recorder.path),
+                               "cycles": daemon.recorder.written,
+                               "dropped": daemon.recorder.dropped}
     if args.stats_json is not None:
         tmp = args.stats_json.with_suffix(args.stats_json.suffix + ".tmp")
         tmp.write_text(json.dumps(summary, indent=2))

@@ -171,7 +171,7 @@ def profile_recording(path: Path, cycles: int) -> dict[str, Any]:
     """The cycle's stages on recorded inputs, back to back (no I/O, no deadlines)."""
     from onboard.runtime.replay import recorded_cycle
 
-    cycle, edges, rows = recorded_cycle(path, cycles)
+    cycle, edges, rows, _ = recorded_cycle(path, cycles)
     for _ in rows:
         cycle.tick(edges.now_s())
     report = cycle.stats.report()

@@ -11,12 +11,15 @@ written by repr, so a replay compares outputs exactly, bit for bit.
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from onboard.core.cycle import CycleOutputs
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, RadarSample, Reject
+
+log = logging.getLogger(__name__)
 
 FORMAT = "platoon-guard-recording"
 VERSION = 2  # 2: inputs without the simulator's ground truth
@@ -71,6 +74,9 @@ class Recorder:
 
     def add(self, cycle: int, inputs: CycleInputs, outputs: CycleOutputs) -> None:
         if self.written >= self.max_cycles:
+            if not self.dropped:
+                log.warning("recorder: %s holds its %d cycles (max_cycles); the cycles after "
+                            "them are not recorded", self.path, self.max_cycles)
             self.dropped += 1
             return
         self._write(json.dumps({"k": cycle, "in": encode_inputs(inputs),
@@ -87,28 +93,85 @@ class Recorder:
         self._fd = None
 
 
-def read(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Header and cycle rows; ``header["complete"]`` says whether the trailer was there."""
+def _row(raw: Any, where: str) -> dict[str, Any]:
+    """One cycle row, checked for shape: what replay needs, or an error naming the line."""
+    if not (isinstance(raw, dict) and isinstance(raw.get("k"), int)
+            and isinstance(raw.get("in"), list) and isinstance(raw.get("out"), list)):
+        raise RecordingError(f"{where}: not a cycle row (an object with k, in and out)")
     try:
-        fh: TextIO = path.open()
+        decode_inputs(raw["in"])
+    except (TypeError, ValueError) as err:
+        raise RecordingError(f"{where}: the cycle's inputs do not decode: {err}") from None
+    if len(raw["out"]) != len(_OUTPUT_FIELDS):
+        raise RecordingError(f"{where}: the cycle's outputs have {len(raw['out'])} fields, "
+                             f"expected {len(_OUTPUT_FIELDS)}")
+    return raw
+
+
+_OUTPUT_FIELDS = ("mode", "reason", "p_acc", "profile", "beta_s", "eps_filt_m", "detection",
+                  "rejected", "features")
+
+
+def read(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Header and cycle rows, every line checked; an error names the line.
+
+    ``header["complete"]``: the trailer was there and its count is the rows'.
+    ``header["torn"]``: the file ends without a trailer (the daemon was killed), its last
+    line possibly cut in the middle: the complete rows before it are returned.
+    Cycle numbers must run 0, 1, 2, ... without a gap; a trailer whose count is not the
+    rows' means the file was cut (or rows were removed), and is an error."""
+    try:
+        data = path.read_bytes()
     except OSError as err:
         raise RecordingError(f"{path}: {err}") from err
-    with fh:
+    lines = data.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    if not lines:
+        raise RecordingError(f"{path}: empty, not a {FORMAT} file")
+    try:
+        header = json.loads(lines[0].decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise RecordingError(f"{path}:1: no header line ({err})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT \
+            or header.get("version") != VERSION:
+        raise RecordingError(f"{path}: not a {FORMAT} v{VERSION} file")
+    rows: list[dict[str, Any]] = []
+    trailer: dict[str, Any] | None = None
+    torn = False
+    for n, line in enumerate(lines[1:], start=2):
+        where = f"{path}:{n}"
+        last = n == len(lines)
+        if trailer is not None:
+            raise RecordingError(f"{where}: a line after the trailer")
         try:
-            header = json.loads(fh.readline())
+            raw = json.loads(line.decode())
+        except UnicodeDecodeError:
+            raise RecordingError(f"{where}: not UTF-8 text") from None
         except json.JSONDecodeError as err:
-            raise RecordingError(f"{path}: no header line ({err})") from err
-        if header.get("format") != FORMAT or header.get("version") != VERSION:
-            raise RecordingError(f"{path}: not a {FORMAT} v{VERSION} file")
-        rows = []
-        header["complete"] = False
-        for n, line in enumerate(fh, start=2):
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as err:
-                raise RecordingError(f"{path}:{n}: {err}") from err
-            if row.get("end"):
-                header.update(complete=True, cycles=row["cycles"], dropped=row["dropped"])
+            if last:  # a daemon killed while it wrote its last line
+                torn = True
                 break
-            rows.append(row)
+            raise RecordingError(f"{where}: not JSON ({err})") from None
+        if isinstance(raw, dict) and raw.get("end") is True:
+            trailer = raw
+            continue
+        rows.append(_row(raw, where))
+    ks = [row["k"] for row in rows]
+    if ks != list(range(len(ks))):
+        expected = set(range(max(ks) + 1)) if ks else set()
+        missing = sorted(expected - set(ks))
+        if missing:
+            shown = ", ".join(map(str, missing[:10])) + (" ..." if len(missing) > 10 else "")
+            raise RecordingError(f"{path}: cycles {shown} are missing ({len(missing)} of "
+                                 f"{len(expected)})")
+        raise RecordingError(f"{path}: cycle numbers out of order or repeated")
+    if trailer is not None and trailer.get("cycles") != len(rows):
+        raise RecordingError(f"{path}: the trailer says {trailer.get('cycles')} cycles were "
+                             f"recorded, the file holds {len(rows)}: it was cut or edited")
+    header["complete"] = trailer is not None
+    header["torn"] = trailer is None
+    header["torn_line"] = torn
+    if trailer is not None:
+        header.update(cycles=trailer["cycles"], dropped=trailer.get("dropped", 0))
     return header, rows

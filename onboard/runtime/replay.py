@@ -41,17 +41,19 @@ def load_recording(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], Cy
     return header, rows, cycle_cfg, scorer
 
 
-def recorded_cycle(path: Path, cycles: int | None = None) -> tuple[Cycle, RecordedEdges,
-                                                                     list[dict[str, Any]]]:
-    """The cycle as it was recorded, its edges playing the recorded inputs."""
+def recorded_cycle(path: Path, cycles: int | None = None
+                   ) -> tuple[Cycle, RecordedEdges, list[dict[str, Any]], dict[str, Any]]:
+    """The cycle as it was recorded, its edges playing the recorded inputs; rows, header."""
     header, rows, cfg, scorer = load_recording(path)
     rows = rows if cycles is None else rows[:cycles]
     edges = RecordedEdges([decode_inputs(r["in"]) for r in rows])
-    return Cycle(cfg, scorer, edges, header["t0"]), edges, rows
+    return Cycle(cfg, scorer, edges, header["t0"]), edges, rows, header
 
 
 def replay_main(args: argparse.Namespace) -> int:
-    cycle, edges, rows = recorded_cycle(args.recording)
+    cycle, edges, rows, header = recorded_cycle(args.recording)
+    if not rows:
+        raise RecordingError(f"{args.recording}: no cycle recorded")
     for row in rows:
         out = cycle.tick(edges.now_s())
         replayed = json.dumps(encode_outputs(out))
@@ -59,5 +61,12 @@ def replay_main(args: argparse.Namespace) -> int:
             print(f"cycle {row['k']}: outputs differ\n  recorded {row['out']}\n  replayed "
                   f"{json.loads(replayed)}", file=sys.stderr)
             return 1
-    print(f"{args.recording}: {len(rows)} cycles reproduced bit for bit")
+    if header["complete"]:
+        dropped = header.get("dropped", 0)
+        print(f"{args.recording}: {len(rows)} cycles reproduced bit for bit"
+              + (f" ({dropped} later cycles were not recorded: max_cycles)" if dropped else ""))
+    else:
+        tail = "its last line was cut in the middle" if header["torn_line"] else "no trailer"
+        print(f"{args.recording}: {len(rows)} cycles reproduced bit for bit; the recording "
+              f"ends without its trailer ({tail}): the daemon did not stop cleanly")
     return 0

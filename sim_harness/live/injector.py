@@ -44,6 +44,8 @@ from sim_harness.attack import KMH, AttackKind
 from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
 from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, tap_key
 
+SILENCE_REPORT_S = 3.0  # how often to say that no beacon of the link has come yet
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="platoon-attack", description=__doc__,
@@ -217,15 +219,26 @@ def main(argv: list[str] | None = None) -> int:
         print(line, flush=True)
 
     injector = Injector(session, args.platoon, link, cfg, say, keys)
-    say(f"platoon-attack: attached to {link[0]}->{link[1]} ({cfg.kind.value}"
-        + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "")
-        + (", signing as the sender" if keys else "") + ")")
+    what = (f"{cfg.kind.value}"
+            + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "")
+            + (", signing as the sender" if keys else ""))
     started = time.monotonic()
     next_report = started + 1.0
+    next_silence = started + SILENCE_REPORT_S
+    attached = False
     try:
         while not stop.is_set():
             injector.pump()
             now = time.monotonic()
+            if not attached and injector.falsifier.status.seen:
+                # attached once the link's beacons come through us, not before
+                say(f"platoon-attack: attached to {link[0]}->{link[1]} ({what})")
+                attached = True
+            elif not attached and now >= next_silence:
+                say(f"platoon-attack: no beacons heard on {link[0]}->{link[1]} yet after "
+                    f"{now - started:.0f} s (is the run driving, and is the link one of its "
+                    "followers and its predecessor or leader?)")
+                next_silence = now + SILENCE_REPORT_S
             if args.duration_s is not None and now - started >= args.duration_s:
                 break
             if now >= next_report and not args.quiet:

@@ -47,3 +47,37 @@ def test_platoon_attack_says_when_no_run_answers(loopback_endpoint: Callable[[],
 ])
 def test_onboard_refuses_bad_flags(args: list[str], message: str) -> None:
     assert message in _one_line_error([sys.executable, "-m", "onboard", *args])
+
+
+def test_platoon_attack_is_attached_only_once_beacons_come(
+        loopback_endpoint: Callable[[], str]) -> None:
+    """A run that answers but sends nothing on the link: it says so every few seconds, and
+    says attached when the link's first beacon comes through it."""
+    import time
+
+    from onboard.core.messages import Beacon
+    from onboard.runtime.beacon_wire import encode_beacon
+    from onboard.runtime.zenoh_config import ZenohConfig, open_session
+    from sim_harness.live.radio import tap_key
+
+    endpoint = loopback_endpoint()
+    session = open_session(ZenohConfig(listen=(endpoint,)))
+    proc = subprocess.Popen([*ATTACK, "--connect", endpoint, "--link", "2:3", "offset"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        publisher = session.declare_publisher(tap_key(1, 2, 3))
+        lines: list[str] = []
+        assert proc.stdout is not None
+        lines.append(proc.stdout.readline())  # within SILENCE_REPORT_S of joining
+        assert "no beacons heard on 2->3 yet" in lines[0], lines
+        for k in range(1, 200):
+            publisher.put(encode_beacon(Beacon(2, k, time.time(), 10.0, 20.0, 0.0)))
+            time.sleep(0.01)
+        proc.terminate()
+        rest = proc.communicate(timeout=20)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        session.close()
+    assert "platoon-attack: attached to 2->3 (offset)" in rest, rest
+    assert rest.index("attached") < rest.index("detached")
