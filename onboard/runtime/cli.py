@@ -32,7 +32,8 @@ def _errors() -> tuple[type[Exception], ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="onboard", description="The platoon-guard daemon.")
-    parser.add_argument("-v", "--verbose", action="store_true")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="log at INFO (start-up, mode changes), not only warnings")
     sub = parser.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the daemon until SIGTERM or SIGINT")
     r.add_argument("--config", type=Path, required=True, help="the daemon's TOML file")

@@ -23,7 +23,7 @@ QUANTILES = ("p50_us", "p99_us", "p999_us", "p9999_us", "max_us")
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("profile", help="run N cycles and report per-stage latency")
-    p.add_argument("--cycles", type=positive_int, default=6000)
+    p.add_argument("--cycles", type=positive_int, default=6000, help="cycles to run and time")
     p.add_argument("--config", type=Path,
                    help="live inputs as configured (default: loopback inputs of its own)")
     p.add_argument("--recording", type=Path,
@@ -40,7 +40,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--model", default=DEFAULT_MODEL_NAME,
                    help="a shipped detector by name, or a path to an .onnx with its card "
                    f"(default {DEFAULT_MODEL_NAME})")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
     p.set_defaults(func=profile_main)
 

@@ -18,7 +18,7 @@ from onboard.runtime.tick import Cycle, RecordedEdges
 
 def add_parser(sub: Any) -> None:
     y = sub.add_parser("replay", help="feed a recording through the core; compare outputs")
-    y.add_argument("recording", type=Path)
+    y.add_argument("recording", type=Path, help="a recording ([recorder] path of a daemon)")
     y.set_defaults(func=replay_main)
 
 

@@ -33,8 +33,12 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=positive_int, default=1, help="number of seeds (default 1)")
     p.add_argument("--gamma", type=positive_float, help="attack growth per step (default 0.001)")
     p.add_argument("--vmax-kmh", type=positive_float, help="attack cap, km/h (default 10)")
-    p.add_argument("--onset-m", type=non_negative_float, help="attack onset, m driven")
-    p.add_argument("--traffic", choices=[t.value for t in TrafficLevel])
+    p.add_argument("--onset-m", type=non_negative_float,
+                   help="attack onset: metres the attacked vehicle has driven (default: the "
+                   "scenario's, 500 m for S1 and S2, 4000 m for S3)")
+    p.add_argument("--traffic", choices=[t.value for t in TrafficLevel],
+                   help="merges in front of the leader (default: the scenario's: none for "
+                   "S1 and S2, heavy for S3)")
     p.add_argument("--attacker", choices=[k.value for k in AttackKind if k is not AttackKind.NONE],
                    help="greedy or intelligent (default: the scenario's)")
     p.add_argument("--no-attack", action="store_true", help="run without the attacker")
@@ -64,7 +68,12 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise UsageError(f"{err}") from err
 
 
-def add_detector_argument(p: argparse.ArgumentParser) -> None:
+def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:
+    if live:  # a daemon runs an ONNX model; the stochastic stand-in cannot run live
+        p.add_argument("--detector", default="residual_cusum", metavar="MODEL",
+                       help="paper_dnn or residual_cusum (the ONNX models in models/), or a "
+                       "path to an .onnx with its card")
+        return
     p.add_argument("--detector", default="stochastic", metavar="MODEL",
                    help="stochastic (the calibrated model of the paper's detector, default), "
                    "paper_dnn or residual_cusum (the ONNX models in models/), or a path to "

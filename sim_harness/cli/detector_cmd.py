@@ -28,6 +28,7 @@ from sim_harness.detectors.datagen import (
 )
 from sim_harness.traffic import TrafficLevel
 
+KINDS = ("paper_dnn", "residual_cusum")  # the models' own names
 EVAL_KEYS = ("attack_recall", "benign_false_alarm_rate", "precision", "median_delay_s",
              "detected_runs", "attacked_runs")
 
@@ -45,7 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=datagen_main)
 
     t = dsub.add_parser("train", help="train one detector and write it as ONNX + card")
-    t.add_argument("--kind", choices=["paper", "residual"], required=True)
+    t.add_argument("--kind", choices=KINDS, required=True,
+                   help="paper_dnn (the paper's DNN; needs the train extra) or residual_cusum")
     t.add_argument("--train", type=Path, required=True, help="training .npz")
     t.add_argument("--test", type=Path, help="test .npz (metrics on the card)")
     t.add_argument("--out", type=Path, required=True, help="the .onnx to write (+ .json)")
@@ -53,11 +55,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.set_defaults(func=train_main)
 
     b = dsub.add_parser("build", help="datagen + train both detectors, as committed")
-    b.add_argument("--data-dir", type=Path, default=Path("out/data"))
+    b.add_argument("--data-dir", type=Path, default=Path("out/data"),
+                   help="where the generated datasets go")
     b.add_argument("--out-dir", type=Path, default=Path("models"),
                    help="where the models and cards go (default ./models: the repository's "
                    "when run from its root)")
-    b.add_argument("--epochs", type=positive_int, default=40)
+    b.add_argument("--epochs", type=positive_int, default=40, help="paper DNN epochs")
+    b.add_argument("--force", action="store_true",
+                   help="overwrite models already in --out-dir (the committed ones, from the "
+                   "repository's root)")
     b.set_defaults(func=build_main)
 
     e = dsub.add_parser("eval", help="evaluate a model on freshly simulated runs")
@@ -65,12 +71,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--runs", type=positive_int, default=26, help="runs (default 26, as the paper)")
     e.add_argument("--seed", type=int_at_least(0), default=20_000,
                    help="first seed (default 20000)")
-    e.add_argument("--gamma", type=positive_float, default=0.001)
-    e.add_argument("--vmax-kmh", type=positive_float, default=10.0)
-    e.add_argument("--onset-m", type=non_negative_float, default=4900.0)
+    e.add_argument("--gamma", type=positive_float, default=0.001, help="attack growth per step")
+    e.add_argument("--vmax-kmh", type=positive_float, default=10.0, help="attack cap, km/h")
+    e.add_argument("--onset-m", type=non_negative_float, default=4900.0,
+                   help="attack onset: metres the attacked vehicle has driven (of 5000)")
     e.add_argument("--traffic", choices=["light", "heavy", "mixed"], default="mixed",
                    help="mixed: half light, half heavy (default)")
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--plot", metavar="DIR", help="write roc_pr.png and delay.png")
     e.set_defaults(func=eval_main)
 
@@ -104,7 +111,7 @@ def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epoch
         raise UsageError(f"detector: cannot read the data: {err}") from err
     digest = manifest_sha256(manifest)
     try:
-        if kind == "paper":
+        if kind == "paper_dnn":
             model, card, diff = train_paper_dnn(train, digest, test, PaperDnnConfig(epochs=epochs),
                                                 log=lambda m: print(m, file=sys.stderr))
             print(f"ONNX vs PyTorch, largest difference: {diff:.2e}")
@@ -127,14 +134,26 @@ def train_main(args: argparse.Namespace) -> int:
 
 
 def build_main(args: argparse.Namespace) -> int:
+    targets = [args.out_dir / f"{kind}.onnx" for kind in KINDS]
+    existing = [str(t) for t in targets if t.exists()]
+    if existing and not args.force:
+        raise UsageError(f"detector build: would overwrite {', '.join(existing)} (the "
+                         "committed models when run from the repository's root): give "
+                         "--out-dir elsewhere, or --force")
+    print(f"detector build: the models go to {args.out_dir}", file=sys.stderr)
     paths = {split: args.data_dir / f"{split}.npz" for split in ("train", "test")}
     for split, path in paths.items():
         print(f"{split} data -> {path}")
         write_dataset(paper_protocol(split), path, split, stderr_progress)
-    _train("residual", paths["train"], paths["test"], args.out_dir / "residual_cusum.onnx",
+    _train("residual_cusum", paths["train"], paths["test"], args.out_dir / "residual_cusum.onnx",
            args.epochs)
-    _train("paper", paths["train"], paths["test"], args.out_dir / "paper_dnn.onnx", args.epochs)
+    _train("paper_dnn", paths["train"], paths["test"], args.out_dir / "paper_dnn.onnx",
+           args.epochs)
     return 0
+
+
+def _seconds(value: float | None) -> str:
+    return "-" if value is None or value != value else f"{value:.2f} s"
 
 
 def eval_specs(args: argparse.Namespace) -> list[RunSpec]:
@@ -198,8 +217,8 @@ def eval_main(args: argparse.Namespace) -> int:
           f"{metrics['false_alarms_per_hour']:.1f} per hour of driving")
     print(f"  precision            {metrics['precision']:.4f}")
     print(f"  detected runs        {metrics['detected_runs']}/{metrics['attacked_runs']}")
-    print(f"  delay to detection   median {metrics['median_delay_s']} s, "
-          f"max {metrics['max_delay_s']} s")
+    print(f"  delay to detection   median {_seconds(metrics['median_delay_s'])}, "
+          f"max {_seconds(metrics['max_delay_s'])}")
     if args.plot:
         for path in written:
             print(f"wrote {path}")

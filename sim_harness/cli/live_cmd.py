@@ -21,7 +21,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "the same scenario in virtual time.")
     p.add_argument("--defenders", default="none,game",
                    help="comma-separated, of none, rule, game, game_am10 (default none,game)")
-    p.add_argument("--seed", type=int_at_least(0), default=0)
+    p.add_argument("--seed", type=int_at_least(0), default=0,
+                   help="of the world (radar noise, traffic) and the daemons' draws")
     p.add_argument("--all", action="store_true",
                    help="one daemon per follower (vehicles 2, 3, 4), each with its own bus")
     p.add_argument("--defend", type=vehicle_ids, metavar="IDS",
@@ -47,8 +48,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "default) or vehicle (the defaults: beacons 0.1 s, radar 0.05 s)")
     p.add_argument("--heartbeat-timeout-s", type=positive_float, default=0.3,
                    help="a vehicle whose daemon is silent this long drives ACC (default 0.3)")
-    add_detector_argument(p)
-    p.set_defaults(detector="residual_cusum")
+    add_detector_argument(p, live=True)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", default="out/demo",
                    help="write demo.png here (default out/demo; '' for none)")
@@ -58,7 +58,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("router", help="a zenoh router on one endpoint, until Ctrl-C",
                        description="Opens a zenoh session in router mode (the router code of "
                        "zenohd, through the Python bindings) listening on the endpoint.")
-    r.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
+    r.add_argument("--listen", action="append", required=True, metavar="ENDPOINT",
+                   help="where the router listens, e.g. tcp/127.0.0.1:7447 (repeatable)")
     r.add_argument("--zenoh-config", metavar="FILE", help="json5 (access control, auth)")
     r.set_defaults(func=router_main)
 
@@ -75,6 +76,14 @@ def demo_main(args: argparse.Namespace) -> int:
     if model is None:
         raise UsageError("demo: the daemon needs an ONNX detector "
                          "(--detector residual_cusum, paper_dnn or a path)")
+    from sim_harness.scenarios import scenario
+
+    base = scenario("S1")
+    distance = base.world.distance_m if args.distance_m is None else args.distance_m
+    onset = base.attack.onset_m if args.onset_m is None else args.onset_m
+    if onset >= distance:
+        raise UsageError(f"demo: the attack could never start: its onset ({onset:g} m driven) "
+                         f"is not before the end of the run ({distance:g} m)")
     say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
     router = None
     try:
@@ -89,11 +98,14 @@ def demo_main(args: argparse.Namespace) -> int:
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
-            f"{args.onset_m or 500:.0f} m driven; the run takes about a minute per defender")
+            f"{onset:.0f} m driven; the run takes about a minute per defender")
         outs = run_demo(cfg, say, args.workdir)
     except LiveError as err:
         print(f"platoon-sim demo: {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # every daemon and injector stopped on the way out
+        print("platoon-sim demo: interrupted", file=sys.stderr)
+        return 130
     finally:
         if router is not None:
             router.close()

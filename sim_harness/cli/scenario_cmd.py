@@ -42,10 +42,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=compare_main)
 
     p = sub.add_parser("table1", help="Table 1: utilities of attacker x defender pairings")
-    p.add_argument("--seed", type=int_at_least(0), default=0)
-    p.add_argument("--seeds", type=positive_int, default=3)
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="first seed")
+    p.add_argument("--seeds", type=positive_int, default=3, help="number of seeds")
     add_detector_argument(p)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON list")
     p.set_defaults(func=table1_main)
 
 

@@ -82,7 +82,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
     injector_args = ["--link", f"{sender}:{receiver}", "--seed", str(cfg.seed), "boiling-frog",
-                     "--onset-m", f"{start + onset_m:.3f}"]
+                     "--onset-position-m", f"{start + onset_m:.3f}"]
     attached = {"proc": None}
 
     def on_step(view: StepView) -> None:

@@ -48,8 +48,7 @@ SILENCE_REPORT_S = 3.0  # how often to say that no beacon of the link has come y
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = ArgumentParser(prog="platoon-attack", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="platoon-attack", description=__doc__)
     p.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
                    help="zenoh endpoint of the run (the harness or a router), repeatable")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
@@ -63,52 +62,66 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keys", metavar="FILE",
                    help="beacon keys (an insider): sign what it sends as the sender would; "
                    "without, its beacons carry no valid tag")
-    p.add_argument("--platoon", type=int_at_least(0), default=1)
+    p.add_argument("--platoon", type=int_at_least(0), default=1, help="the platoon's id")
     p.add_argument("--link", default="2:3", help="SENDER:RECEIVER (default 2:3, the paper's)")
     p.add_argument("--duration-s", type=positive_float,
                    help="detach after this long (default: never)")
-    p.add_argument("--seed", type=int_at_least(0), default=0)
+    p.add_argument("--seed", type=int_at_least(0), default=0,
+                   help="of its random choices (drop, the intelligent attacker's P(a) draws)")
     p.add_argument("--quiet", action="store_true", help="only the attach, onset and exit lines")
-    p.add_argument("--vehicle-length-m", type=positive_float, default=4.0)
+    p.add_argument("--vehicle-length-m", type=positive_float, default=4.0,
+                   help="of the sender, for the gap the intelligent attacker estimates")
     sub = p.add_subparsers(dest="attack", required=True, metavar="ATTACK")
 
     def onset(q: argparse.ArgumentParser) -> None:
         q.add_argument("--onset-s", type=non_negative_float,
                        help="start this long after attaching")
-        q.add_argument("--onset-m", type=finite_float,
-                       help="start when the receiver's route position reaches this "
-                       "(with neither: at once)")
+        q.add_argument("--onset-position-m", type=finite_float, dest="onset_m",
+                       metavar="M", help="start when the receiver's route position (its "
+                       "beaconed position) reaches this; platoon-sim's --onset-m is metres "
+                       "driven instead (with neither: at once)")
 
     q = sub.add_parser("boiling-frog", help="eq. 1: a speed offset growing gamma*Vmax a beacon")
-    q.add_argument("--gamma", type=positive_float, default=0.001)
-    q.add_argument("--vmax-kmh", type=positive_float, default=10.0)
+    q.add_argument("--gamma", type=positive_float, default=0.001,
+                   help="eq. 1: the offset grows by gamma * Vmax a beacon")
+    q.add_argument("--vmax-kmh", type=positive_float, default=10.0,
+                   help="eq. 1: the cap of the offset, km/h")
     q.add_argument("--strategy", choices=("greedy", "intelligent"), default="greedy",
                    help="greedy attacks every beacon; intelligent with the game's P(a)")
     q.add_argument("--alpha-m", type=finite_float, default=30.0,
                    help="the defender's am the intelligent attacker assumes")
-    q.add_argument("--tpr", type=probability, default=DetectorRates().tpr)
-    q.add_argument("--fpr", type=probability, default=DetectorRates().fpr)
+    q.add_argument("--tpr", type=probability, default=DetectorRates().tpr,
+                   help="the detector recall the intelligent attacker assumes")
+    q.add_argument("--fpr", type=probability, default=DetectorRates().fpr,
+                   help="the detector false-alarm rate the intelligent attacker assumes")
     onset(q)
     q = sub.add_parser("offset", help="a constant speed offset")
-    q.add_argument("--speed-mps", type=finite_float, default=2.0)
+    q.add_argument("--speed-mps", type=finite_float, default=2.0,
+                   help="added to the speed field, m/s")
     onset(q)
     q = sub.add_parser("accel", help="a constant offset on the acceleration field")
-    q.add_argument("--accel-mps2", type=finite_float, default=1.0)
+    q.add_argument("--accel-mps2", type=finite_float, default=1.0,
+                   help="added to the acceleration field, m/s^2")
     onset(q)
     q = sub.add_parser("position", help="a constant shift of the position field")
-    q.add_argument("--shift-m", type=finite_float, default=-3.0)
+    q.add_argument("--shift-m", type=finite_float, default=-3.0,
+                   help="added to the position field, m")
     onset(q)
     q = sub.add_parser("replay", help="deliver the genuine beacons of DELAY seconds ago")
-    q.add_argument("--delay-s", type=positive_float, default=1.0)
+    q.add_argument("--delay-s", type=positive_float, default=1.0,
+                   help="how old the replayed genuine beacons are, s")
     onset(q)
     q = sub.add_parser("suppress", help="deliver nothing (jamming)")
     onset(q)
     q = sub.add_parser("drop", help="lose each beacon with probability P (a bad channel)")
-    q.add_argument("--p", type=probability, default=0.3)
+    q.add_argument("--p", type=probability, default=0.3,
+                   help="probability that a beacon is lost")
     onset(q)
     q = sub.add_parser("burst", help="deliver nothing for BURST s out of every PERIOD s")
-    q.add_argument("--burst-s", type=positive_float, default=0.5)
-    q.add_argument("--period-s", type=positive_float, default=3.0)
+    q.add_argument("--burst-s", type=positive_float, default=0.5,
+                   help="how long each loss lasts, s")
+    q.add_argument("--period-s", type=positive_float, default=3.0,
+                   help="a burst every this long, s")
     onset(q)
     return p
 

@@ -3,9 +3,11 @@ names it, exit status 2, no traceback."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -81,3 +83,59 @@ def test_platoon_attack_is_attached_only_once_beacons_come(
         session.close()
     assert "platoon-attack: attached to 2->3 (offset)" in rest, rest
     assert rest.index("attached") < rest.index("detached")
+
+
+def test_ctrl_c_on_the_demo_ends_cleanly(tmp_path: Path) -> None:
+    """SIGINT while the demo runs: no traceback, exit status 130, no daemon left behind."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "sim_harness.cli.main", "demo", "--plot",
+                             "", "--workdir", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    started = ""
+    while "daemon of vehicle 3 started" not in started:
+        started = proc.stdout.readline()
+        assert started, proc.stderr.read() if proc.stderr else ""
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == "platoon-sim demo: interrupted"
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout  # its daemons (configs in tmp_path) are gone
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["demo", "--distance-m", "200"], "the attack could never start"),
+    (["detector", "build", "--out-dir", "models"], "would overwrite"),
+])
+def test_platoon_sim_refuses_what_cannot_work(argv: list[str], message: str) -> None:
+    line = _one_line_error([sys.executable, "-m", "sim_harness.cli.main", *argv])
+    assert message in line
+
+
+def test_every_option_says_what_it_is() -> None:
+    """--help of every command: each option has a help text; defaults show (in words where
+    there is no value, e.g. 'the scenario's')."""
+    import argparse
+
+    from onboard.runtime.cli import build_parser as onboard_parser
+    from sim_harness.cli.main import build_parser as sim_parser
+    from sim_harness.live.injector import build_parser as attack_parser
+
+    def walk(parser: argparse.ArgumentParser, path: str):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from walk(sub, f"{path} {name}")
+            elif not isinstance(action, argparse._HelpAction):
+                yield path, action
+
+    missing = [f"{path} {'/'.join(a.option_strings) or a.dest}"
+               for build in (onboard_parser, sim_parser, attack_parser)
+               for path, a in walk(build(), build().prog) if not a.help]
+    assert missing == []
+    text = sim_parser()._subparsers._group_actions[0].choices["demo"].format_help()  # type: ignore[union-attr]
+    assert "residual_cusum" in text and "(default: 0)" in text  # --seed
+    assert "stochastic (the" not in text  # the live demo cannot run the stand-in
