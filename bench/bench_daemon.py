@@ -93,7 +93,9 @@ def runs(fifo: int) -> dict[str, dict[str, Any]]:
 
 def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
     """``onboard run`` from process start to its first cycle (no inputs: the loop starts in
-    FAULT as it would in a car), as configured by default and with the realtime options."""
+    FAULT as it would in a car), as configured by default and with the realtime options, and
+    as the shipped ``configs/vehicle3.toml`` starts alone: connecting to endpoints where
+    nothing answers yet (its sessions do not wait for them)."""
     import tempfile
 
     from onboard.core.schema import to_toml
@@ -117,6 +119,15 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
                                 str(config), "--cycles", "5", "--stats-json", str(stats)],
                                check=True, capture_output=True)
                 out[key].append(json.loads(stats.read_text())["first_cycle_s"])
+    out["no_peer"] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(starts):
+            stats = Path(tmp) / "stats.json"
+            subprocess.run([sys.executable, "-m", "onboard", "run", "--config",
+                            str(Path(__file__).resolve().parents[1] / "configs" /
+                                "vehicle3.toml"), "--cycles", "5", "--stats-json", str(stats)],
+                           check=True, capture_output=True)
+            out["no_peer"].append(json.loads(stats.read_text())["first_cycle_s"])
     return out
 
 

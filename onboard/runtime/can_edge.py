@@ -51,6 +51,8 @@ def open_bus(cfg: CanConfig) -> Any:
     import can
 
     kwargs = dict(cfg.options)
+    if cfg.interface == "zenoh":
+        kwargs.setdefault("wait_for_connect", False)  # the daemon does not wait: see V2VConfig
     if cfg.interface not in _NO_BITRATE:
         kwargs["bitrate"] = cfg.bitrate
     try:

@@ -35,8 +35,8 @@ class ZenohBus(can.BusABC):
     def __init__(self, channel: str = "can0", connect: str | list[str] | tuple[str, ...] = (),
                  listen: str | list[str] | tuple[str, ...] = (), mode: str = "peer",
                  ring_size: int = 4096, receive_own_messages: bool = False,
-                 multicast_scouting: bool = False, session: Any = None,
-                 **kwargs: Any) -> None:
+                 multicast_scouting: bool = False, wait_for_connect: bool = True,
+                 session: Any = None, **kwargs: Any) -> None:
         """``session``: an open zenoh session to carry the frames (in-process users such as
         the live harness share theirs); it stays open at shutdown. Otherwise one of its own
         from ``mode``, ``connect`` and ``listen`` (each one endpoint, a comma-separated
@@ -51,7 +51,8 @@ class ZenohBus(can.BusABC):
         if session is None:
             cfg = ZenohConfig(mode=str(mode), connect=endpoints(connect),
                               listen=endpoints(listen),
-                              multicast_scouting=bool(multicast_scouting))
+                              multicast_scouting=bool(multicast_scouting),
+                              wait_for_connect=bool(wait_for_connect))
             if not (cfg.connect or cfg.listen or cfg.multicast_scouting):
                 raise can.CanInitializationError(
                     f"zenoh CAN bus {channel!r}: no endpoint, and scouting is off, so it "

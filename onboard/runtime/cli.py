@@ -33,7 +33,9 @@ def _errors() -> tuple[type[Exception], ...]:
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="onboard", description="The platoon-guard daemon.")
     parser.add_argument("-v", "--verbose", action="store_true",
-                        help="log at INFO (start-up, mode changes), not only warnings")
+                        help="log at DEBUG (run logs at INFO: what it does, mode changes)")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="log warnings and errors only")
     sub = parser.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the daemon until SIGTERM or SIGINT")
     r.add_argument("--config", type=Path, required=True, help="the daemon's TOML file")
@@ -96,8 +98,9 @@ def config_main(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    default = logging.INFO if args.command == "run" else logging.WARNING
+    level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else default
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)
     except _errors() as err:

@@ -18,11 +18,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from onboard.core.config import DetectorRates
-from onboard.core.cycle import CycleState
+from onboard.core.cycle import CycleOutputs, CycleState
 from onboard.runtime.beacon_wire import load_keys
 from onboard.runtime.can_codec import CanCodec
 from onboard.runtime.can_edge import CanEdge, open_bus
 from onboard.runtime.daemon_config import DaemonConfig
+from onboard.runtime.monitor import Monitor
 from onboard.runtime.onnx_scorer import OnnxScorer
 from onboard.runtime.realtime import Realtime, apply_realtime
 from onboard.runtime.recorder import Recorder
@@ -50,14 +51,18 @@ _IMPORTED = time.monotonic()
 
 def run_loop(cycle: Cycle, keeper: RateKeeper, wall_s: Callable[[], float],
              max_cycles: int | None = None, stop: threading.Event | None = None,
-             age_s: Callable[[], float] | None = None) -> None:
+             age_s: Callable[[], float] | None = None,
+             monitor: Callable[[CycleState, CycleOutputs, float], None] | None = None) -> None:
     """The loop: on each deadline one tick; a tick that overran is a miss the next status
     frame carries; deadlines that passed meanwhile are skipped (the rate keeper's)."""
     stats = cycle.stats
     while (stop is None or not stop.is_set()) and (max_cycles is None
                                                    or stats.cycles < max_cycles):
         stats.lateness.record(keeper.wait())
-        cycle.tick(wall_s())
+        now = wall_s()
+        out = cycle.tick(now)
+        if monitor is not None:
+            monitor(cycle.state, out, now)
         if stats.first_cycle_s is None and age_s is not None:
             stats.first_cycle_s = age_s()
         if keeper.done():
@@ -124,11 +129,36 @@ class Daemon:
         keeper = RateKeeper(round(self.cycle_cfg.period_s * 1e9), clock or MonotonicClock(),
                             lead_ns=int(max(rt.spin_us, rt.warm_us) * 1e3),
                             warm=cycle.warm if rt.warm_us > 0 else None)
+        self._say_what_it_does()
+        monitor = Monitor(time.time(), self.v2v.keys, self.cfg.can.channel)
         cpu_start = time.process_time()
-        run_loop(cycle, keeper, time.time, max_cycles, self.stop, process_age_s)
+        run_loop(cycle, keeper, time.time, max_cycles, self.stop, process_age_s, monitor)
         stats.cpu_s += time.process_time() - cpu_start
         stats.wall_s += keeper.elapsed_s()
         return stats
+
+    def _say_what_it_does(self) -> None:
+        cfg, cyc, card, rt = self.cfg, self.cycle_cfg, self.scorer.card, self.realtime
+        z = cfg.zenoh
+        log.info("vehicle %d (predecessor %d, leader %d, platoon %d), every %.0f ms; "
+                 "defender %s", cyc.vehicle_id, cyc.predecessor_id, cyc.leader_id,
+                 cfg.platoon_id, cyc.period_s * 1e3, cyc.policy.defender.value)
+        log.info("model %s (%s, threshold %g; the game's chance node t = %.3f, f = %.4f)",
+                 cfg.model, card.name, card.threshold, card.tpr, card.fpr)
+        log.info("V2V: zenoh %s, connect %s, listen %s%s; beacons on %s%s", z.mode,
+                 list(z.connect) or "nothing", list(z.listen) or "nothing",
+                 f", config {z.config_file}" if z.config_file else "", ", ".join(self.v2v.keys),
+                 "; authenticated" if cfg.auth.beacon_keys else "")
+        log.info("CAN: %s channel %s%s, DBC %s", cfg.can.interface, cfg.can.channel,
+                 f" {dict(cfg.can.options)}" if cfg.can.options else "",
+                 cfg.can.dbc or "shipped")
+        log.info("realtime: %s, %s, memory %s%s", "SCHED_FIFO" if rt.sched_fifo else
+                 "normal scheduler", f"loop on CPU {rt.loop_cpu}" if rt.loop_cpu is not None
+                 else "not pinned", "locked" if rt.memory_locked else "not locked",
+                 f", warm pass {cfg.realtime.warm_us:g} us" if cfg.realtime.warm_us else "")
+        if self.recorder is not None:
+            log.info("recording the first %d cycles to %s", cfg.recorder.max_cycles,
+                     cfg.recorder.path)
 
     def close(self) -> None:
         """Idempotent: status STOPPING, bus down, sessions closed, recording flushed."""

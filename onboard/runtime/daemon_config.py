@@ -40,8 +40,12 @@ __all__ = ["AuthConfig", "ConfigError", "DaemonConfig", "RealtimeConfig", "Recor
 
 @dataclass(frozen=True, slots=True)
 class V2VConfig(ZenohConfig):
-    """The V2V session (``[zenoh]``) and where beacons are heard."""
+    """The V2V session (``[zenoh]``) and where beacons are heard. A daemon does not wait
+    for its peers to start: its beacons and their fail-safe say when they come."""
 
+    wait_for_connect: bool = spec(False, doc="opening waits (up to 0.5 s) for the connect "
+                                  "endpoints; a daemon does not: its inputs' time-outs say "
+                                  "when the peers are there")
     beacon_key: str = spec(DEFAULT_BEACON_KEY, doc="a template with {sender} (and {platoon}, "
                            "{receiver}); a rig's radio medium delivers on "
                            "platoon/{platoon}/rx/{receiver}/v2v/{sender}")
@@ -124,7 +128,7 @@ def _relative(value: str, base_dir: Path) -> str:
 def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
     """Paths relative to the config file's folder, the model found, the channel named."""
     try:
-        model = str(resolve_model(cfg.model, base_dir))
+        model = str(resolve_model(cfg.model, base_dir).resolve())
     except ResourceError as err:
         raise ConfigError(f"model: {err}") from None
     return replace(

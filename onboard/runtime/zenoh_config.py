@@ -28,6 +28,9 @@ class ZenohConfig:
     connect_timeout_s: float = spec(0.0, ge=0, le=600, doc="> 0: opening fails unless an "
                                     "endpoint of connect answers within this long (0: keep "
                                     "trying in the background)")
+    wait_for_connect: bool = spec(True, doc="opening waits (up to 0.5 s, zenoh's scouting "
+                                  "delay) for the connect endpoints; false: it returns at "
+                                  "once and they connect in the background")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -54,6 +57,8 @@ def build(cfg: ZenohConfig) -> Any:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if not cfg.wait_for_connect and not cfg.connect_timeout_s:
+        conf.insert_json5("scouting/delay", "0")
     if cfg.connect_timeout_s > 0 and cfg.connect:
         conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))
         conf.insert_json5("connect/exit_on_failure", "true")

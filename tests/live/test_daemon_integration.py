@@ -202,6 +202,9 @@ def test_daemon_end_to_end(rig: Rig) -> None:
     assert time.monotonic() - t0 < 1.0
     assert rig.proc.returncode == 0, rig.proc.stderr.read()
     assert rig.statuses and rig.bad_frames == 0
+    said = rig.proc.stderr.read()  # what it did, in its log: each mode change and why
+    assert "mode FAULT -> CACC" in said and "-> ACC (BEACON_LOSS)" in said, said
+    assert "-> ACC (POLICY)" in said and "V2V: zenoh peer" in said
 
     # and the recording replays through the same core, bit for bit
     done = subprocess.run([sys.executable, "-m", "onboard", "replay", str(rig.recording)],
@@ -229,6 +232,27 @@ def test_daemon_end_to_end(rig: Rig) -> None:
     done = subprocess.run([sys.executable, "-m", "onboard", "replay", str(rig.recording)],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 1 and "outputs differ" in done.stderr
+
+
+def test_a_daemon_alone_says_what_it_does_and_what_it_misses(tmp_path: Path) -> None:
+    """Nothing answers at its endpoints: it still starts, says what it runs with, and says
+    that no beacon and no sensor frame has come (it used to print nothing for minutes)."""
+    nobody = f"tcp/127.0.0.1:{free_loopback_port()}"
+    path = write_config(tmp_path / "alone.toml", config_with(
+        zenoh={"connect": (nobody,)}, can={"options": (("connect", nobody),)}))
+    proc = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config", str(path),
+                             "--stats-json", str(tmp_path / "s.json")],
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _, said = proc.communicate(timeout=10)
+    assert proc.returncode == 0, said
+    for line in ("vehicle 3 (predecessor 2, leader 1, platoon 1)", "model ",
+                 f"V2V: zenoh peer, connect ['{nobody}']", "CAN: zenoh channel vehicle3",
+                 "realtime: normal scheduler", "mode start -> FAULT (RADAR_INVALID)",
+                 "no beacon (on platoon/1/v2v/1, platoon/1/v2v/2) for 1 s since start",
+                 "no radar frame (RADAR_TRACK on vehicle3) for 1 s since start"):
+        assert line in said, (line, said)
 
 
 def test_bad_config_is_refused_with_its_name(tmp_path: Path) -> None:
