@@ -21,13 +21,14 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.runtime.beacon_wire import KeyFileError
     from onboard.runtime.can_codec import CanCodecError
     from onboard.runtime.can_edge import CanEdgeError
+    from onboard.runtime.exclusive import AlreadyRunning
     from onboard.runtime.model_card import ModelCardError
     from onboard.runtime.plotting import PlotUnavailable
     from onboard.runtime.recorder import RecordingError
     from onboard.runtime.resources import ResourceError
 
     return (ConfigError, CanCodecError, CanEdgeError, ModelCardError, RecordingError,
-            KeyFileError, PlotUnavailable, ResourceError)
+            KeyFileError, PlotUnavailable, ResourceError, AlreadyRunning)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,6 +23,7 @@ from onboard.runtime.beacon_wire import load_keys
 from onboard.runtime.can_codec import CanCodec
 from onboard.runtime.can_edge import CanEdge, open_bus
 from onboard.runtime.daemon_config import DaemonConfig
+from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
 from onboard.runtime.monitor import Monitor
 from onboard.runtime.onnx_scorer import OnnxScorer
 from onboard.runtime.realtime import Realtime, apply_realtime
@@ -49,6 +50,17 @@ def process_age_s() -> float:
 _IMPORTED = time.monotonic()
 
 
+def _network(cfg: DaemonConfig) -> str:
+    """What makes two daemons of one vehicle the same one: the bus they write on (a
+    SocketCAN interface is the machine's; a zenoh bus its endpoints) and the V2V network."""
+    if cfg.can.interface == "zenoh":
+        bus = f"zenoh:{cfg.can.channel}:{sorted(map(str, cfg.can.options))}"
+    else:
+        bus = f"{cfg.can.interface}:{cfg.can.channel}"
+    z = cfg.zenoh
+    return f"{bus}|{z.mode}|{sorted(z.connect)}|{sorted(z.listen)}"
+
+
 def run_loop(cycle: Cycle, keeper: RateKeeper, wall_s: Callable[[], float],
              max_cycles: int | None = None, stop: threading.Event | None = None,
              age_s: Callable[[], float] | None = None,
@@ -73,6 +85,10 @@ def run_loop(cycle: Cycle, keeper: RateKeeper, wall_s: Callable[[], float],
 class Daemon:
     def __init__(self, cfg: DaemonConfig) -> None:
         self.cfg = cfg
+        # one daemon per vehicle: refused here, before any session or bus (onboard.runtime
+        # .exclusive); across machines the network claim below watches for another
+        self._machine_claim = claim_on_this_machine(cfg.platoon_id, cfg.cycle.vehicle_id,
+                                                    _network(cfg))
         self.scorer = OnnxScorer(cfg.model, cfg.cycle.window)
         card = self.scorer.card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
@@ -83,6 +99,8 @@ class Daemon:
             receiver_id=self.cycle_cfg.vehicle_id, key_template=cfg.zenoh.beacon_key,
             beacon_keys=keys)
         try:
+            self.claim = NetworkClaim(self.v2v.source.session,  # type: ignore[attr-defined]
+                                      cfg.platoon_id, self.cycle_cfg.vehicle_id)
             self.bus = open_bus(cfg.can)
         except Exception:
             self.v2v.close()
@@ -130,7 +148,14 @@ class Daemon:
                             lead_ns=int(max(rt.spin_us, rt.warm_us) * 1e3),
                             warm=cycle.warm if rt.warm_us > 0 else None)
         self._say_what_it_does()
-        monitor = Monitor(time.time(), self.v2v.keys, self.cfg.can.channel)
+        watch = Monitor(time.time(), self.v2v.keys, self.cfg.can.channel)
+        claim, every = self.claim, 10
+
+        def monitor(state: CycleState, out: CycleOutputs, now_s: float) -> None:
+            watch(state, out, now_s)
+            if state.cycle % every == 0:
+                claim.check()  # raises if an older daemon of this vehicle is out there
+
         cpu_start = time.process_time()
         run_loop(cycle, keeper, time.time, max_cycles, self.stop, process_age_s, monitor)
         stats.cpu_s += time.process_time() - cpu_start
@@ -176,4 +201,9 @@ class Daemon:
             try:
                 self.bus.shutdown()
             finally:
-                self.v2v.close()
+                try:
+                    self.claim.close()
+                finally:
+                    self.v2v.close()
+                    if self._machine_claim is not None:
+                        self._machine_claim.close()

@@ -203,7 +203,8 @@ def test_daemon_end_to_end(rig: Rig) -> None:
     assert rig.proc.returncode == 0, rig.proc.stderr.read()
     assert rig.statuses and rig.bad_frames == 0
     said = rig.proc.stderr.read()  # what it did, in its log: each mode change and why
-    assert "mode FAULT -> CACC" in said and "-> ACC (BEACON_LOSS)" in said, said
+    assert "-> CACC (no reason: all inputs fine)" in said, said  # from start or FAULT
+    assert "-> ACC (BEACON_LOSS)" in said, said
     assert "-> ACC (POLICY)" in said and "V2V: zenoh peer" in said
 
     # and the recording replays through the same core, bit for bit
