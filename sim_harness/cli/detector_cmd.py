@@ -201,8 +201,14 @@ def eval_main(args: argparse.Namespace) -> int:
         from sim_harness.detectors.evaluate import plot_evaluation
 
         try:
+            settings = (f"gamma {args.gamma:g}, Vmax {args.vmax_kmh:g} km/h, onset "
+                        f"{args.onset_m:g} m, {args.traffic} traffic, {args.runs} runs from "
+                        f"seed {args.seed}")
+            from onboard.runtime.model_card import load_card
+
+            threshold = load_card(args.model)[0].threshold
             written = plot_evaluation({args.model.stem: (scores, columns, metrics)},
-                                      Path(args.plot))
+                                      Path(args.plot), settings, {args.model.stem: threshold})
         except PlotUnavailable as err:
             raise UsageError(f"{err}") from err
     if args.json:

@@ -104,6 +104,11 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
             say(f"  {line}")
         result = rig.run(on_step)
         stats = rig.stop_daemons()
+        events = rig.world.medium.events if rig.world is not None else None
+    # the injector's attach and detach, in scenario time (the medium's events are wall times)
+    injector = {"attached": [], "detached": []} if events is None else {
+        kind: [round(wall - result.start_wall_s, 3) for wall, link in getattr(events, kind)
+               if link == (sender, receiver)] for kind in ("attached", "detached")}
     virtual = run(sc.world if cfg.distance_m is None else world,
                   replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
                   defence_for(baseline, seed=cfg.seed, defended=cfg.defended,
@@ -111,7 +116,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
     say(f"  {'collided' if result.collided else 'no collision'}, min gap "
         f"{result.min_gap_m:.2f} m (virtual time {virtual.min_gap_m:.2f} m)")
-    return {"result": result, "virtual": virtual, "daemon": daemon, "stats": stats}
+    return {"result": result, "virtual": virtual, "daemon": daemon, "stats": stats,
+            "injector": injector}
 
 
 def summary(out: dict[str, Any]) -> dict[str, Any]:
@@ -148,7 +154,9 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
+def demo_figure(outs: dict[str, dict[str, Any]], receiver: int) -> Any:
+    """The target's gap per defender, live beside virtual time, with the attack's onset and
+    the injector's attach and detach marked; below, when each was in ACC."""
     from sim_harness.plots import _pyplot
 
     plt = _pyplot()
@@ -156,6 +164,17 @@ def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
                              gridspec_kw={"height_ratios": [3, 1]})
     colours = {"none": "tab:red", "rule": "tab:orange", "game": "tab:blue",
                "game_am10": "tab:green"}
+    marked: set[str] = set()
+
+    def mark(ax: Any, t_s: float, kind: str) -> None:
+        style = {"onset": ("k", ":"), "attached": ("tab:purple", "--"),
+                 "detached": ("tab:brown", "-.")}[kind]
+        label = {"onset": "attack onset (first falsified beacon)",
+                 "attached": "injector attached", "detached": "injector detached"}[kind]
+        ax.axvline(t_s, color=style[0], ls=style[1], lw=0.9,
+                   label=None if kind in marked else label)
+        marked.add(kind)
+
     for i, (name, out) in enumerate(outs.items()):
         r: LiveResult = out["result"]
         vr: RunResult = out["virtual"]
@@ -165,7 +184,11 @@ def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
             axes[0].plot(vr.trace.t_s, vr.trace.gap_m[:, receiver - 2], color=c, lw=1,
                          ls="--", label=f"{name}, virtual time")
         if r.onset_s is not None:
-            axes[0].axvline(r.onset_s, color=c, lw=0.8, ls=":")
+            mark(axes[0], r.onset_s, "onset")
+        for kind in ("attached", "detached"):
+            for t_s in out.get("injector", {}).get(kind, []):
+                if 0.0 <= t_s <= (r.t_s[-1] if len(r.t_s) else 0.0):
+                    mark(axes[0], t_s, kind)
         in_acc = r.mode[:, receiver - 2] != int(Mode.CACC)
         axes[1].fill_between(r.t_s, i, i + 0.8 * in_acc, step="post", color=c, alpha=0.7,
                              label=name)
@@ -173,14 +196,21 @@ def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
     axes[0].set_ylim(bottom=0)
     axes[0].grid(alpha=0.3)
     axes[0].legend(fontsize=8, ncol=2)
-    axes[0].set_title("live S1: daemons as processes, injector dropped in (dotted: onset)")
+    axes[0].set_title("live S1: daemons as processes, the injector dropped in")
     axes[1].set_yticks([i + 0.4 for i in range(len(outs))], list(outs))
     axes[1].set_ylabel("in ACC")
     axes[1].set_xlabel("time (s)")
     fig.tight_layout()
+    return fig
+
+
+def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
+    from sim_harness.plots import _pyplot
+
+    fig = demo_figure(outs, receiver)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _pyplot().close(fig)
 
 
 class Router:
