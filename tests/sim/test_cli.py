@@ -92,6 +92,8 @@ def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
     (["game", "--beta-s", "1e400"], "argument --beta-s: must be a finite number"),
     (["table1", "--seeds", "x"], "argument --seeds: not an integer"),
     (["compare", "S1", "--defend", "1,5"], "followers are vehicles 2, 3 and 4"),
+    (["detector", "train", "--kind", "residual", "--train", "x.npz", "--out", "m.onnx"],
+     "invalid choice: 'residual' (choose from 'paper_dnn', 'residual_cusum')"),
 ])
 def test_clear_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
                       ) -> None:

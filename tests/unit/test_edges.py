@@ -7,6 +7,7 @@ import math
 import random
 import struct
 
+import can
 import pytest
 
 from onboard.core.guard import guard
@@ -223,3 +224,26 @@ def test_v2v_edge_decodes_a_fake_source_and_counts_each_reject() -> None:
     assert sorted(rejects) == [Reject.BEACON_MALFORMED] + [Reject.BEACON_UNAUTHENTICATED] * 2
     edge.warm()
     assert edge.drain() == ((), [])  # taken once; the warm pass added nothing
+
+
+def test_own_id_from_another_node_is_counted_and_said(caplog: pytest.LogCaptureFixture) -> None:
+    """Another node writing this daemon's GUARD_MODE id on its bus (a second daemon of the
+    vehicle, say): refused, counted, and said in the log."""
+    import logging
+
+    from onboard.runtime.can_edge import CanConfig, CanEdge
+
+    codec = CanCodec()
+    other = can.Bus(interface="virtual", channel="own-id-test")
+    mine = can.Bus(interface="virtual", channel="own-id-test")
+    try:
+        edge = CanEdge(mine, codec, CanConfig(interface="virtual"))
+        other.send(can.Message(arbitration_id=codec.ids.mode, is_extended_id=False,
+                               data=codec.encode(MODE, SAMPLES[MODE], 0)))
+        with caplog.at_level(logging.WARNING):
+            _, _, rejects = edge.drain(0.0)
+        assert rejects == [Reject.CAN_FOREIGN_OWN_ID]
+        assert any("own id from another node" in r.getMessage() for r in caplog.records)
+    finally:
+        other.shutdown()
+        mine.shutdown()
