@@ -55,6 +55,45 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workdir", type=Path, help="daemon configs, logs and stats (default: tmp)")
     p.set_defaults(func=demo_main)
 
+    lv = sub.add_parser(
+        "live", help="the platoon live with its daemons, for platoon-attack to drop into",
+        description="Runs a scenario in real time with a real `onboard run` daemon per "
+        "defended follower and no attacker of its own. It prints first where it is and the "
+        "platoon-attack line to use; shows the platoon as it goes; stops when the route ends, "
+        "after --duration-s, or at Ctrl-C; and writes a summary and live.png.")
+    lv.add_argument("scenario", nargs="?", default="S1", help="S1, S2 or S3")
+    lv.add_argument("--defend", type=vehicle_ids, default=(3,), metavar="IDS",
+                    help="followers that run a daemon, e.g. 2,3,4")
+    lv.add_argument("--defender", choices=sorted(DEFENDER_NAMES), default="game",
+                    help="the daemons' policy (game: am = 30)")
+    lv.add_argument("--listen", metavar="ENDPOINT",
+                    help="peer-to-peer: the harness's zenoh endpoint (default: a free port on "
+                    "127.0.0.1, printed)")
+    lv.add_argument("--with-router", action="store_true",
+                    help="start a router of our own on loopback; every session its client")
+    lv.add_argument("--router", metavar="ENDPOINT", help="every session a client of this "
+                    "zenoh router")
+    lv.add_argument("--can", choices=("auto", "zenoh", "vcan"), default="auto",
+                    help="auto: vcan0.. where present, else CAN frames over zenoh")
+    until = lv.add_mutually_exclusive_group()
+    until.add_argument("--duration-s", type=positive_float, help="stop after this long "
+                       "(default: when the route ends)")
+    until.add_argument("--distance-m", type=positive_float,
+                       help="the route's length (default: the scenario's)")
+    lv.add_argument("--seed", type=int_at_least(0), default=0,
+                    help="of the world (radar noise, traffic) and the daemons' draws")
+    lv.add_argument("--timeouts", choices=("rig", "vehicle"), default="rig",
+                    help="the daemons' input time-outs: rig (0.3 s, for hosts that stall) or "
+                    "vehicle (beacons 0.1 s, radar 0.05 s)")
+    add_detector_argument(lv, live=True)
+    lv.add_argument("--json", action="store_true",
+                    help="the summary as one JSON object on stdout (the view on stderr)")
+    lv.add_argument("--plot", metavar="DIR", default="out/live",
+                    help="write live.png here ('' for none)")
+    lv.add_argument("--workdir", type=Path, help="daemon configs, logs and stats (default: a "
+                    "temporary folder)")
+    lv.set_defaults(func=live_main)
+
     r = sub.add_parser("router", help="a zenoh router on one endpoint, until Ctrl-C",
                        description="Opens a zenoh session in router mode (the router code of "
                        "zenohd, through the Python bindings) listening on the endpoint.")
@@ -136,6 +175,72 @@ def demo_main(args: argparse.Namespace) -> int:
                 f"{k} {v['p50_us']:.0f}/{v['p99_us']:.0f}" for k, v in stages.items()))
     if args.plot:
         print(f"plot: {Path(args.plot) / 'demo.png'}")
+    return 0
+
+
+DEFENDER_NAMES = ("none", "rule", "game", "game_am10")
+
+
+def live_main(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from onboard.runtime.zenoh_config import ZenohConfigError
+    from sim_harness.live.demo import Router
+    from sim_harness.live.harness import LiveError
+    from sim_harness.live.session import SessionConfig, run_session
+    from sim_harness.scenarios import scenario
+
+    sc = scenario(args.scenario)  # an unknown one: one line, exit 2
+    if args.distance_m is not None and args.distance_m <= sc.world.initial_gap_m:
+        raise UsageError(f"live: --distance-m {args.distance_m:g} is no route")
+    model = detector_model_from_args(args)
+    if model is None:
+        raise UsageError("live: the daemon needs an ONNX detector (--detector residual_cusum, "
+                         "paper_dnn or a path)")
+    stream = sys.stderr if args.json else sys.stdout
+
+    def say(line: str) -> None:
+        print(line, file=stream, flush=True)
+
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="platoon-live-"))
+    router = None
+    try:
+        if args.with_router:
+            router = Router()
+        cfg = SessionConfig(scenario=sc.name, defended=args.defend, defender=args.defender,
+                            seed=args.seed, duration_s=args.duration_s,
+                            distance_m=args.distance_m, listen=args.listen,
+                            router=router.endpoint if router else args.router, can=args.can,
+                            rig_timeouts=args.timeouts == "rig", model=Path(model))
+        report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
+                             plot_dir=Path(args.plot) if args.plot else None)
+    except ZenohConfigError as err:
+        raise UsageError(f"live: {err}") from None
+    except LiveError as err:
+        print(f"platoon-sim live: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if router is not None:
+            router.close()
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    gap = report["min_gap_m"]
+    fallback = report["first_fallback_after_falsified_s"]
+    print(f"\n{report['outcome']} after {report['end_time_s']:.1f} s: min gap "
+          f"{'-' if gap is None else f'{gap:.2f} m'} (every pair), "
+          f"{'collided' if report['collided'] else 'no collision'}; "
+          f"{report['falsified_beacons']} falsified beacons delivered"
+          + ("" if fallback is None else f", first fallback {fallback:.2f} s after the first"))
+    for link, rows in report["injectors"].items():
+        for row in rows:
+            off = row["detached_s"]
+            print(f"  injector on {link}: attached at {row['attached_s']:.1f} s, detached at "
+                  f"{'-' if off is None else f'{off:.1f} s'}, "
+                  f"{row['falsified_while_attached']} falsified while attached, "
+                  f"{row['falsified_after']} after")
+    if "plot" in report:
+        print(f"plot: {report['plot']}")
     return 0
 
 

@@ -84,11 +84,21 @@ class LinkStats:
     falsified: int = 0  # not byte-equal to the beacon transmitted with that sequence number
     stale: int = 0  # a genuine beacon older than the newest one delivered (a replay)
     unauthentic: int = 0  # malformed, or a tag that does not verify (with beacon keys)
+    sent: int = 0  # beacons its sender transmitted while the run counted
     first_falsified_s: float | None = None  # scenario time
     # (scenario time, genuine?) of the newest DELIVERIES_KEPT deliveries, for the
     # attach/detach checks; the counts above cover the whole run
     deliveries: deque[tuple[float, bool]] = field(
         default_factory=lambda: deque(maxlen=DELIVERIES_KEPT))
+
+
+def link_counts(stats: LinkStats) -> dict[str, int]:
+    """What a link carried: genuine, falsified, stale (replayed), unauthentic, and how many of
+    its sender's beacons never arrived (lost, suppressed, or still in flight at the end)."""
+    delivered = stats.genuine + stats.falsified + stats.stale + stats.unauthentic
+    return {"genuine": stats.genuine, "falsified": stats.falsified, "stale": stats.stale,
+            "unauthentic": stats.unauthentic, "sent": stats.sent,
+            "not_delivered": max(0, stats.sent - delivered)}
 
 
 class RadioLink:
@@ -109,6 +119,9 @@ class RadioLink:
                                                        zenoh.handlers.RingChannel(64))
                     for r in followers for s in listens_to(r, LEADER_ID)}
         self.links = {link: LinkStats() for link in self._rx}
+        self._links_of: dict[int, list[LinkStats]] = {}
+        for (s, _), stats in self.links.items():
+            self._links_of.setdefault(s, []).append(stats)
         self.target_link = (target - 1, target)
         self.beacon_keys = beacon_keys
         # what each vehicle transmitted, by sequence number, the last GENUINE_KEPT of them
@@ -126,6 +139,9 @@ class RadioLink:
             sent[b.seq] = payload
             sent.pop(b.seq - GENUINE_KEPT, None)
             self.medium.transmit(b.sender_id, payload)
+            if self.counting:
+                for stats in self._links_of.get(b.sender_id, ()):
+                    stats.sent += 1
         self._t_s = platoon.t_s
         self._drain()
 
@@ -188,6 +204,9 @@ class VehicleLink:
     frames: int = 0
     rejected: int = 0
     counter: int = 0
+    p_acc: float = 0.0  # from the newest GUARD_MODE
+    deadline_misses: int = 0  # from the newest GUARD_STATUS
+    cycle_max_us: float = 0.0  # the longest cycle of the status frame's last 100 ms
     # (scenario time lost, scenario time back or None)
     heartbeat_gaps: list[list[float | None]] = field(default_factory=list)
 
@@ -254,11 +273,14 @@ class DaemonModes:
                 veh.last_frame_mono = now_mono
                 if decoded.frame_id == self.ids.status:
                     veh.stopping = decoded.values["state"] == self._stopping
+                    veh.deadline_misses = int(decoded.values["deadline_misses"])
+                    veh.cycle_max_us = float(decoded.values["cycle_max"])
                     continue
                 veh.frames += 1
                 veh.stopping = False
                 veh.mode = Mode(int(decoded.values["mode"]))
                 veh.reason = int(decoded.values["reason"])
+                veh.p_acc = float(decoded.values["p_acc"])
             silent = (veh.last_frame_mono is None or veh.stopping
                       or now_mono - veh.last_frame_mono > timeout)
             if silent and not veh.heartbeat_lost:
@@ -372,9 +394,7 @@ class LiveResult:
                 "acc_fraction_pre_onset": self.acc_fraction_pre_onset,
                 "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
                 "startup_s": self.startup_s,
-                "links": {f"{s}:{r}": {"genuine": ls.genuine, "falsified": ls.falsified,
-                                       "stale": ls.stale, "unauthentic": ls.unauthentic}
-                          for (s, r), ls in self.links.items()},
+                "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in self.links.items()},
                 "heartbeat_gaps": {str(v): g for v, g in self.heartbeat_gaps.items()},
                 "mode_frames": {str(v): n for v, n in self.mode_frames.items()},
                 "mode_frames_rejected": {str(v): n

@@ -163,6 +163,7 @@ class Injector:
         self.say = say
         self.falsifier = Falsifier(cfg, time.time())
         self.malformed = 0
+        self.on_first_beacon: Any = None
         self._out = session.declare_publisher(rx_key(platoon, self.receiver, self.sender))
         self._tap = session.declare_subscriber(tap_key(platoon, *link),
                                                zenoh.handlers.RingChannel(256))
@@ -189,6 +190,8 @@ class Injector:
                 self.malformed += 1
                 continue
             was_started = self.falsifier.status.onset_wall_s is not None
+            if not self.falsifier.status.seen and self.on_first_beacon is not None:
+                self.on_first_beacon()  # attached: the link's beacons come through us
             out = self.falsifier.falsify(genuine, time.time())
             if out is not None:
                 self._out.put(encode_beacon(out, key))
@@ -238,16 +241,14 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     next_report = started + 1.0
     next_silence = started + SILENCE_REPORT_S
-    attached = False
+    injector.on_first_beacon = lambda: say(
+        f"platoon-attack: attached to {link[0]}->{link[1]} ({what})")
     try:
         while not stop.is_set():
             injector.pump()
             now = time.monotonic()
-            if not attached and injector.falsifier.status.seen:
-                # attached once the link's beacons come through us, not before
-                say(f"platoon-attack: attached to {link[0]}->{link[1]} ({what})")
-                attached = True
-            elif not attached and now >= next_silence:
+            attached = injector.falsifier.status.seen > 0
+            if not attached and now >= next_silence:
                 say(f"platoon-attack: no beacons heard on {link[0]}->{link[1]} yet after "
                     f"{now - started:.0f} s (is the run driving, and is the link one of its "
                     "followers and its predecessor or leader?)")

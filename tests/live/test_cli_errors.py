@@ -6,8 +6,9 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -124,7 +125,7 @@ def test_every_option_says_what_it_is() -> None:
     from sim_harness.cli.main import build_parser as sim_parser
     from sim_harness.live.injector import build_parser as attack_parser
 
-    def walk(parser: argparse.ArgumentParser, path: str):
+    def walk(parser: argparse.ArgumentParser, path: str) -> Iterator[tuple[str, Any]]:
         for action in parser._actions:
             if isinstance(action, argparse._SubParsersAction):
                 for name, sub in action.choices.items():

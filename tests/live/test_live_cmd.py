@@ -1,0 +1,79 @@
+"""``platoon-sim live`` as a user runs it: one process runs the platoon and its daemons and
+prints where it is; ``platoon-attack`` is dropped in by hand from another, taken out again;
+Ctrl-C ends the run within 2 s, every daemon stopped, and the summary is still written."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import IO
+
+LIVE = [sys.executable, "-m", "sim_harness.cli.main", "live"]
+ATTACK = [sys.executable, "-m", "sim_harness.live.injector"]
+
+
+def _read_until(stream: IO[str], prefix: str, timeout_s: float = 60.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = stream.readline()
+        if not line:
+            break
+        if line.startswith(prefix):
+            return line
+    raise AssertionError(f"no line starting {prefix!r}")
+
+
+def test_attach_by_hand_detach_and_ctrl_c(tmp_path: Path) -> None:
+    workdir = tmp_path / "work"
+    proc = subprocess.Popen([*LIVE, "S1", "--json", "--plot", str(tmp_path),
+                             "--workdir", str(workdir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        line = _read_until(proc.stderr, "attack: platoon-attack --connect ")
+        endpoint = line.split("--connect ", 1)[1].split()[0]
+        _read_until(proc.stderr, "t=")  # the platoon is driving
+        attack = subprocess.run([*ATTACK, "--connect", endpoint, "--link", "2:3",
+                                 "--duration-s", "4", "--quiet", "offset", "--speed-mps",
+                                 "2"], capture_output=True, text=True, timeout=60)
+        assert attack.returncode == 0, attack.stdout + attack.stderr
+        assert "attached to 2->3" in attack.stdout and "detached from 2->3" in attack.stdout
+        time.sleep(3.0)  # genuine again for a while
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        stopped_s = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert stopped_s < 2.0, stopped_s  # the run, the daemons, the summary and the plot
+    report = json.loads(out)
+    assert report["outcome"] == "interrupted" and not report["collided"]
+    (attachment,) = report["injectors"]["2:3"]
+    assert attachment["detached_s"] is not None
+    assert attachment["falsified_while_attached"] > 100
+    assert attachment["falsified_after"] == 0
+    assert report["falsified_beacons"] == attachment["falsified_while_attached"]
+    assert 0.0 < report["first_fallback_after_falsified_s"] < 1.0  # the detector, the game
+    assert report["links"]["2:3"]["falsified"] > 100
+    daemon = report["daemons"]["3"]
+    assert daemon is not None and daemon["cycles"] > 500 and "detect" in daemon["stages"]
+    assert (tmp_path / "live.png").stat().st_size > 10_000
+    left = subprocess.run(["pgrep", "-f", str(workdir)], capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout  # every daemon stopped
+
+
+def test_bad_flags_are_one_line() -> None:
+    for argv, message in ((["--listen", "tcp/192.0.2.1:7447"], "cannot open a zenoh"),
+                          (["--defend", "5"], "followers are vehicles 2, 3 and 4"),
+                          (["S9"], "unknown scenario 'S9'")):
+        done = subprocess.run([*LIVE, *argv, "--plot", ""], capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode == 2, (argv, done.stderr)
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (argv, done.stderr)
