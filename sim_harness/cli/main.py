@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from onboard.runtime.cliutil import ArgumentParser, UsageError
-from sim_harness.cli import detector_cmd, game_cmd, live_cmd, scenario_cmd
+from sim_harness.cli import detector_cmd, game_cmd, live_cmd, scenario_cmd, study_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     game_cmd.add_parser(sub)
     detector_cmd.add_parser(sub)
     live_cmd.add_parsers(sub)
+    study_cmd.add_parsers(sub)
     return parser
 
 
@@ -30,9 +31,10 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.runtime.plotting import PlotUnavailable
     from onboard.runtime.resources import ResourceError
     from sim_harness.scenarios import ScenarioError
+    from sim_harness.study.params import StudyError
 
     return (UsageError, ConfigError, GameError, ModelCardError, PlotUnavailable,
-            ResourceError, ScenarioError)
+            ResourceError, ScenarioError, StudyError)
 
 
 def main(argv: list[str] | None = None) -> int:

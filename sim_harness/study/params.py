@@ -1,0 +1,239 @@
+"""Every parameter of a virtual-time run, by a dotted name: what a study's grid, ranges and
+fixed values address.
+
+    world.<field>     WorldConfig (distance_m, cruise_mps, traffic, radar noise, ...)
+    vehicle.<field>   VehicleParams (length, engine lag, limits)
+    cacc.<field>      PATH CACC gains          acc.<field>  the radar ACC's gains
+    attack.<field>    AttackConfig (kind, gamma, vmax_mps or vmax_kmh, onset_m, ...)
+    detector.model    stochastic, a shipped ONNX detector's name, or a path
+    detector.centre_mps, detector.width_mps   the stochastic stand-in's lateness
+    payoffs.<field>   the defender's eq. 2-6 (alpha_m, ..., k_c; k_c = "auto" is the smallest
+                      clear of alpha_d + alpha_m - beta_t: max(25, that + 5))
+    policy.<field>    the decision rule (rule, threshold, acc_dwell_s, rule_hold_s)
+    spacing.<field>, validity.<field>, window.<field>, rates.<field>   the cycle core's
+    defended          the followers that run the defender, e.g. [2, 3, 4]
+
+A run is a scenario, a defender (a baseline of ``sim_harness.scenarios``, or ``game`` with
+the payoffs as given), the parameters and a seed; :func:`plan` builds it, and a value of the
+wrong type or out of range is refused naming the parameter, before anything runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import math
+import typing
+from dataclasses import dataclass, replace
+from enum import Enum
+from typing import Any
+
+from onboard.core.config import CycleConfig, DecisionRule, DefenderKind
+from onboard.core.payoffs import PayoffConfig
+from onboard.core.schema import describe
+from sim_harness.attack import KMH, AttackConfig, AttackKind
+from sim_harness.scenarios import (
+    BASELINES,
+    Scenario,
+    ScenarioError,
+    defence_for,
+    scenario,
+    scenario_for_baseline,
+)
+from sim_harness.world import DefenceConfig, WorldConfig
+
+DEFENDERS = (*BASELINES, "game")  # game: the payoffs as the study sets them (alpha_m 30)
+
+
+class StudyError(ValueError):
+    """A study that cannot run: the message names the parameter, value or section."""
+
+
+@dataclass(frozen=True, slots=True)
+class RunPlan:
+    scenario: Scenario
+    defence: DefenceConfig
+    seed: int
+
+
+def _scalar_fields(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)
+            if not dataclasses.is_dataclass(hints[f.name])}
+
+
+def _types() -> dict[str, Any]:
+    """Every parameter name and its type."""
+    from onboard.core.config import (
+        DetectorRates,
+        PolicyConfig,
+        SpacingConfig,
+        ValidityConfig,
+    )
+    from onboard.core.features import WindowConfig
+    from sim_harness.controllers import AccGains, CaccGains
+    from sim_harness.dynamics import VehicleParams
+
+    spaces: dict[str, type] = {"world": WorldConfig, "vehicle": VehicleParams,
+                               "cacc": CaccGains, "acc": AccGains, "attack": AttackConfig,
+                               "payoffs": PayoffConfig, "policy": PolicyConfig,
+                               "spacing": SpacingConfig, "validity": ValidityConfig,
+                               "window": WindowConfig, "rates": DetectorRates}
+    out: dict[str, Any] = {}
+    for space, cls in spaces.items():
+        for name, tp in _scalar_fields(cls).items():
+            if (space, name) in (("policy", "defender"), ("policy", "seed"),
+                                 ("attack", "seed")):
+                continue  # the defender's name and the run's seed decide these
+            out[f"{space}.{name}"] = tp
+    out["attack.vmax_kmh"] = float
+    out["detector.model"] = str
+    out["detector.centre_mps"] = float
+    out["detector.width_mps"] = float
+    out["defended"] = tuple[int, ...]
+    return out
+
+
+PARAMETERS: dict[str, Any] = _types()
+
+
+def check_name(name: str) -> None:
+    if name not in PARAMETERS:
+        close = difflib.get_close_matches(name, list(PARAMETERS), n=3)
+        raise StudyError(f"unknown parameter {name!r}"
+                         + (f"; did you mean {', '.join(close)}?" if close else
+                            "; see platoon-sim sweep --parameters"))
+
+
+def coerce(name: str, value: Any) -> Any:
+    """A study file's value as the parameter's type (TOML integers for floats, strings for
+    enums, lists for tuples); a value that cannot be one is refused naming the parameter."""
+    check_name(name)
+    tp = PARAMETERS[name]
+    if name == "payoffs.k_c" and value == "auto":
+        return value
+    wrong = StudyError(f"{name} must be {describe(tp)}, got {value!r}")
+    if isinstance(value, bool) and tp is not bool:
+        raise wrong
+    if tp is float:
+        if not isinstance(value, int | float) or not math.isfinite(value):
+            raise wrong
+        return float(value)
+    if isinstance(tp, type) and issubclass(tp, Enum):
+        try:
+            return tp(value)
+        except ValueError:
+            raise wrong from None
+    if typing.get_origin(tp) is tuple:
+        if not isinstance(value, list | tuple) or not all(
+                isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise wrong
+        return tuple(value)
+    if not isinstance(value, tp):
+        raise wrong
+    return value
+
+
+def _set(obj: Any, field: str, value: Any, name: str) -> Any:
+    try:
+        return replace(obj, **{field: value})
+    except (ValueError, TypeError) as err:  # ConfigError is a ValueError
+        raise StudyError(f"{name} = {value!r}: {err}") from None
+
+
+def auto_k_c(payoffs: dict[str, float]) -> float:
+    """The k_c an alpha_m needs: clear of alpha_d + alpha_m - beta_t by 5, and at least
+    the default 25 (docs/design.md, the k_c floor)."""
+    return max(25.0, payoffs["alpha_d"] + payoffs["alpha_m"] - payoffs["beta_t"] + 5.0)
+
+
+def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -> RunPlan:
+    """The run that one cell, defender and seed stand for; ``params`` are coerced values."""
+    try:
+        sc = scenario(scenario_name)
+    except ScenarioError as err:
+        raise StudyError(str(err)) from None
+    if defender not in DEFENDERS:
+        raise StudyError(f"unknown defender {defender!r}; known: {', '.join(DEFENDERS)}")
+    sc = scenario_for_baseline(sc, "ideal" if defender == "ideal" else "none")
+    defence = defence_for("game_am30" if defender == "game" else defender, seed=seed)
+    world, attack, cycle = sc.world, sc.attack, defence.cycle
+    detector: dict[str, Any] = {"model": None, "centre_mps": defence.detector_centre_mps,
+                                "width_mps": defence.detector_width_mps}
+    defended = defence.defended
+    # payoffs are checked together (alpha_m and the k_c it needs are one setting)
+    payoffs = {f.name: getattr(cycle.payoffs, f.name)
+               for f in dataclasses.fields(PayoffConfig)}
+    for name in sorted(params):  # a fixed order: the same run whatever the file's order
+        value = params[name]
+        space, _, field = name.partition(".")
+        if name == "defended":
+            defended = value
+        elif name == "attack.vmax_kmh":
+            attack = _set(attack, "vmax_mps", value * KMH, name)
+        elif space == "detector":
+            detector[field] = None if field == "model" and value == "stochastic" else value
+        elif space == "world":
+            world = _set(world, field, value, name)
+        elif space in ("vehicle", "cacc", "acc"):
+            world = replace(world, **{space: _set(getattr(world, space), field, value, name)})
+        elif space == "attack":
+            attack = _set(attack, field, value, name)
+        elif space == "payoffs":
+            payoffs[field] = value
+        else:  # policy, spacing, validity, window, rates: sections of the cycle config
+            cycle = _set(cycle, space, _set(getattr(cycle, space), field, value, name), name)
+    if payoffs["k_c"] == "auto":
+        payoffs["k_c"] = auto_k_c(payoffs)
+    try:
+        cycle = replace(cycle, payoffs=PayoffConfig(**payoffs))
+    except ValueError as err:
+        hint = "" if "payoffs.k_c" in params else ' (set payoffs.k_c, or payoffs.k_c = "auto")'
+        raise StudyError(f"payoffs: {err}{hint}") from None
+    if defender == "ideal":
+        attack = replace(attack, kind=AttackKind.NONE)
+    if not (2 <= attack.receiver_id <= world.n_vehicles
+            and attack.sender_id == attack.receiver_id - 1):
+        raise StudyError(f"attack.sender_id/receiver_id {attack.sender_id}->"
+                         f"{attack.receiver_id}: must be a predecessor and its follower in "
+                         f"the {world.n_vehicles}-vehicle platoon")
+    for vid in defended:
+        if not 2 <= vid <= world.n_vehicles:
+            raise StudyError(f"defended: {vid} is not a follower of the "
+                             f"{world.n_vehicles}-vehicle platoon")
+    if attack.onset_m >= world.distance_m:
+        raise StudyError(f"attack.onset_m {attack.onset_m:g} is past the end of the route "
+                         f"(world.distance_m {world.distance_m:g})")
+    defence = _set(defence, "cycle", cycle, "cycle")
+    defence = replace(defence, defended=tuple(defended),
+                      detector_model=_model(detector["model"]),
+                      detector_centre_mps=detector["centre_mps"],
+                      detector_width_mps=detector["width_mps"])
+    return RunPlan(replace(sc, world=world, attack=attack), defence, seed)
+
+
+def _model(name: str | None) -> str | None:
+    return None if name is None else _resolved_model(name)
+
+
+@functools.lru_cache(maxsize=32)
+def _resolved_model(name: str) -> str:
+    from onboard.runtime.model_card import ModelCardError, load_card
+    from onboard.runtime.resources import ResourceError, resolve_model
+
+    try:
+        path = resolve_model(name)
+        load_card(path, CycleConfig().window)
+    except (ModelCardError, ResourceError) as err:
+        raise StudyError(f"detector.model = {name!r}: {err}") from None
+    return str(path)
+
+
+def describe_parameters() -> list[str]:
+    """``name: type`` of every parameter, for --parameters."""
+    return [f"{name}: {describe(tp)}" for name, tp in sorted(PARAMETERS.items())]
+
+
+__all__ = ["DEFENDERS", "PARAMETERS", "DecisionRule", "DefenderKind", "RunPlan",
+           "StudyError", "check_name", "coerce", "describe_parameters", "plan"]
