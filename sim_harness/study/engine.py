@@ -165,7 +165,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         if scheduler is None:
             n = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address=":0", silence_logs=40)
             client = Client(cluster)
         else:
             cluster = None

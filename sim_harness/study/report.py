@@ -238,7 +238,7 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
                 if crashed:
                     text += f"\n\u00d7{crashed}"
                 ax.text(xi, yi, text, ha="center", va="center", fontsize=7,
-                        color="black", fontweight="bold" if crashed else "normal")
+                        color=_ink(image, v), fontweight="bold" if crashed else "normal")
         ax.set_xticks(range(len(g["x_labels"])), g["x_labels"], rotation=30, fontsize=8)
         ax.set_yticks(range(len(g["y_labels"])), g["y_labels"], fontsize=8)
         title = ", ".join(t for t in (f"{spec.rows} {g['row_label']}" if spec.rows else "",
@@ -253,10 +253,19 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
     pooled = [a for a in study.axis_names if a not in (spec.x, spec.y, spec.rows, spec.cols)]
     fig.suptitle(f"{study.name} ({study.scenario}): {label}"
                  + (f"\nmean over seeds{' and ' + ', '.join(pooled) if pooled else ''}; "
-                    "\u00d7n: runs that collided (either defender)"), fontsize=9)
+                    "\u00d7n: runs that collided"
+                    + (" (both defenders' runs)" if spec.compare else "")), fontsize=9)
     assert image is not None
     fig.colorbar(image, ax=axes, shrink=0.8, label=label if len(label) < 50 else words)
     return fig
+
+
+def _ink(image: Any, value: float) -> str:
+    """Black on a light cell, white on a dark one."""
+    if not math.isfinite(value):
+        return "black"
+    r, g, b, _ = image.cmap(image.norm(value))
+    return "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.45 else "black"
 
 
 def heatmap_name(spec: Heatmap, index: int) -> str:

@@ -295,6 +295,9 @@ def parse(doc: dict[str, Any], name: str = "study") -> Study:
     random = _count(head, "random", 0, 0)
     random_seed = _count(head, "random_seed", seed, 0)
     fixed = {k: coerce(k, v) for k, v in _table(doc, "fixed").items()}
+    if "grid" in doc and not _table(doc, "grid"):
+        raise StudyError("[grid] is empty: give it an axis (\"attack.gamma\" = [0.001, 0.002])"
+                         ", or leave it out for one cell")
     axes = tuple(_axis(k, v) for k, v in _table(doc, "grid").items())
     ranges = tuple(_range(k, v) for k, v in _table(doc, "ranges").items())
     if ranges and not random:

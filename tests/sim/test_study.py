@@ -1,0 +1,245 @@
+"""platoon-sim sweep: a study file planned and refused, run on an embedded Dask cluster,
+resumed without repeating or losing a run, and reported."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("dask.distributed")
+pytest.importorskip("pyarrow")
+
+from sim_harness.cli.main import main
+from sim_harness.study.engine import RESULTS, read_rows, sweep, tasks
+from sim_harness.study.params import StudyError, plan
+from sim_harness.study.run import run_batch, run_one
+from sim_harness.study.spec import load, parse
+
+SMALL = """
+[study]
+name = "small"
+scenario = "S1"
+defenders = ["rule", "game_am30"]
+seeds = 2
+seed = 3
+[grid]
+"attack.vmax_kmh" = [5, 15]
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_a_small_study_runs_every_run_once_and_matches_compare(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]
+                                                               ) -> None:
+    study = load(_write(tmp_path, SMALL))
+    out = tmp_path / "out"
+    outcome = sweep(study, out, workers=2)
+    assert (outcome.runs_total, outcome.runs_new, outcome.runs_cached) == (8, 8, 0)
+    assert outcome.workers == 2 and outcome.runs_failed == 0
+    rows = read_rows(out / RESULTS)
+    assert len(rows) == 8 and len({r["key"] for r in rows}) == 8
+    assert {(r["defender"], r["seed"], r["attack.vmax_kmh"]) for r in rows} == {
+        (d, s, v) for d in ("rule", "game_am30") for s in (3, 4) for v in (5.0, 15.0)}
+    assert all(r["code_version"] and r["wall_s"] > 0 for r in rows)
+
+    # the row of Vmax 15 km/h, seed 3 holds what platoon-sim compare says of that run
+    assert main(["compare", "S1", "--vmax-kmh", "15", "--seed", "3", "--json"]) == 0
+    compared = json.loads(capsys.readouterr().out)
+    for defender in ("rule", "game_am30"):
+        row = next(r for r in rows if r["defender"] == defender and r["seed"] == 3
+                   and r["attack.vmax_kmh"] == 15.0)
+        expected = compared[defender]
+        for metric in ("min_gap_m", "collided", "acc_fraction_pre_onset",
+                       "first_acc_after_onset_s", "mode_switches"):
+            assert row[metric] == expected[metric], (defender, metric)
+
+    again = sweep(study, out, workers=2)
+    assert (again.runs_new, again.runs_cached) == (0, 8)
+
+
+def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    first = sweep(load(_write(tmp_path, SMALL.replace("seeds = 2", "seeds = 1"))), out,
+                  workers=1)
+    assert first.runs_new == 4
+    before = {r["key"]: r for r in read_rows(out / RESULTS)}
+    second = sweep(load(_write(tmp_path, SMALL)), out, workers=2)
+    assert (second.runs_total, second.runs_cached, second.runs_new) == (8, 4, 4)
+    after = {r["key"]: r for r in read_rows(out / RESULTS)}
+    assert len(after) == 8 and all(after[k] == v for k, v in before.items())
+
+
+def test_an_interrupted_sweep_keeps_its_runs_and_the_next_runs_the_rest(tmp_path: Path
+                                                                         ) -> None:
+    study = _write(tmp_path, SMALL.replace("seeds = 2", "seeds = 12"))  # 48 runs, ~5 s
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(study), "--out", str(out),
+           "--workers", "2", "--no-plots", "--json"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (out / RESULTS).exists() or len(read_rows(out / RESULTS)) < 6:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "the same command runs the rest" in err
+    kept = {r["key"] for r in read_rows(out / RESULTS)}
+    assert 6 <= len(kept) < 48
+
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    outcome = json.loads(rerun.stdout)
+    assert outcome["runs_cached"] == len(kept)
+    assert outcome["runs_new"] == 48 - len(kept)
+    rows = read_rows(out / RESULTS)
+    assert len(rows) == 48 and len({r["key"] for r in rows}) == 48
+    assert {r["key"] for r in rows} == {t["key"] for t in tasks(load(study))}
+
+
+def test_random_samples_stay_in_their_ranges_and_are_seeded() -> None:
+    doc = {"study": {"scenario": "S1", "defenders": ["rule"], "seeds": 1, "random": 30,
+                     "random_seed": 7},
+           "grid": {"attack.vmax_kmh": [5, 10]},
+           "ranges": {"attack.gamma": {"min": 0.0005, "max": 0.004, "log": True},
+                      "world.traffic": {"choices": ["none", "heavy"]}}}
+    study = parse(doc)
+    assert len(study.cells) == 60  # 30 samples x 2 grid values
+    gammas = [c.params["attack.gamma"] for c in study.cells]
+    assert all(0.0005 <= g <= 0.004 for g in gammas)
+    assert sum(g < 0.0014 for g in gammas) > 20  # log-uniform: half below the geometric mean
+    assert {c.params["world.traffic"] for c in study.cells} == {"none", "heavy"}
+    assert [c.params for c in parse(doc).cells] == [c.params for c in study.cells]
+    other = parse({**doc, "study": {**doc["study"], "random_seed": 8}})
+    assert [c.params for c in other.cells] != [c.params for c in study.cells]
+
+
+def test_the_study_sets_what_it_names() -> None:
+    p = plan("S1", "game", {"attack.vmax_kmh": 7.0, "payoffs.alpha_m": 12.0,
+                            "payoffs.k_c": "auto", "spacing.filter_tau_s": 0.4,
+                            "detector.centre_mps": 1.1}, 5)
+    assert p.scenario.attack.vmax_mps == pytest.approx(7.0 / 3.6)
+    assert p.seed == 5
+    row = run_one({"key": "k", "scenario": "S1", "defender": "game",
+                   "params": {"attack.vmax_kmh": 7.0}, "seed": 5})
+    assert row["key"] == "k" and "min_gap_m" in row
+
+
+@pytest.mark.parametrize(("text", "says"), [
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.vmax_kmhh'=[1]",
+     "attack.vmax_kmh"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.gamma'=['fast']",
+     "attack.gamma"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.gamma'=[]", "non-empty"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]", "empty"),
+    ("[study]\nscenario='S9'\ndefenders=['rule']\n[grid]\n'attack.gamma'=[0.001]", "S9"),
+    ("[study]\nscenario='S1'\ndefenders=['rules']\n[grid]\n'attack.gamma'=[0.001]", "rules"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\nseeds=0\n[grid]\n'attack.gamma'=[0.001]",
+     "seeds"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[ranges]\n'attack.gamma'={min=1,max=2}",
+     "random"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[fixed]\n'attack.gamma'=0.001\n"
+     "[grid]\n'attack.gamma'=[0.002]", "attack.gamma"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.onset_m'=[2000]",
+     "onset"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\nseed=[{'attack.gamma'=0.001}]",
+     "seed"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.gamma'=[0.001]\n"
+     "[[report.heatmap]]\nx='attack.gamma'\ny='attack.vmax_kmh'\nmetric='min_gap_m'",
+     "attack.vmax_kmh"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.gamma'=[0.001]\n"
+     "[[report.heatmap]]\nx='attack.gamma'\ny='attack.gamma'\nmetric='min_gapp'", "min_gapp"),
+    ("[study]\nscenario='S1'\n[study2]\n", "study2"),
+    ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid\n", "TOML"),
+])
+def test_a_bad_study_is_refused_naming_what_is_wrong(tmp_path: Path, text: str, says: str
+                                                     ) -> None:
+    if "seeds=" not in text:  # each case wrong in one thing only
+        text = text.replace("defenders=['rule']\n", "defenders=['rule']\nseeds=1\n")
+    path = _write(tmp_path, text)
+    with pytest.raises(StudyError) as err:
+        load(path)
+    assert says in str(err.value) and str(path) in str(err.value)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()  # refused before anything ran
+
+
+def test_show_reprints_the_summary_and_redraws_the_heatmaps(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    study = _write(tmp_path, SMALL.replace('name = "small"\n', "") + """
+"payoffs.alpha_m" = [10, 30]
+[[report.heatmap]]
+x = "attack.vmax_kmh"
+y = "payoffs.alpha_m"
+metric = "min_gap_m"
+compare = ["game_am30", "rule"]
+""", "mine.toml")
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--out", str(out), "--workers", "2"]) == 0
+    said = capsys.readouterr().out
+    assert said.startswith("mine: 16 runs, 16 new, 0 already done")
+    summary = (out / "summary.md").read_text(encoding="utf-8")
+    assert "# Study mine" in summary and "game_am30" in summary
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert len(pngs) == 1
+    (out / "summary.md").unlink()
+    (out / pngs[0]).unlink()
+    assert main(["study", "show", str(out)]) == 0
+    assert capsys.readouterr().out == summary
+    assert sorted(p.name for p in out.glob("*.png")) == pngs
+    assert main(["study", "show", str(out), "--json"]) == 0
+    cells = json.loads(capsys.readouterr().out)["cells"]
+    assert len(cells) == 8 and all(c["runs"] == 2 for c in cells)
+    assert main(["study", "show", str(tmp_path)]) == 2  # not a study directory
+
+
+def test_a_run_that_fails_is_reported_not_the_batch() -> None:
+    good = {"key": "a", "scenario": "S1", "defender": "rule", "params": {}, "seed": 0}
+    bad = {"key": "b", "scenario": "S1", "defender": "rule",
+           "params": {"world.n_vehicles": 1}, "seed": 0}
+    rows = run_batch([bad, good])
+    assert rows[0]["key"] == "b" and "world.n_vehicles" in rows[0]["error"]
+    assert rows[1]["key"] == "a" and "error" not in rows[1] and "min_gap_m" in rows[1]
+
+
+def test_the_heatmap_shows_the_difference_and_marks_collisions() -> None:
+    pytest.importorskip("matplotlib")
+    from sim_harness.study.report import heatmap_figure
+
+    study = parse({"study": {"scenario": "S1", "defenders": ["rule", "game"], "seeds": 2},
+                   "grid": {"attack.vmax_kmh": [5, 15], "attack.gamma": [0.001, 0.002]},
+                   "report": {"heatmap": [{"x": "attack.vmax_kmh", "y": "attack.gamma",
+                                           "metric": "min_gap_m",
+                                           "compare": ["game", "rule"]}]}})
+    rows = []
+    for t in tasks(study):
+        cell = study.cells[t["cell"]]
+        vmax = cell.params["attack.vmax_kmh"]
+        crashed = t["defender"] == "rule" and vmax == 5.0 and t["seed"] == 0
+        gap = 0.0 if crashed else (1.5 if t["defender"] == "game" else 1.0)
+        rows.append({"key": t["key"], "cell": t["cell"], "defender": t["defender"],
+                     "seed": t["seed"], "min_gap_m": gap, "collided": crashed})
+    fig = heatmap_figure(study, rows, study.heatmaps[0])
+    ax = fig.axes[0]
+    texts = sorted(t.get_text() for t in ax.texts)
+    # game 1.5 against rule 1.0 in every cell; at 5 km/h one rule run of two collided
+    assert texts == sorted(["1.00\n\u00d71", "1.00\n\u00d71", "0.50", "0.50"])
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "15"]
+    assert ax.get_xlabel() == "attack.vmax_kmh" and ax.get_ylabel() == "attack.gamma"
+    assert "game - rule" in fig.axes[-1].get_ylabel()  # the colour bar says what it shows
+    assert "runs that collided" in fig.texts[0].get_text()
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
