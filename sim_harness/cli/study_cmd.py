@@ -32,7 +32,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="check the study and say how many runs it has and are done")
     p.add_argument("--no-plots", action="store_true", help="summary.md without heatmaps")
     p.add_argument("--parameters", action="store_true",
-                   help="list every parameter a study can set, with its type, and exit")
+                   help="list every parameter a study can set, with its type and its value "
+                   "in S1 (or in the scenario given as STUDY: S2, S3), and exit")
     p.add_argument("--json", action="store_true",
                    help="print runs_total, runs_new, runs_cached, wall_s, workers as JSON")
     p.set_defaults(func=sweep_main)
@@ -56,6 +57,45 @@ def _study(path: str):  # type: ignore[no-untyped-def]
     return load(path)
 
 
+def parameter_table(scenario_name: str) -> list[str]:
+    """Every parameter a study can set: its name, type and value in ``scenario_name`` with
+    the game defender (alpha_m 30), as --parameters prints them."""
+    from enum import Enum
+
+    from onboard.core.schema import describe
+    from sim_harness.attack import KMH
+    from sim_harness.study.params import PARAMETERS, plan
+
+    p = plan(scenario_name, "game", {}, 0)
+    world, attack, defence = p.scenario.world, p.scenario.attack, p.defence
+
+    def value(name: str) -> object:
+        space, _, field = name.partition(".")
+        if name == "attack.vmax_kmh":
+            return round(attack.vmax_mps / KMH, 6)
+        if name == "defended":
+            return list(defence.defended)
+        if space == "detector":
+            got = getattr(defence, f"detector_{field}")
+            return "stochastic" if field == "model" and got is None else got
+        if space == "world":
+            return getattr(world, field)
+        if space in ("vehicle", "cacc", "acc"):
+            return getattr(getattr(world, space), field)
+        if space == "attack":
+            return getattr(attack, field)
+        if space == "payoffs":
+            return getattr(defence.cycle.payoffs, field)
+        return getattr(getattr(defence.cycle, space), field)
+
+    lines = [f"{'parameter':<32} {'type':<40} {scenario_name} with the game"]
+    for name, tp in sorted(PARAMETERS.items()):
+        v = value(name)
+        shown = v.value if isinstance(v, Enum) else v
+        lines.append(f"{name:<32} {describe(tp):<40} {shown}")
+    return lines
+
+
 def _named_copy(path: Path, name: str) -> str:
     """The study file's text, with its name written in when it took it from the file's name
     (so that ``study show DIR`` calls it as sweep did)."""
@@ -71,9 +111,7 @@ def _named_copy(path: Path, name: str) -> str:
 
 def sweep_main(args: argparse.Namespace) -> int:
     if args.parameters:
-        from sim_harness.study.params import describe_parameters
-
-        print("\n".join(describe_parameters()))
+        print("\n".join(parameter_table(args.study or "S1")))
         return 0
     if not args.study:
         raise UsageError("sweep needs a study file (or --parameters)")

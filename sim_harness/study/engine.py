@@ -170,8 +170,11 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         else:
             cluster = None
             try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as err:
+                if Path(scheduler).is_file():  # dask scheduler --scheduler-file FILE
+                    client = Client(scheduler_file=scheduler, timeout="10s")
+                else:
+                    client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as err:
                 raise StudyError(f"no Dask scheduler at {scheduler}: {err}") from None
         try:
             yield client
@@ -226,6 +229,7 @@ def sweep(study: Study, out: Path, scheduler: str | None = None, workers: int | 
                     outcome.scheduler = scheduler or "local"
                     if outcome.workers == 0:
                         raise StudyError(f"the Dask scheduler {scheduler} has no workers")
+                    _same_code(client)
                     parts = batches(todo, run_s, outcome.workers)
                     outcome.batch_runs = len(parts[0])
                     _gather(client, parts, finished, outcome)
@@ -236,6 +240,18 @@ def sweep(study: Study, out: Path, scheduler: str | None = None, workers: int | 
     store.flush()
     outcome.wall_s = time.perf_counter() - start
     return outcome
+
+
+def _same_code(client: Any) -> None:
+    """Refuses workers that would run other code than the version the rows are keyed by."""
+    here = code_version()
+    theirs = client.run(code_version)
+    other = {addr: v for addr, v in theirs.items() if v != here}
+    if other:
+        addr, version = sorted(other.items())[0]
+        raise StudyError(f"{len(other)} of {len(theirs)} Dask workers run other code than this "
+                         f"one ({addr}: {version}, here: {here}); install the same "
+                         f"platoon-guard on every worker")
 
 
 def _gather(client: Any, parts: list[list[dict[str, Any]]],

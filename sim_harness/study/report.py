@@ -175,17 +175,17 @@ def heatmap_grid(study: Study, rows: list[dict[str, Any]], spec: Heatmap
     for i in fr[1]:
         for j in fc[1]:
             value = np.full((len(y_order), len(x_order)), np.nan)
-            crashes = np.zeros((len(y_order), len(x_order)), dtype=int)
+            crashes = np.zeros((len(defenders), len(y_order), len(x_order)), dtype=int)
             runs = np.zeros_like(crashes)
             for yi in y_order:
                 for xi in x_order:
                     means = []
-                    for d in defenders:
+                    for k, d in enumerate(defenders):
                         got = pooled.get((i, j, yi, xi, d), [])
                         v = _values(got, spec.metric)
                         means.append(float(v.mean()) if v.size else np.nan)
-                        crashes[yi, xi] += sum(bool(r["collided"]) for r in got)
-                        runs[yi, xi] += len(got)
+                        crashes[k, yi, xi] = sum(bool(r["collided"]) for r in got)
+                        runs[k, yi, xi] = len(got)
                     value[yi, xi] = means[0] - means[1] if spec.compare else means[0]
             out[i, j] = {"value": value, "collided": crashes, "runs": runs,
                          "x_labels": x_labels, "y_labels": y_labels,
@@ -211,6 +211,7 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
     n_cols = max(j for _, j in grid) + 1
     first = grid[0, 0]
     fig, axes = plt.subplots(n_rows, n_cols, squeeze=False, sharex=True, sharey=True,
+                             layout="constrained",
                              figsize=(1.0 + 0.75 * len(first["x_labels"]) * n_cols + 1.5,
                                       0.9 + 0.55 * len(first["y_labels"]) * n_rows + 0.8))
     values = np.concatenate([g["value"].ravel() for g in grid.values()])
@@ -233,12 +234,12 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
                           aspect="auto")
         for yi in range(g["value"].shape[0]):
             for xi in range(g["value"].shape[1]):
-                v, crashed = g["value"][yi, xi], g["collided"][yi, xi]
+                v, crashed = g["value"][yi, xi], g["collided"][:, yi, xi]
                 text = "" if not math.isfinite(v) else f"{v:.2f}"
-                if crashed:
-                    text += f"\n\u00d7{crashed}"
+                if crashed.any():
+                    text += "\n\u00d7" + "|".join(str(int(c)) for c in crashed)
                 ax.text(xi, yi, text, ha="center", va="center", fontsize=7,
-                        color=_ink(image, v), fontweight="bold" if crashed else "normal")
+                        color=_ink(image, v), fontweight="bold" if crashed.any() else "normal")
         ax.set_xticks(range(len(g["x_labels"])), g["x_labels"], rotation=30, fontsize=8)
         ax.set_yticks(range(len(g["y_labels"])), g["y_labels"], fontsize=8)
         title = ", ".join(t for t in (f"{spec.rows} {g['row_label']}" if spec.rows else "",
@@ -251,10 +252,10 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
         if j == 0:
             ax.set_ylabel(spec.y)
     pooled = [a for a in study.axis_names if a not in (spec.x, spec.y, spec.rows, spec.cols)]
-    fig.suptitle(f"{study.name} ({study.scenario}): {label}"
-                 + (f"\nmean over seeds{' and ' + ', '.join(pooled) if pooled else ''}; "
-                    "\u00d7n: runs that collided"
-                    + (" (both defenders' runs)" if spec.compare else "")), fontsize=9)
+    marks = (f"\u00d7a|b: runs of {spec.compare[0]} | {spec.compare[1]} that collided"
+             if spec.compare else "\u00d7n: runs that collided")
+    fig.suptitle(f"{study.name} ({study.scenario}): {label}\nmean over seeds"
+                 f"{' and ' + ', '.join(pooled) if pooled else ''}; {marks}", fontsize=9)
     assert image is not None
     fig.colorbar(image, ax=axes, shrink=0.8, label=label if len(label) < 50 else words)
     return fig

@@ -84,21 +84,40 @@ def cluster(tmp_path: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
                 proc.wait()
 
 
+def test_a_worker_on_other_code_is_refused() -> None:
+    from sim_harness.study.engine import _same_code
+    from sim_harness.study.params import StudyError
+    from sim_harness.study.run import code_version
+
+    class Workers:  # what Client.run answers: each worker's return value by its address
+        def __init__(self, versions: dict[str, str]) -> None:
+            self.versions = versions
+
+        def run(self, func: object) -> dict[str, str]:
+            assert func is code_version
+            return self.versions
+
+    _same_code(Workers({"tcp://a:1": code_version(), "tcp://b:1": code_version()}))
+    with pytest.raises(StudyError, match=r"1 of 2 Dask workers run other code.*tcp://b:1"):
+        _same_code(Workers({"tcp://a:1": code_version(), "tcp://b:1": "0.1.0+old"}))
+
+
 def _metrics(rows: list[dict[str, object]]) -> dict[object, tuple[object, ...]]:
     return {r["key"]: tuple(r[m] for m in METRICS) for r in rows}
 
 
 def test_a_separate_scheduler_gives_the_embedded_rows(
         tmp_path: Path, cluster: tuple[str, subprocess.Popen[bytes]]) -> None:
-    address, _ = cluster
     path = tmp_path / "apart.toml"
     path.write_text(STUDY.format(seeds=2), encoding="utf-8")
+    # by the file dask scheduler --scheduler-file wrote (as on Slurm); the next test by address
+    info = str(tmp_path / "scheduler.json")
     cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(path), "--out",
-           str(tmp_path / "remote"), "--scheduler", address, "--no-plots", "--json"]
+           str(tmp_path / "remote"), "--scheduler", info, "--no-plots", "--json"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     said = json.loads(done.stdout)
-    assert said["scheduler"] == address and said["workers"] == 2
+    assert said["scheduler"] == info and said["workers"] == 2
     assert (said["runs_total"], said["runs_new"]) == (16, 16)
 
     embedded = sweep(load(path), tmp_path / "local", workers=2)

@@ -234,8 +234,8 @@ def test_the_heatmap_shows_the_difference_and_marks_collisions() -> None:
     fig = heatmap_figure(study, rows, study.heatmaps[0])
     ax = fig.axes[0]
     texts = sorted(t.get_text() for t in ax.texts)
-    # game 1.5 against rule 1.0 in every cell; at 5 km/h one rule run of two collided
-    assert texts == sorted(["1.00\n\u00d71", "1.00\n\u00d71", "0.50", "0.50"])
+    # game 1.5 against rule 1.0; at 5 km/h one rule run of two collided (gap 0): 1.0
+    assert texts == sorted(["1.00\n\u00d70|1", "1.00\n\u00d70|1", "0.50", "0.50"])
     assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "15"]
     assert ax.get_xlabel() == "attack.vmax_kmh" and ax.get_ylabel() == "attack.gamma"
     assert "game - rule" in fig.axes[-1].get_ylabel()  # the colour bar says what it shows
@@ -243,3 +243,15 @@ def test_the_heatmap_shows_the_difference_and_marks_collisions() -> None:
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_parameters_lists_each_with_its_type_and_value(capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    from sim_harness.study.params import PARAMETERS
+
+    assert main(["sweep", "S3", "--parameters"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(PARAMETERS) + 1
+    table = {line.split()[0]: line.split()[-1] for line in lines[1:]}
+    assert table["world.distance_m"] == "5000.0" and table["payoffs.alpha_m"] == "30.0"
+    assert table["world.traffic"] == "heavy" and table["detector.model"] == "stochastic"
