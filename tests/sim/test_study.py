@@ -239,7 +239,7 @@ def test_the_heatmap_shows_the_difference_and_marks_collisions() -> None:
     assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "15"]
     assert ax.get_xlabel() == "attack.vmax_kmh" and ax.get_ylabel() == "attack.gamma"
     assert "game - rule" in fig.axes[-1].get_ylabel()  # the colour bar says what it shows
-    assert "runs that collided" in fig.texts[0].get_text()
+    assert "runs of game | rule that collided" in fig.texts[0].get_text()
     import matplotlib.pyplot as plt
 
     plt.close(fig)
