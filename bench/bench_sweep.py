@@ -7,8 +7,10 @@ compared row by row with the results the embedded cluster wrote.
                                  --against docs/studies/boundary] [--json] [--out FILE]
 
 Targets (issue 14): speed-up of 2 workers over 1 >= 1.8x on a 2-core machine; scheduling
-overhead per run <= 5 % of a run; the separate cluster's rows equal the embedded one's on
-every metric, bit for bit.
+overhead per run <= 5 % of a run (against a plain process pool of as many processes: what
+Dask adds; from cold, the fixed start-up of processes and cluster included, and warm, per
+run alone); the separate cluster's rows equal the embedded one's on every metric, bit for
+bit.
 """
 
 from __future__ import annotations
@@ -56,6 +58,59 @@ def serial(study: Any) -> dict[str, float]:
     runs = [run_one(t)["wall_s"] for t in every]
     return {"runs": len(runs), "wall_s": time.perf_counter() - start,
             "run_mean_s": sum(runs) / len(runs)}
+
+
+def _timed_batch(part: list[dict[str, Any]]) -> float:
+    from sim_harness.study.run import run_batch
+
+    return sum(r["wall_s"] for r in run_batch(part))
+
+
+def pool(study: Any, processes: int) -> dict[str, Any]:
+    """The runs on a plain process pool, no Dask, from cold (the processes started and their
+    imports done in the time, as a sweep's are): what this machine gives ``processes``
+    processes at all, the ceiling under any scheduler's speed-up."""
+    import multiprocessing
+
+    from sim_harness.study.engine import tasks
+
+    every = tasks(study)
+    parts = [every[i:i + 10] for i in range(0, len(every), 10)]
+    start = time.perf_counter()
+    with multiprocessing.get_context("spawn").Pool(processes) as p:
+        busy = sum(p.map(_timed_batch, parts, chunksize=1))
+        wall = time.perf_counter() - start
+    return {"processes": processes, "wall_s": wall, "run_mean_s": busy / len(every)}
+
+
+def warm(study: Any, workers: int) -> dict[str, Any]:
+    """The sweep on a local cluster already up and warm (its workers have imported and run
+    once), against a warm plain pool: Dask's cost per run without any fixed start-up."""
+    import multiprocessing
+
+    from dask.distributed import Client, LocalCluster
+
+    from sim_harness.study.engine import RESULTS, read_rows, sweep, tasks
+
+    every = tasks(study)
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", silence_logs=40) as cluster, \
+            Client(cluster) as client:
+        client.run(_timed_batch, every[:2])  # imports and a first run on every worker
+        with tempfile.TemporaryDirectory() as tmp:
+            outcome = sweep(study, Path(tmp), scheduler=cluster.scheduler_address)
+            rows = read_rows(Path(tmp) / RESULTS)
+    parts = [every[i:i + 10] for i in range(0, len(every), 10)]
+    with multiprocessing.get_context("spawn").Pool(workers) as p:
+        p.map(_timed_batch, [every[:2]] * workers)
+        start = time.perf_counter()
+        busy = sum(p.map(_timed_batch, parts, chunksize=1))
+        pool_wall = time.perf_counter() - start
+    over = (outcome.wall_s - pool_wall) * workers / len(every)
+    run_s = busy / len(every)
+    return {"workers": workers, "wall_s": outcome.wall_s, "pool_wall_s": pool_wall,
+            "run_mean_s": sum(r["wall_s"] for r in rows) / len(rows), "pool_run_mean_s": run_s,
+            "overhead_s": over, "overhead_share": over / run_s}
 
 
 def embedded(study: Any, workers: int) -> dict[str, Any]:
@@ -133,10 +188,16 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
+def _median(values: list[float]) -> float:
+    return float(sorted(values)[len(values) // 2])
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs-only", action="store_true",
                         help="the 200-run study only, not the separate cluster")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="alternating rounds of 1 and 2 workers and pools (medians)")
     parser.add_argument("--study", type=Path, default=ROOT / "studies" / "boundary.toml")
     parser.add_argument("--against", type=Path, default=ROOT / "docs" / "studies" / "boundary",
                         help="the results directory the embedded sweep of --study wrote")
@@ -149,25 +210,50 @@ def main() -> int:
     from sim_harness.study.spec import parse
 
     study = parse(tomllib.loads(STUDY_200), "bench200")
-    out: dict[str, Any] = {"cpus": os.cpu_count()}
+    out: dict[str, Any] = {"cpus": os.cpu_count(), "rounds": []}
     print("serial ...", file=sys.stderr)
     out["serial"] = serial(study)
-    for n in (1, 2):
-        print(f"embedded, {n} worker(s) ...", file=sys.stderr)
-        out[f"embedded_{n}"] = embedded(study, n)
-    one, two, ser = out["embedded_1"], out["embedded_2"], out["serial"]
-    out["speedup_2_over_1"] = one["wall_s"] / two["wall_s"]
-    out["speedup_2_over_1_after_startup"] = ((one["wall_s"] - one["cluster_startup_s"])
-                                             / (two["wall_s"] - two["cluster_startup_s"]))
-    runs = ser["runs"]
-    for n in (1, 2):
-        e = out[f"embedded_{n}"]
-        # wall time on n workers beyond the runs' own time, per run, as a share of a run
-        over = (e["wall_s"] * n - e["busy_s"]) / runs
-        out[f"overhead_per_run_{n}"] = {"s": over, "share": over / ser["run_mean_s"],
-                                        "share_after_startup":
-                                        (over - e["cluster_startup_s"] * n / runs)
-                                        / ser["run_mean_s"]}
+    runs = out["serial"]["runs"]
+    # a shared machine's speed drifts by 10 % within minutes: the four settings alternate,
+    # and each figure is a median over rounds of figures taken within one round
+    for r in range(args.rounds):
+        got: dict[str, Any] = {}
+        for n in (1, 2):
+            print(f"round {r + 1}: embedded, {n} worker(s) ...", file=sys.stderr)
+            got[f"embedded_{n}"] = embedded(study, n)
+            print(f"round {r + 1}: plain process pool of {n} ...", file=sys.stderr)
+            got[f"pool_{n}"] = pool(study, n)
+            print(f"round {r + 1}: warm cluster and warm pool of {n} ...", file=sys.stderr)
+            got[f"warm_{n}"] = warm(study, n)
+        for n in (1, 2):
+            e, p = got[f"embedded_{n}"], got[f"pool_{n}"]
+            # the sweep's wall time beyond a plain pool's on as many processes, both from
+            # cold, per run and as a share of a run: what Dask and the engine add (scheduler,
+            # nannies, batching, the Parquet file)
+            over = (e["wall_s"] - p["wall_s"]) * n / runs
+            got[f"overhead_{n}"] = {"s": over, "share": over / p["run_mean_s"]}
+        got["speedup"] = got["embedded_1"]["wall_s"] / got["embedded_2"]["wall_s"]
+        got["speedup_after_startup"] = (
+            (got["embedded_1"]["wall_s"] - got["embedded_1"]["cluster_startup_s"])
+            / (got["embedded_2"]["wall_s"] - got["embedded_2"]["cluster_startup_s"]))
+        got["pool_speedup"] = got["pool_1"]["wall_s"] / got["pool_2"]["wall_s"]
+        out["rounds"].append(got)
+    rounds = out["rounds"]
+    out["median"] = {
+        "embedded_1_wall_s": _median([g["embedded_1"]["wall_s"] for g in rounds]),
+        "embedded_2_wall_s": _median([g["embedded_2"]["wall_s"] for g in rounds]),
+        "pool_1_wall_s": _median([g["pool_1"]["wall_s"] for g in rounds]),
+        "pool_2_wall_s": _median([g["pool_2"]["wall_s"] for g in rounds]),
+        "speedup_2_over_1": _median([g["speedup"] for g in rounds]),
+        "speedup_2_over_1_after_startup": _median([g["speedup_after_startup"]
+                                                   for g in rounds]),
+        "pool_speedup_2_over_1": _median([g["pool_speedup"] for g in rounds]),
+        "cluster_startup_s": _median([g[f"embedded_{n}"]["cluster_startup_s"]
+                                      for g in rounds for n in (1, 2)]),
+        **{f"overhead_{n}_{k}": _median([g[f"overhead_{n}"][k] for g in rounds])
+           for n in (1, 2) for k in ("s", "share")},
+        **{f"warm_{n}_{k}": _median([g[f"warm_{n}"][k] for g in rounds])
+           for n in (1, 2) for k in ("wall_s", "pool_wall_s", "overhead_s", "overhead_share")}}
     if not args.runs_only:
         print(f"separate scheduler and 2 workers: {args.study} ...", file=sys.stderr)
         out["apart"] = apart(args.study, args.against, 2)
@@ -177,23 +263,31 @@ def main() -> int:
         args.out.write_text(text + "\n", encoding="utf-8")
     if args.json:
         print(text)
-    else:
-        print(f"200 runs of S1, {ser['run_mean_s'] * 1e3:.0f} ms a run in one process "
-              f"({ser['wall_s']:.1f} s)")
-        for n in (1, 2):
-            e, o = out[f"embedded_{n}"], out[f"overhead_per_run_{n}"]
-            print(f"  embedded, {n} worker(s): {e['wall_s']:.1f} s (cluster start "
-                  f"{e['cluster_startup_s']:.1f} s, {e['batch_runs']} runs a task); Dask per "
-                  f"run {o['s'] * 1e3:.1f} ms = {o['share']:.1%} of a run "
-                  f"({o['share_after_startup']:.1%} after start-up)")
-        print(f"  speed-up 2 over 1: {out['speedup_2_over_1']:.2f}x "
-              f"({out['speedup_2_over_1_after_startup']:.2f}x after start-up)")
-        if "apart" in out:
-            a = out["apart"]
-            print(f"{a['study']} on {a['address']} ({a['workers']} workers): {a['runs']} runs "
-                  f"in {a['wall_s']:.1f} s; {a['keys_in_both']} keys in both, "
-                  f"{a['rows_differing']} rows differ: "
-                  f"{'identical' if a['identical'] else 'NOT identical'}")
+        return 0
+    m, ser = out["median"], out["serial"]
+    print(f"200 runs of S1, {ser['run_mean_s'] * 1e3:.0f} ms a run in one process "
+          f"({ser['wall_s']:.1f} s); medians of {len(rounds)} rounds:")
+    for n in (1, 2):
+        print(f"  embedded, {n} worker(s): {m[f'embedded_{n}_wall_s']:.1f} s, a plain pool of "
+              f"{n} {m[f'pool_{n}_wall_s']:.1f} s (both from cold): Dask costs "
+              f"{m[f'overhead_{n}_s'] * 1e3:.1f} ms a run = {m[f'overhead_{n}_share']:.1%} of "
+              f"a run (its cluster starts in {m['cluster_startup_s']:.1f} s)")
+    for n in (1, 2):
+        print(f"  warm (cluster and pool up and imported), {n}: sweep "
+              f"{m[f'warm_{n}_wall_s']:.1f} s, pool {m[f'warm_{n}_pool_wall_s']:.1f} s: Dask "
+              f"costs {m[f'warm_{n}_overhead_s'] * 1e3:.1f} ms a run = "
+              f"{m[f'warm_{n}_overhead_share']:.1%} of a run")
+    each = ", ".join(f"{g['speedup']:.2f}" for g in rounds)
+    print(f"  speed-up 2 over 1: {m['speedup_2_over_1']:.2f}x "
+          f"({m['speedup_2_over_1_after_startup']:.2f}x after start-up; rounds {each}); "
+          f"a plain pool's: "
+          f"{m['pool_speedup_2_over_1']:.2f}x")
+    if "apart" in out:
+        a = out["apart"]
+        print(f"{a['study']} on {a['address']} ({a['workers']} workers): {a['runs']} runs "
+              f"in {a['wall_s']:.1f} s; {a['keys_in_both']} keys in both, "
+              f"{a['rows_differing']} rows differ: "
+              f"{'identical' if a['identical'] else 'NOT identical'}")
     return 0
 
 

@@ -112,7 +112,20 @@ class Store:
         self._flushed = time.monotonic()
 
 
+def require() -> None:
+    """Refuses a sweep where the study extra is not installed, before anything runs."""
+    import importlib.util
+
+    missing = [m for m in ("dask.distributed", "pyarrow")
+               if importlib.util.find_spec(m.split(".")[0]) is None
+               or importlib.util.find_spec(m) is None]
+    if missing:
+        raise StudyError(f"a sweep needs {' and '.join(missing)}: "
+                         "pip install 'platoon-guard[study]'")
+
+
 def read_rows(path: Path) -> list[dict[str, Any]]:
+    require()
     import pyarrow.parquet as pq
 
     try:
@@ -143,11 +156,17 @@ def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
 def batches(todo: list[dict[str, Any]], run_s: float, workers: int,
             target_s: float = 1.5) -> list[list[dict[str, Any]]]:
     """Tasks of about ``target_s`` of work each, but never so few that a worker idles
-    while another has several left (at least two per worker while runs last)."""
+    while another has several left (at least two per worker while runs last), and the
+    last round of each worker's in quarters, so that the workers finish together."""
     size = max(1, math.ceil(target_s / max(run_s, 1e-3)))
-    if todo:
-        size = min(size, max(1, math.ceil(len(todo) / (2 * workers))))
-    return [todo[i:i + size] for i in range(0, len(todo), size)]
+    if not todo:
+        return []
+    size = min(size, max(1, math.ceil(len(todo) / (2 * workers))))
+    tail = min(len(todo), workers * size) if size >= 4 else 0
+    head = len(todo) - tail
+    small = max(1, size // 4)
+    return ([todo[i:min(i + size, head)] for i in range(0, head, size)]
+            + [todo[i:i + small] for i in range(head, len(todo), small)])
 
 
 @contextmanager
@@ -160,8 +179,15 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                          ) from None
     import dask
 
-    # a batch whose worker dies is rerun elsewhere, up to three deaths (then KilledWorker)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 3}):
+    # a batch whose worker dies is rerun elsewhere, up to three deaths (then KilledWorker);
+    # and the local workers' own housekeeping kept out of the runs' way: the statistical
+    # profiler (a stack sample every 10 ms) and the 20 ms event-loop tick cost a pure-Python
+    # run 10-15 % here (bench/bench_sweep.py)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 3,
+                          "distributed.worker.profile.enabled": False,
+                          "distributed.admin.tick.interval": "1s",
+                          "distributed.admin.system-monitor.interval": "5s",
+                          "distributed.worker.memory.monitor-interval": "1s"}):
         if scheduler is None:
             n = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -191,6 +217,7 @@ def sweep(study: Study, out: Path, scheduler: str | None = None, workers: int | 
     ``progress(done, total, cached, elapsed_s)`` is called as runs finish. The local
     cluster starts its workers by spawning: a script that calls this must do so under
     ``if __name__ == "__main__":``."""
+    require()
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     store = Store(out)

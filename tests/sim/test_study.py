@@ -16,7 +16,7 @@ pytest.importorskip("dask.distributed")
 pytest.importorskip("pyarrow")
 
 from sim_harness.cli.main import main
-from sim_harness.study.engine import RESULTS, read_rows, sweep, tasks
+from sim_harness.study.engine import RESULTS, batches, read_rows, sweep, tasks
 from sim_harness.study.params import StudyError, plan
 from sim_harness.study.run import run_batch, run_one
 from sim_harness.study.spec import load, parse
@@ -31,6 +31,13 @@ seed = 3
 [grid]
 "attack.vmax_kmh" = [5, 15]
 """
+
+# the same on a 600 m route, the attack from 300 m: runs of half the time, for the tests
+# that need many
+SHORT = SMALL.replace("[grid]", """[fixed]
+"world.distance_m" = 600
+"attack.onset_m" = 300
+[grid]""")
 
 
 def _write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
@@ -70,11 +77,11 @@ def test_a_small_study_runs_every_run_once_and_matches_compare(tmp_path: Path,
 
 def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    first = sweep(load(_write(tmp_path, SMALL.replace("seeds = 2", "seeds = 1"))), out,
+    first = sweep(load(_write(tmp_path, SHORT.replace("seeds = 2", "seeds = 1"))), out,
                   workers=1)
     assert first.runs_new == 4
     before = {r["key"]: r for r in read_rows(out / RESULTS)}
-    second = sweep(load(_write(tmp_path, SMALL)), out, workers=2)
+    second = sweep(load(_write(tmp_path, SHORT)), out, workers=2)
     assert (second.runs_total, second.runs_cached, second.runs_new) == (8, 4, 4)
     after = {r["key"]: r for r in read_rows(out / RESULTS)}
     assert len(after) == 8 and all(after[k] == v for k, v in before.items())
@@ -82,7 +89,7 @@ def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
 
 def test_an_interrupted_sweep_keeps_its_runs_and_the_next_runs_the_rest(tmp_path: Path
                                                                          ) -> None:
-    study = _write(tmp_path, SMALL.replace("seeds = 2", "seeds = 12"))  # 48 runs, ~5 s
+    study = _write(tmp_path, SHORT.replace("seeds = 2", "seeds = 12"))  # 48 runs, ~3 s
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(study), "--out", str(out),
            "--workers", "2", "--no-plots", "--json"]
@@ -178,7 +185,7 @@ def test_a_bad_study_is_refused_naming_what_is_wrong(tmp_path: Path, text: str, 
 def test_show_reprints_the_summary_and_redraws_the_heatmaps(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("matplotlib")
-    study = _write(tmp_path, SMALL.replace('name = "small"\n', "") + """
+    study = _write(tmp_path, SHORT.replace('name = "small"\n', "") + """
 "payoffs.alpha_m" = [10, 30]
 [[report.heatmap]]
 x = "attack.vmax_kmh"
@@ -255,3 +262,20 @@ def test_parameters_lists_each_with_its_type_and_value(capsys: pytest.CaptureFix
     table = {line.split()[0]: line.split()[-1] for line in lines[1:]}
     assert table["world.distance_m"] == "5000.0" and table["payoffs.alpha_m"] == "30.0"
     assert table["world.traffic"] == "heavy" and table["detector.model"] == "stochastic"
+
+
+@pytest.mark.parametrize(("n", "run_s", "workers"), [(0, 0.2, 2), (1, 0.2, 2), (7, 0.2, 2),
+                                                     (200, 0.137, 2), (203, 0.2, 3),
+                                                     (3360, 0.12, 2), (50, 5.0, 2),
+                                                     (1000, 0.01, 16)])
+def test_batches_hold_every_run_once_in_order(n: int, run_s: float, workers: int) -> None:
+    todo = [{"key": str(i)} for i in range(n)]
+    parts = batches(todo, run_s, workers)
+    assert [t for p in parts for t in p] == todo
+    if n:
+        size = len(parts[0])
+        assert size * run_s <= 1.5 + run_s  # about 1.5 s of work a task
+        assert len(parts) >= min(n, 2 * workers)  # no worker waits while runs are left
+        assert all(len(p) <= size for p in parts)
+        if size >= 4:  # the last round in smaller tasks, so that the workers end together
+            assert len(parts[-1]) <= max(1, size // 4)
