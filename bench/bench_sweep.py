@@ -188,6 +188,69 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
+def _idle(wall_s: float, slots: int, busy_s: float) -> float:
+    """Time the worker slots spent not running a run, as a share of the runs' own time.
+    Both sides are measured in the same execution, so the share holds however fast the
+    (shared, drifting) machine was at that moment."""
+    return (wall_s * slots - busy_s) / busy_s
+
+
+def summarise(out: dict[str, Any]) -> None:
+    """Medians over rounds: wall times, and the drift-proof shares of idle worker time."""
+    rounds, runs = out["rounds"], out["serial"]["runs"]
+    m: dict[str, float] = {}
+    for n in (1, 2):
+        e, p, w = (f"embedded_{n}", f"pool_{n}", f"warm_{n}")
+        m[f"{e}_wall_s"] = _median([g[e]["wall_s"] for g in rounds])
+        m[f"{p}_wall_s"] = _median([g[p]["wall_s"] for g in rounds])
+        m[f"idle_cold_dask_{n}"] = _median([_idle(g[e]["wall_s"], n, g[e]["busy_s"])
+                                            for g in rounds])
+        m[f"idle_cold_pool_{n}"] = _median([_idle(g[p]["wall_s"], n,
+                                                  g[p]["run_mean_s"] * runs) for g in rounds])
+        m[f"idle_warm_dask_{n}"] = _median([_idle(g[w]["wall_s"], n,
+                                                  g[w]["run_mean_s"] * runs) for g in rounds])
+        m[f"idle_warm_pool_{n}"] = _median([_idle(g[w]["pool_wall_s"], n,
+                                                  g[w]["pool_run_mean_s"] * runs)
+                                            for g in rounds])
+    # what 2 workers give over 1 with runs of equal speed: the engine's own speed-up
+    m["speedup_equal_runs"] = _median([2 * (1 + _idle(g["embedded_1"]["wall_s"], 1,
+                                                      g["embedded_1"]["busy_s"]))
+                                       / (1 + _idle(g["embedded_2"]["wall_s"], 2,
+                                                    g["embedded_2"]["busy_s"]))
+                                       for g in rounds])
+    m["speedup_wall"] = _median([g["speedup"] for g in rounds])
+    m["pool_speedup_wall"] = _median([g["pool_speedup"] for g in rounds])
+    m["cluster_startup_s"] = _median([g[f"embedded_{n}"]["cluster_startup_s"]
+                                      for g in rounds for n in (1, 2)])
+    out["median"] = m
+
+
+def report(out: dict[str, Any]) -> None:
+    m, ser, rounds = out["median"], out["serial"], out["rounds"]
+    print(f"200 runs of S1, {ser['run_mean_s'] * 1e3:.0f} ms a run in one process "
+          f"({ser['wall_s']:.1f} s); medians of {len(rounds)} rounds")
+    print("  worker time not spent in a run, as a share of the runs' time:")
+    for n in (1, 2):
+        print(f"    {n} worker(s): sweep {m[f'idle_warm_dask_{n}']:.1%} on a warm cluster "
+              f"(a warm plain pool {m[f'idle_warm_pool_{n}']:.1%}); "
+              f"{m[f'idle_cold_dask_{n}']:.1%} from cold, the cluster's start "
+              f"({m['cluster_startup_s']:.1f} s) and the workers' imports included "
+              f"(a plain pool from cold {m[f'idle_cold_pool_{n}']:.1%})")
+    each = ", ".join(f"{g['speedup']:.2f}" for g in rounds)
+    print(f"  speed-up of 2 workers over 1: {m['speedup_equal_runs']:.2f}x with runs of equal "
+          f"speed; by wall time {m['speedup_wall']:.2f}x (rounds {each}; a plain pool's "
+          f"{m['pool_speedup_wall']:.2f}x: this shared machine drifts)")
+    for n in (1, 2):
+        print(f"  wall: embedded {n}: {m[f'embedded_{n}_wall_s']:.1f} s, a plain pool of {n}: "
+              f"{m[f'pool_{n}_wall_s']:.1f} s")
+    if "apart" in out:
+        a = out["apart"]
+        print(f"{a['study']} on {a['address']} ({a['workers']} workers): {a['runs']} runs "
+              f"in {a['wall_s']:.1f} s; {a['keys_in_both']} keys in both, "
+              f"{a['rows_differing']} rows differ: "
+              f"{'identical' if a['identical'] else 'NOT identical'}")
+
+
 def _median(values: list[float]) -> float:
     return float(sorted(values)[len(values) // 2])
 
@@ -203,7 +266,16 @@ def main() -> int:
                         help="the results directory the embedded sweep of --study wrote")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", type=Path)
+    parser.add_argument("--summarise", type=Path, metavar="JSON",
+                        help="recompute the medians of a saved run and print them; no runs")
     args = parser.parse_args()
+    if args.summarise:
+        saved = json.loads(args.summarise.read_text(encoding="utf-8"))
+        summarise(saved)
+        if args.out:
+            args.out.write_text(json.dumps(saved, indent=2) + "\n", encoding="utf-8")
+        report(saved)
+        return 0
 
     import tomllib
 
@@ -238,22 +310,7 @@ def main() -> int:
             / (got["embedded_2"]["wall_s"] - got["embedded_2"]["cluster_startup_s"]))
         got["pool_speedup"] = got["pool_1"]["wall_s"] / got["pool_2"]["wall_s"]
         out["rounds"].append(got)
-    rounds = out["rounds"]
-    out["median"] = {
-        "embedded_1_wall_s": _median([g["embedded_1"]["wall_s"] for g in rounds]),
-        "embedded_2_wall_s": _median([g["embedded_2"]["wall_s"] for g in rounds]),
-        "pool_1_wall_s": _median([g["pool_1"]["wall_s"] for g in rounds]),
-        "pool_2_wall_s": _median([g["pool_2"]["wall_s"] for g in rounds]),
-        "speedup_2_over_1": _median([g["speedup"] for g in rounds]),
-        "speedup_2_over_1_after_startup": _median([g["speedup_after_startup"]
-                                                   for g in rounds]),
-        "pool_speedup_2_over_1": _median([g["pool_speedup"] for g in rounds]),
-        "cluster_startup_s": _median([g[f"embedded_{n}"]["cluster_startup_s"]
-                                      for g in rounds for n in (1, 2)]),
-        **{f"overhead_{n}_{k}": _median([g[f"overhead_{n}"][k] for g in rounds])
-           for n in (1, 2) for k in ("s", "share")},
-        **{f"warm_{n}_{k}": _median([g[f"warm_{n}"][k] for g in rounds])
-           for n in (1, 2) for k in ("wall_s", "pool_wall_s", "overhead_s", "overhead_share")}}
+    summarise(out)
     if not args.runs_only:
         print(f"separate scheduler and 2 workers: {args.study} ...", file=sys.stderr)
         out["apart"] = apart(args.study, args.against, 2)
@@ -264,30 +321,7 @@ def main() -> int:
     if args.json:
         print(text)
         return 0
-    m, ser = out["median"], out["serial"]
-    print(f"200 runs of S1, {ser['run_mean_s'] * 1e3:.0f} ms a run in one process "
-          f"({ser['wall_s']:.1f} s); medians of {len(rounds)} rounds:")
-    for n in (1, 2):
-        print(f"  embedded, {n} worker(s): {m[f'embedded_{n}_wall_s']:.1f} s, a plain pool of "
-              f"{n} {m[f'pool_{n}_wall_s']:.1f} s (both from cold): Dask costs "
-              f"{m[f'overhead_{n}_s'] * 1e3:.1f} ms a run = {m[f'overhead_{n}_share']:.1%} of "
-              f"a run (its cluster starts in {m['cluster_startup_s']:.1f} s)")
-    for n in (1, 2):
-        print(f"  warm (cluster and pool up and imported), {n}: sweep "
-              f"{m[f'warm_{n}_wall_s']:.1f} s, pool {m[f'warm_{n}_pool_wall_s']:.1f} s: Dask "
-              f"costs {m[f'warm_{n}_overhead_s'] * 1e3:.1f} ms a run = "
-              f"{m[f'warm_{n}_overhead_share']:.1%} of a run")
-    each = ", ".join(f"{g['speedup']:.2f}" for g in rounds)
-    print(f"  speed-up 2 over 1: {m['speedup_2_over_1']:.2f}x "
-          f"({m['speedup_2_over_1_after_startup']:.2f}x after start-up; rounds {each}); "
-          f"a plain pool's: "
-          f"{m['pool_speedup_2_over_1']:.2f}x")
-    if "apart" in out:
-        a = out["apart"]
-        print(f"{a['study']} on {a['address']} ({a['workers']} workers): {a['runs']} runs "
-              f"in {a['wall_s']:.1f} s; {a['keys_in_both']} keys in both, "
-              f"{a['rows_differing']} rows differ: "
-              f"{'identical' if a['identical'] else 'NOT identical'}")
+    report(out)
     return 0
 
 

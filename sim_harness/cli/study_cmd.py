@@ -166,7 +166,13 @@ def sweep_main(args: argparse.Namespace) -> int:
 
 def show_main(args: argparse.Namespace) -> int:
     from sim_harness.study.engine import RESULTS, Store
-    from sim_harness.study.report import _grouped, cell_stats, study_rows, write_reports
+    from sim_harness.study.report import (
+        _grouped,
+        cell_stats,
+        results_version,
+        study_rows,
+        write_reports,
+    )
 
     out_dir = Path(args.dir)
     if not (out_dir / STUDY_COPY).is_file() or not (out_dir / RESULTS).is_file():
@@ -175,6 +181,7 @@ def show_main(args: argparse.Namespace) -> int:
     study = _study(str(out_dir / STUDY_COPY))
     rows = list(Store(out_dir).rows.values())
     if args.json:
+        rows, _ = results_version(study, rows)
         groups = _grouped(study, study_rows(study, rows))
         cells = [{**c.labels, "defender": d, **cell_stats(groups.get((c.index, d), []))}
                  for c in study.cells for d in study.defenders]

@@ -56,9 +56,10 @@ class SweepOutcome:
                 "batch_runs": self.batch_runs, "scheduler": self.scheduler}
 
 
-def tasks(study: Study) -> list[dict[str, Any]]:
-    """Every run of the study with its key and the columns that say what it is."""
-    version = code_version()
+def tasks(study: Study, version: str | None = None) -> list[dict[str, Any]]:
+    """Every run of the study with its key (at this code version, or ``version``) and the
+    columns that say what it is."""
+    version = version or code_version()
     cells = {c.index: c for c in study.cells}
     models: dict[tuple[int, str], str | None] = {}
     out = []

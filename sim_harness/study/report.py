@@ -4,13 +4,14 @@ collisions, fallback without attack) and heatmaps, from the rows of ``runs.parqu
 from __future__ import annotations
 
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sim_harness.study.engine import tasks
+from sim_harness.study.run import code_version
 from sim_harness.study.spec import Heatmap, Study
 
 _MAX_CATEGORIES = 10  # a sampled number with more distinct values is binned for a heatmap
@@ -21,6 +22,27 @@ def study_rows(study: Study, rows: list[dict[str, Any]]) -> list[dict[str, Any]]
     """The rows of this study at this code version (others in the file are left out)."""
     by_key = {r["key"]: r for r in rows}
     return [by_key[t["key"]] for t in tasks(study) if t["key"] in by_key]
+
+
+def results_version(study: Study, rows: list[dict[str, Any]]
+                    ) -> tuple[list[dict[str, Any]], str]:
+    """The rows to report and the code version they are of: this code's where the file has
+    any of this study at it, else the version the file has most of this study's runs at
+    (results of older code, shown as they are under this code's keys; a sweep would run
+    them again)."""
+    here = code_version()
+    if study_rows(study, rows):
+        return rows, here
+    counts = Counter(r.get("code_version") for r in rows if r.get("study") == study.name)
+    if not counts:
+        return rows, here
+    version = str(counts.most_common(1)[0][0])
+    by_key = {r["key"]: r for r in rows}
+    moved = []
+    for now, then in zip(tasks(study), tasks(study, version), strict=True):
+        if then["key"] in by_key:
+            moved.append({**by_key[then["key"]], "key": now["key"]})
+    return moved, version
 
 
 def _fmt(value: float | None, digits: int = 2) -> str:
@@ -60,7 +82,7 @@ def _grouped(study: Study, rows: list[dict[str, Any]]) -> dict[tuple[int, str],
 
 
 def summary_markdown(study: Study, rows: list[dict[str, Any]],
-                     images: list[Path] | None = None) -> str:
+                     images: list[Path] | None = None, version: str | None = None) -> str:
     rows = study_rows(study, rows)
     groups = _grouped(study, rows)
     total = len(study.runs())
@@ -70,6 +92,12 @@ def summary_markdown(study: Study, rows: list[dict[str, Any]],
     lines += [f"{len(study.cells)} cells x {len(study.defenders)} defenders x {study.seeds} "
               f"seeds (from {study.seed}) = {total} runs; {len(rows)} in the results"
               + ("" if len(rows) == total else f", {total - len(rows)} not yet run") + ".", ""]
+    here = code_version()
+    if version and version != here:
+        lines += [f"Results of code version `{version}`; this code is `{here}`, and "
+                  "`platoon-sim sweep` would run them again.", ""]
+    elif rows:
+        lines += [f"Code version `{here}`.", ""]
     if study.fixed:
         lines += ["Fixed: " + ", ".join(f"`{k} = {v}`" for k, v in study.fixed.items()), ""]
     lines += ["Per cell and defender, over seeds: min gap over every pair (mean, sd, worst), "
@@ -202,6 +230,9 @@ _METRIC_WORDS = {"min_gap_m": "min gap over every pair, m",
                  "mode_switches": "mode switches"}
 
 
+_FRACTIONS = frozenset({"acc_fraction_pre_onset", "acc_fraction_post_onset", "collided"})
+
+
 def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> Any:
     from onboard.runtime.plotting import pyplot
 
@@ -222,10 +253,15 @@ def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> A
         lim = lim or 1.0
         cmap, vmin, vmax = "RdBu", -lim, lim
         label = f"{spec.compare[0]} - {spec.compare[1]}: {words}"
+    elif spec.metric in _FRACTIONS:  # a share of time or of runs: on its whole scale
+        cmap, vmin, vmax = "viridis", 0.0, 1.0
+        label = f"{spec.defender}: {words}"
     else:
         cmap = "viridis"
         vmin = float(finite.min()) if finite.size else 0.0
         vmax = float(finite.max()) if finite.size else 1.0
+        if vmax <= vmin:
+            vmin, vmax = vmin - 0.5, vmax + 0.5
         label = f"{spec.defender}: {words}"
     image = None
     for (i, j), g in grid.items():
@@ -279,6 +315,7 @@ def heatmap_name(spec: Heatmap, index: int) -> str:
 def write_reports(study: Study, rows: list[dict[str, Any]], out: Path,
                   plots: bool = True) -> list[Path]:
     """``out/summary.md`` and one PNG per heatmap of the study; the paths written."""
+    rows, version = results_version(study, rows)
     images: list[Path] = []
     if plots and study_rows(study, rows):
         from onboard.runtime.plotting import PlotUnavailable, pyplot
@@ -295,5 +332,5 @@ def write_reports(study: Study, rows: list[dict[str, Any]], out: Path,
                 plt.close(fig)
                 images.append(path)
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(study, rows, images), encoding="utf-8")
+    summary.write_text(summary_markdown(study, rows, images, version), encoding="utf-8")
     return [summary, *images]

@@ -279,3 +279,30 @@ def test_batches_hold_every_run_once_in_order(n: int, run_s: float, workers: int
         assert all(len(p) <= size for p in parts)
         if size >= 4:  # the last round in smaller tasks, so that the workers end together
             assert len(parts[-1]) <= max(1, size // 4)
+
+
+def test_show_draws_results_of_older_code_and_says_so(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    from sim_harness.study.engine import write_rows
+
+    path = _write(tmp_path, SHORT.replace("seeds = 2", "seeds = 1"))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    capsys.readouterr()
+    assert main(["study", "show", str(out), "--json"]) == 0
+    now = json.loads(capsys.readouterr().out)["cells"]
+    # the same rows as if an older code version had written them
+    study = load(path)
+    old = {t["key"]: o["key"] for t, o in zip(tasks(study), tasks(study, "0.0.1+old"),
+                                              strict=True)}
+    rows = [{**r, "key": old[r["key"]], "code_version": "0.0.1+old"}
+            for r in read_rows(out / RESULTS)]
+    write_rows(out / RESULTS, rows)
+    assert main(["study", "show", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cells"] == now
+    assert main(["study", "show", str(out), "--no-plots"]) == 0
+    said = capsys.readouterr().out
+    assert "Results of code version `0.0.1+old`" in said and "would run them again" in said
+    assert main(["sweep", str(path), "--out", str(out), "--dry-run", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs_to_run"] == 4
