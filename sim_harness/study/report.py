@@ -45,6 +45,10 @@ def results_version(study: Study, rows: list[dict[str, Any]]
     return moved, version
 
 
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
 def _fmt(value: float | None, digits: int = 2) -> str:
     if value is None or not math.isfinite(value):
         return "-"
@@ -89,8 +93,9 @@ def summary_markdown(study: Study, rows: list[dict[str, Any]],
     lines = [f"# Study {study.name}: {study.scenario}, {', '.join(study.defenders)}", ""]
     if study.description:
         lines += [study.description, ""]
-    lines += [f"{len(study.cells)} cells x {len(study.defenders)} defenders x {study.seeds} "
-              f"seeds (from {study.seed}) = {total} runs; {len(rows)} in the results"
+    lines += [f"{_n(len(study.cells), 'cell')} x {_n(len(study.defenders), 'defender')} x "
+              f"{_n(study.seeds, 'seed')} (from {study.seed}) = {_n(total, 'run')}; "
+              f"{len(rows)} in the results"
               + ("" if len(rows) == total else f", {total - len(rows)} not yet run") + ".", ""]
     here = code_version()
     if version and version != here:
