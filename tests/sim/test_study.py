@@ -4,10 +4,10 @@ resumed without repeating or losing a run, and reported."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -89,29 +89,34 @@ def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
 
 def test_an_interrupted_sweep_keeps_its_runs_and_the_next_runs_the_rest(tmp_path: Path
                                                                          ) -> None:
-    study = _write(tmp_path, SHORT.replace("seeds = 2", "seeds = 12"))  # 48 runs, ~3 s
+    # 40 runs of S1, ~3 s of work on 2 workers; stopped once its progress says a tenth done
+    study = _write(tmp_path, SMALL.replace("seeds = 2", "seeds = 10"))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(study), "--out", str(out),
-           "--workers", "2", "--no-plots", "--json"]
+           "--workers", "2", "--no-plots"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not (out / RESULTS).exists() or len(read_rows(out / RESULTS)) < 6:
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.1)
+    assert proc.stderr is not None
+    done = 0
+    while done < 4:  # lines like "[##....] 4/40 runs (0 cached) 3.1 runs/s, 12 s left"
+        line = proc.stderr.readline()
+        assert line, proc.communicate()
+        got = re.search(r"(\d+)/40 runs", line)
+        done = int(got.group(1)) if got else done
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
+    said, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, f"not interrupted: it ended first ({said}) {err}"
     assert "the same command runs the rest" in err
     kept = {r["key"] for r in read_rows(out / RESULTS)}
-    assert 6 <= len(kept) < 48
+    assert done <= len(kept) < 40  # every run it had counted is in the file
 
+    cmd.append("--json")
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     outcome = json.loads(rerun.stdout)
     assert outcome["runs_cached"] == len(kept)
-    assert outcome["runs_new"] == 48 - len(kept)
+    assert outcome["runs_new"] == 40 - len(kept)
     rows = read_rows(out / RESULTS)
-    assert len(rows) == 48 and len({r["key"] for r in rows}) == 48
+    assert len(rows) == 40 and len({r["key"] for r in rows}) == 40
     assert {r["key"] for r in rows} == {t["key"] for t in tasks(load(study))}
 
 
