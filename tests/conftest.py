@@ -3,6 +3,7 @@ schema (never from string templates), the shipped model, loopback endpoints."""
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,13 @@ import pytest
 
 from onboard.runtime.zenoh_config import free_loopback_port
 from tests.support.configs import config_with, write_config
+
+# A suite started in the background of a shell (``nohup pytest &``, some CI runners) starts
+# with SIGINT ignored, and an ignored signal stays ignored across exec: the tests that stop
+# a command with Ctrl-C would find it deaf. Caught here, SIGINT is back to its default in
+# every process the tests start.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
