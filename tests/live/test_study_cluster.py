@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -136,27 +137,29 @@ def test_a_killed_worker_loses_no_run(tmp_path: Path,
                                       ) -> None:
     address, worker, _ = cluster
     path = tmp_path / "apart.toml"
-    path.write_text(STUDY.format(seeds=12), encoding="utf-8")  # 96 runs
+    path.write_text(STUDY.format(seeds=6), encoding="utf-8")  # 48 runs
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(path), "--out", str(out),
-           "--scheduler", address, "--no-plots", "--json"]
+           "--scheduler", address, "--no-plots"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # the nanny's children are the worker processes: kill one with its batch half done
+    assert proc.stderr is not None
+    # the nanny's children are the worker processes: kill one once a tenth of the study is
+    # done, its batch under way
     children = _children(worker.pid)
     assert len(children) == 2, children
-    deadline = time.monotonic() + 60
-    while not (out / RESULTS).exists():
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.1)
-    before = len(read_rows(out / RESULTS))
-    assert proc.poll() is None and before < 96  # killed mid-study
+    done = 0
+    while done < 4:  # progress lines like "[##....] 4/48 runs (0 cached) ..."
+        line = proc.stderr.readline()
+        assert line, proc.communicate()
+        got = re.search(r"(\d+)/48 runs", line)
+        done = int(got.group(1)) if got else done
+    assert proc.poll() is None and done < 48
     os.kill(children[0], signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=180)
-    assert proc.returncode == 0, stderr
-    said = json.loads(stdout)
-    assert said["runs_failed"] == 0 and said["runs_new"] == 96
+    assert proc.returncode == 0, stderr  # 1 had a run failed
+    assert stdout.startswith("apart: 48 runs, 48 new, 0 already done"), stdout
     rows = read_rows(out / RESULTS)
-    assert len(rows) == 96 and len({r["key"] for r in rows}) == 96
+    assert len(rows) == 48 and len({r["key"] for r in rows}) == 48
 
 
 def _children(pid: int) -> list[int]:

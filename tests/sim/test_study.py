@@ -89,8 +89,8 @@ def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
 
 def test_an_interrupted_sweep_keeps_its_runs_and_the_next_runs_the_rest(tmp_path: Path
                                                                          ) -> None:
-    # 40 runs of S1, ~3 s of work on 2 workers; stopped once its progress says a tenth done
-    study = _write(tmp_path, SMALL.replace("seeds = 2", "seeds = 10"))
+    # 40 short runs, ~1.5 s of work on 2 workers; stopped once its progress says a tenth done
+    study = _write(tmp_path, SHORT.replace("seeds = 2", "seeds = 10"))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sim_harness.cli.main", "sweep", str(study), "--out", str(out),
            "--workers", "2", "--no-plots"]

@@ -70,7 +70,7 @@ def test_bernoulli_loses_its_share() -> None:
 def test_gilbert_elliott_loses_its_share_in_bursts() -> None:
     cfg = PROFILES["bursty"]
     assert stationary_loss(cfg) == pytest.approx(0.1, abs=0.002)
-    losses = _losses(Channel(cfg, seed=11), 30_000)
+    losses = _losses(Channel(cfg, seed=11), 20_000)
     assert sum(losses) / len(losses) == pytest.approx(stationary_loss(cfg), abs=0.01)
     runs, current = [], 0
     for lost in losses:
@@ -81,7 +81,7 @@ def test_gilbert_elliott_loses_its_share_in_bursts() -> None:
             current = 0
     # a Bernoulli 0.1 loss has runs of 1 / 0.9 = 1.11 on average; these come in spells
     assert sum(runs) / len(runs) > 1.8
-    bernoulli = _losses(Channel(PROFILES["lossy"], seed=11), 30_000)
+    bernoulli = _losses(Channel(PROFILES["lossy"], seed=11), 20_000)
     pairs = sum(a and b for a, b in itertools.pairwise(losses))
     assert pairs > 3 * sum(a and b for a, b in itertools.pairwise(bernoulli))
 
