@@ -164,22 +164,31 @@ def apart(study_path: Path, against: Path, workers: int) -> dict[str, Any]:
             if done.returncode != 0:
                 raise SystemExit(f"bench_sweep: the sweep failed:\n{done.stderr}")
             said = json.loads(done.stdout)
-            remote = {r["key"]: r for r in read_rows(out / RESULTS)}
+            remote = {_identity(r): r for r in read_rows(out / RESULTS)}
         finally:
             for proc in reversed(procs):
                 if proc.poll() is None:
                     os.killpg(proc.pid, signal.SIGTERM)
                     proc.wait(timeout=30)
-    local = {r["key"]: r for r in read_rows(against / RESULTS)}
+    local = {_identity(r): r for r in read_rows(against / RESULTS)}
     shared = sorted(set(remote) & set(local))
+    # rows matched by what they are (cell, defender, seed); keys and code versions compared
+    # apart, as committed results may be of an earlier code version with the same numbers
     differ = [k for k in shared
               if set(remote[k]) != set(local[k])
-              or any(not _same(remote[k][c], local[k][c]) for c in set(remote[k]) - PLACE)]
+              or any(not _same(remote[k][c], local[k][c])
+                     for c in set(remote[k]) - PLACE - {"key", "code_version"})]
+    versions = sorted({r["code_version"] for r in [*remote.values(), *local.values()]})
     return {"study": str(study_path), "against": str(against), "address": said["scheduler"],
             "workers": said["workers"], "runs": said["runs_total"], "wall_s": said["wall_s"],
             "rows_remote": len(remote), "rows_embedded": len(local),
             "keys_in_both": len(shared), "rows_differing": len(differ),
+            "code_versions": versions,
             "identical": len(shared) == len(remote) == len(local) and not differ}
+
+
+def _identity(row: dict[str, Any]) -> tuple[Any, ...]:
+    return (row["study"], row["cell"], row["defender"], row["seed"])
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -246,9 +255,10 @@ def report(out: dict[str, Any]) -> None:
     if "apart" in out:
         a = out["apart"]
         print(f"{a['study']} on {a['address']} ({a['workers']} workers): {a['runs']} runs "
-              f"in {a['wall_s']:.1f} s; {a['keys_in_both']} keys in both, "
+              f"in {a['wall_s']:.1f} s; {a['keys_in_both']} runs in both, "
               f"{a['rows_differing']} rows differ: "
-              f"{'identical' if a['identical'] else 'NOT identical'}")
+              f"{'identical' if a['identical'] else 'NOT identical'}"
+              f" (code versions: {', '.join(a.get('code_versions', []))})")
 
 
 def _median(values: list[float]) -> float:
@@ -266,9 +276,17 @@ def main() -> int:
                         help="the results directory the embedded sweep of --study wrote")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", type=Path)
+    parser.add_argument("--apart-only", action="store_true",
+                        help="only the study on a separately started cluster, compared")
     parser.add_argument("--summarise", type=Path, metavar="JSON",
                         help="recompute the medians of a saved run and print them; no runs")
     args = parser.parse_args()
+    if args.apart_only:
+        got = {"apart": apart(args.study, args.against, 2)}
+        print(json.dumps(got["apart"], indent=2))
+        if args.out:
+            args.out.write_text(json.dumps(got, indent=2) + "\n", encoding="utf-8")
+        return 0
     if args.summarise:
         saved = json.loads(args.summarise.read_text(encoding="utf-8"))
         summarise(saved)
