@@ -87,3 +87,15 @@ def _parse(raw: dict[str, Any]) -> ModelCard:
     rates = raw["rates"]
     return ModelCard(raw["name"], inp["name"], raw["output"]["name"], features, threshold,
                      window, raw["model_sha256"], float(rates["tpr"]), float(rates["fpr"]), raw)
+
+
+def checked_model(name: str) -> Path:
+    """A shipped model by name, or a path, whose card loads against the default window:
+    what a CLI flag or a study naming a detector takes. ResourceError or ModelCardError,
+    saying why, where it cannot."""
+    from onboard.core.config import CycleConfig
+    from onboard.runtime.resources import resolve_model
+
+    path = resolve_model(name)
+    load_card(path, CycleConfig().window)
+    return path

@@ -85,13 +85,10 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
     name = args.detector
     if name == "stochastic":
         return None
-    from onboard.core.config import CycleConfig
-    from onboard.runtime.model_card import ModelCardError, load_card
-    from onboard.runtime.resources import ResourceError, resolve_model
+    from onboard.runtime.model_card import ModelCardError, checked_model
+    from onboard.runtime.resources import ResourceError
 
     try:
-        path = resolve_model(name)
-        load_card(path, CycleConfig().window)
+        return str(checked_model(name))
     except (ModelCardError, ResourceError) as err:
         raise UsageError(f"--detector {name}: {err}") from err
-    return str(path)

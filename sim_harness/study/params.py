@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Any
 
-from onboard.core.config import CycleConfig, DecisionRule, DefenderKind
+from onboard.core.config import DecisionRule, DefenderKind
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import describe
 from sim_harness.attack import KMH, AttackConfig, AttackKind
@@ -219,15 +219,13 @@ def _model(name: str | None) -> str | None:
 
 @functools.lru_cache(maxsize=32)
 def _resolved_model(name: str) -> str:
-    from onboard.runtime.model_card import ModelCardError, load_card
-    from onboard.runtime.resources import ResourceError, resolve_model
+    from onboard.runtime.model_card import ModelCardError, checked_model
+    from onboard.runtime.resources import ResourceError
 
     try:
-        path = resolve_model(name)
-        load_card(path, CycleConfig().window)
+        return str(checked_model(name))
     except (ModelCardError, ResourceError) as err:
         raise StudyError(f"detector.model = {name!r}: {err}") from None
-    return str(path)
 
 
 def describe_parameters() -> list[str]:
