@@ -58,7 +58,8 @@ class VcanRig:
             zenoh={"connect": (f"tcp/127.0.0.1:{port}",)},
             can={"interface": "socketcan", "channel": channel},
             cycle=replace(DaemonConfig().cycle, validity=ValidityConfig(
-                beacon_timeout_s=min(0.1 * SLOW, 2.0), radar_timeout_s=min(0.05 * SLOW, 2.0),
+                beacon_timeout_intervals=min(10.0 * SLOW, 200.0),
+                radar_timeout_s=min(0.05 * SLOW, 2.0),
                 ego_timeout_s=min(0.05 * SLOW, 2.0), fault_recovery_s=0.2)))
         config = write_config(tmp / "vehicle3-vcan.toml", cfg)
         self.log = (tmp / "daemon.log").open("w")

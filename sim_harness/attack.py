@@ -11,6 +11,10 @@ from onboard.core.payoffs import PayoffConfig, beta_s, solve_paper_cached
 from onboard.core.rng import STREAM_ATTACKER, uniform
 
 KMH = 1.0 / 3.6  # m/s per km/h
+# gamma is the paper's growth per falsified beacon at its 100 Hz beacons; on a radio that
+# beacons every T s each falsified beacon grows by gamma * T / PAPER_BEACON_INTERVAL_S, so the
+# ramp to Vmax takes the paper's 1 / gamma beacons' worth of time (10 s) at any rate
+PAPER_BEACON_INTERVAL_S = 0.01
 
 
 class AttackKind(StrEnum):
@@ -22,7 +26,7 @@ class AttackKind(StrEnum):
 @dataclass(frozen=True, slots=True)
 class AttackConfig:
     kind: AttackKind = AttackKind.GREEDY
-    gamma: float = 0.001  # per step
+    gamma: float = 0.001  # per 10 ms of falsified beacons (PAPER_BEACON_INTERVAL_S)
     vmax_mps: float = 10.0 * KMH
     onset_m: float = 500.0  # distance driven by the target before the attack starts
     sender_id: int = 2

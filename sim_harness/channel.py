@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import heapq
 import math
 import struct
 from dataclasses import dataclass, field, replace
@@ -223,10 +224,18 @@ def _pairwise(p: float, d: int) -> float:
     return total
 
 
+# At and above this SINR the model's packet error is 0.0 in double precision (1e-12 at
+# 11 dB for a 200-byte beacon): the sums are skipped. Free space at 20 dBm, -95 dBm, stays
+# above it to ~570 m, so a platoon's own links never pay for them without a jammer.
+SINR_ERROR_FREE_DB = 12.0
+
+
 def packet_error(sinr_db: float, payload_bytes: int) -> float:
     """The NIST error-rate model's packet error for QPSK at code rate 1/2 (802.11p at 6 Mbps
     in 10 MHz): the uncoded QPSK bit error at this SINR, its union bound through the code,
     and a frame of the payload and MAC overhead that must arrive without one."""
+    if sinr_db >= SINR_ERROR_FREE_DB:
+        return 0.0
     snr = 10.0 ** (sinr_db / 10.0)
     p = 0.5 * math.erfc(math.sqrt(snr / 2.0))
     pe = min(1.0, sum(beta * _pairwise(p, d) for d, beta in _BETA_HALF))
@@ -338,3 +347,99 @@ def stationary_loss(cfg: ChannelConfig) -> float:
         bad = cfg.p_good_to_bad / (cfg.p_good_to_bad + cfg.p_bad_to_good)
         return bad * cfg.loss_bad + (1 - bad) * cfg.loss_good
     return 0.0
+
+
+# -- the air of a run: who beacons in a step, and each beacon's fate on each link ------
+
+@dataclass(frozen=True, slots=True)
+class Fate:
+    """One beacon on one link: whether it arrives, and when (scenario time)."""
+
+    sender: int
+    receiver: int
+    number: int  # the sender's beacon count, from 0
+    sent_s: float
+    delivered: bool
+    arrive_s: float
+    cause: str  # "ok" or why it was lost (see :class:`Delivery`)
+
+
+class Air:
+    """The channel of one run on the world's step grid, the same for the virtual world and
+    the live radio medium: in step ``k`` (time ``k * dt``) a sender puts on air the beacons
+    whose times fall in ``[k dt, (k+1) dt)`` (at most one: the interval is at least a step),
+    carrying its state of that step and sent at the step's time; each is delivered to each
+    of its receivers ``delay`` later or lost. A receiver takes in a beacon at the first step
+    at or after its arrival: with the delays of 802.11p (well under a step) that is the next
+    step; on the ideal radio, the same step.
+
+    ``links``: sender -> the receivers that listen to it."""
+
+    def __init__(self, cfg: ChannelConfig, seed: int, links: dict[int, tuple[int, ...]],
+                 dt_s: float) -> None:
+        cfg.check_period(dt_s)
+        self.cfg = cfg
+        self.channel = Channel(cfg, seed)
+        self.links = {s: tuple(rs) for s, rs in links.items()}
+        self.dt_s = dt_s
+        # the ideal radio: every sender, every step, every beacon at once
+        self.every_step = (abs(cfg.beacon_interval_s - dt_s) < 1e-12
+                           and not cfg.desynchronised and not cfg.delay
+                           and not cfg.path_loss and not cfg.jammer
+                           and cfg.loss is LossModel.NONE)
+        self._steps = cfg.beacon_interval_s / dt_s
+        self._offsets = {s: self.channel.offset_s(s) for s in self.links}
+
+    def beacon_number(self, sender: int, k: int) -> int | None:
+        """The number of the beacon ``sender`` sends in step ``k``, or None: none this step."""
+        if self.every_step:
+            return k
+        t0, t1 = k * self.dt_s, (k + 1) * self.dt_s
+        interval, offset = self.cfg.beacon_interval_s, self._offsets.get(sender, 0.0)
+        n = max(0, math.ceil((t0 - offset) / interval - 1e-9))
+        t = offset + n * interval
+        return n if t0 - 1e-12 <= t < t1 - 1e-12 else None
+
+    def fates(self, sender: int, number: int, k: int, position_m: dict[int, float] | list[float]
+              ) -> list[Fate]:
+        """Beacon ``number`` of ``sender``, sent in step ``k``, on each of its links;
+        ``position_m``: each vehicle's front position by id (a list: index = id - 1)."""
+        t = k * self.dt_s
+        receivers = self.links.get(sender, ())
+        if self.every_step:
+            return [Fate(sender, r, number, t, True, t, "ok") for r in receivers]
+        pos = (position_m.__getitem__ if isinstance(position_m, dict)
+               else lambda vid: position_m[vid - 1])
+        out = []
+        for r in receivers:
+            xr = pos(r)
+            d = self.channel.transmit(sender, r, number, t, abs(pos(sender) - xr), xr)
+            out.append(Fate(sender, r, number, t, d.delivered, t + d.delay_s, d.cause))
+        return out
+
+    def due_step(self, arrive_s: float) -> int:
+        """The first step at or after a beacon's arrival."""
+        return math.ceil(arrive_s / self.dt_s - 1e-9)
+
+
+class InFlight:
+    """Beacons on their way, released at the step they arrive (both worlds keep one)."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[int, int, int, int, Any]] = []
+        self._count = 0
+
+    def push(self, due_step: int, sender: int, receiver: int, item: Any) -> None:
+        self._count += 1
+        heapq.heappush(self._heap, (due_step, self._count, sender, receiver, item))
+
+    def due(self, k: int) -> list[tuple[int, int, Any]]:
+        """(sender, receiver, item) of every beacon due by step ``k``, in the order sent."""
+        heap, out = self._heap, []
+        while heap and heap[0][0] <= k:
+            _, _, s, r, item = heapq.heappop(heap)
+            out.append((s, r, item))
+        return out
+
+    def __len__(self) -> int:
+        return len(self._heap)

@@ -21,6 +21,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from onboard.core.messages import Beacon, Mode
+from sim_harness.channel import ChannelConfig
 from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
 from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
 from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
@@ -47,12 +48,15 @@ class WorldConfig:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     cacc: CaccGains = field(default_factory=CaccGains)
     acc: AccGains = field(default_factory=AccGains)
+    # the V2V radio (sim_harness.channel): the ideal one by default, the paper's
+    channel: ChannelConfig = field(default_factory=ChannelConfig)
 
     def __post_init__(self) -> None:
         if self.n_vehicles < 3:
             raise ValueError(f"a platoon needs at least 3 vehicles, got {self.n_vehicles}")
         if self.dt_s <= 0 or self.distance_m <= 0 or self.cruise_mps <= 0:
             raise ValueError("dt_s, distance_m and cruise_mps must be > 0")
+        self.channel.check_period(self.dt_s)
 
     @property
     def max_time_s(self) -> float:
@@ -80,6 +84,16 @@ def disturbances(world: WorldConfig, seed: int) -> Disturbances:
     return Disturbances(v_ref.tolist(), a_ref.tolist(),
                         (rng.standard_normal(shape) * world.radar_gap_sd_m).tolist(),
                         (rng.standard_normal(shape) * world.radar_rel_speed_sd_mps).tolist())
+
+
+def v2v_links(n_vehicles: int, leader: int = LEADER_ID) -> dict[int, tuple[int, ...]]:
+    """Sender -> the followers that listen to it: each follower hears its predecessor and
+    the leader (vehicle 2, whose predecessor is the leader, one link)."""
+    links: dict[int, set[int]] = {}
+    for r in range(2, n_vehicles + 1):
+        for s in {r - 1, leader}:
+            links.setdefault(s, set()).add(r)
+    return {s: tuple(sorted(rs)) for s, rs in sorted(links.items())}
 
 
 def initial_positions(world: WorldConfig) -> list[float]:
@@ -296,6 +310,10 @@ class Link(Protocol):
 
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
         """The newest (predecessor, leader) beacons the vehicle holds."""
+        ...
+
+    def delivered(self, vehicle_id: int) -> list[Beacon]:
+        """The beacons that reached the vehicle this step (what its daemon drains)."""
         ...
 
     def onset_s(self) -> float | None:

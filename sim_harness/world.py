@@ -17,12 +17,14 @@ from onboard.core.detector import Scorer
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
 from onboard.core.spacing import filter_step
 from sim_harness.attack import (
+    PAPER_BEACON_INTERVAL_S,
     AttackConfig,
     AttackKind,
     attack_probability,
     attacks_this_step,
     boiling_frog_offset_mps,
 )
+from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.detectors.stochastic import StochasticDetector, StochasticDetectorModel
 from sim_harness.platoon import (
     LEADER_ID,
@@ -36,6 +38,7 @@ from sim_harness.platoon import (
     drive,
     follower_command,
     initial_positions,
+    v2v_links,
 )
 from sim_harness.trace import Trace, TraceRecorder
 
@@ -92,53 +95,107 @@ class RunResult:
 
 
 class InProcessLink:
-    """The V2V channel in virtual time: every beacon arrives in the step it is sent; the
-    attacker falsifies the speed field of the beacons on its link (eq. 1), from when the
-    target has driven ``onset_m``."""
+    """The V2V channel in virtual time: each vehicle's beacons through the run's
+    :class:`sim_harness.channel.Air` (on the ideal radio every beacon arrives in the step it
+    is sent), each follower holding the newest beacon it received from its predecessor and
+    from the leader; the attacker falsifies the speed field of the beacons on its link
+    (eq. 1), from when the target has driven ``onset_m``, beacon by beacon."""
 
-    def __init__(self, attack: AttackConfig, seed: int, n_vehicles: int) -> None:
+    def __init__(self, attack: AttackConfig, seed: int, n_vehicles: int,
+                 channel: ChannelConfig | None = None, dt_s: float = 0.01) -> None:
         target, sender = attack.receiver_id, attack.sender_id
         if not (2 <= target <= n_vehicles and sender == target - 1):
             raise ValueError(f"attack link {sender}->{target} must be predecessor->follower")
         self.attack = attack
         self.target = target
         self.attacker = replace(attack, seed=seed * 7919 + 1)
-        self.attacked_steps = 0
+        self.attacked_steps = 0  # falsified beacons so far (a beacon a step on the ideal radio)
         self.onset_step: int | None = None
         self._onset_s: float | None = None
         self._eps: float | None = None  # the intelligent attacker's spacing-error estimate
-        self.offset_mps = 0.0  # of the target's received predecessor beacon, this step
+        self.offset_mps = 0.0  # of the newest predecessor beacon the target holds
         self.p_attack = 0.0  # the attacker's P(a) this step
-        self._sent: list[Beacon] = []
-        self._falsified: Beacon | None = None
+        self.air = Air(channel or ChannelConfig(), seed, v2v_links(n_vehicles), dt_s)
+        self.in_flight = InFlight()
+        # the ramp's growth per falsified beacon at this radio's rate (1.0 at 100 Hz)
+        self._gamma = attack.gamma * (self.air.cfg.beacon_interval_s / PAPER_BEACON_INTERVAL_S)
+        self._links = list(self.air.links.items())
+        self._held: dict[tuple[int, int], Beacon] = {}
+        self._new: dict[int, list[Beacon]] = {r: [] for r in range(2, n_vehicles + 1)}
+        self.sent = dict.fromkeys(self.air.links, 0)  # beacons each sender put on air
+        self.lost: dict[str, int] = {}  # beacons lost on some link, by cause
+        self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
+        self.fates: list[Fate] = []
 
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
-        attack, target = self.attack, self.target
-        self._sent = beacons
-        offset = p_attack = 0.0
+        attack, target, air, k = self.attack, self.target, self.air, platoon.k
+        new = self._new
+        for received in new.values():
+            received.clear()
         if self.onset_step is None and platoon.driven_m(target) >= attack.onset_m:
-            self.onset_step = platoon.k
-            self._onset_s = platoon.k * platoon.dt_s
-        if self.onset_step is not None and attack.kind is not AttackKind.NONE:
+            self.onset_step = k
+            self._onset_s = k * platoon.dt_s
+        attacking = self.onset_step is not None and attack.kind is not AttackKind.NONE
+        p_attack = 0.0
+        if attacking:
             raw_eps = platoon.world.cacc.desired_gap_m - platoon.gaps[target - 2]
             self._eps = filter_step(self._eps, raw_eps, platoon.dt_s, attack.spacing_tau_s)
             p_attack = attack_probability(attack, self._eps)
-            if attacks_this_step(self.attacker, p_attack, platoon.k):
+        self.p_attack = p_attack
+        for sender, receiver, (beacon, offset) in self.in_flight.due(k):
+            self._deliver(sender, receiver, beacon, offset)
+        every_step, pred_of_target = air.every_step, target - 1
+        for sender, receivers in self._links:
+            number = air.beacon_number(sender, k)
+            if number is None:
+                continue
+            self.sent[sender] += 1
+            beacon = beacons[sender - 1]
+            if not every_step:
+                beacon = beacon._replace(seq=number + 1)
+            falsified, offset = beacon, 0.0
+            if attacking and sender == pred_of_target \
+                    and attacks_this_step(self.attacker, p_attack, number):
                 self.attacked_steps += 1
-                offset = boiling_frog_offset_mps(self.attacked_steps, attack.gamma,
+                offset = boiling_frog_offset_mps(self.attacked_steps, self._gamma,
                                                  attack.vmax_mps)
-        self.offset_mps, self.p_attack = offset, p_attack
-        genuine = beacons[target - 2]
-        self._falsified = genuine._replace(speed_mps=genuine.speed_mps + offset) if offset \
-            else genuine
+                falsified = beacon._replace(speed_mps=beacon.speed_mps + offset)
+            if every_step:
+                for r in receivers:
+                    if r == target:
+                        self._deliver(sender, r, falsified, offset)
+                    else:
+                        self._deliver(sender, r, beacon, 0.0)
+                continue
+            for fate in air.fates(sender, number, k, platoon.x):
+                if self.record_fates:
+                    self.fates.append(fate)
+                if not fate.delivered:
+                    self.lost[fate.cause] = self.lost.get(fate.cause, 0) + 1
+                    continue
+                item = (falsified, offset) if fate.receiver == target else (beacon, 0.0)
+                due = air.due_step(fate.arrive_s)
+                if due <= k:
+                    self._deliver(sender, fate.receiver, *item)
+                else:
+                    self.in_flight.push(due, sender, fate.receiver, item)
+
+    def _deliver(self, sender: int, receiver: int, beacon: Beacon, offset: float) -> None:
+        self._held[(sender, receiver)] = beacon
+        self._new[receiver].append(beacon)
+        if receiver == self.target and sender == self.target - 1:
+            self.offset_mps = offset
 
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
-        sent = self._sent
-        pred = self._falsified if vehicle_id == self.target else sent[vehicle_id - 2]
-        return pred, sent[0]
+        held = self._held
+        return held.get((vehicle_id - 1, vehicle_id)), held.get((LEADER_ID, vehicle_id))
+
+    def delivered(self, vehicle_id: int) -> list[Beacon]:
+        """The beacons that reached ``vehicle_id`` this step (what its daemon would drain)."""
+        return self._new[vehicle_id]
 
     def truth_offset_mps(self, vehicle_id: int) -> float:
-        """How far the beacon ``vehicle_id`` received from its predecessor was falsified."""
+        """How far the newest beacon ``vehicle_id`` holds from its predecessor was falsified."""
         return self.offset_mps if vehicle_id == self.target else 0.0
 
     def onset_s(self) -> float | None:
@@ -152,8 +209,8 @@ class CoreModes:
     """Each defended follower's mode from the cycle core, run in-process on what the vehicle
     received and sensed; the others always trust their beacons (CACC)."""
 
-    def __init__(self, defence: DefenceConfig, seed: int, n_vehicles: int, target: int
-                 ) -> None:
+    def __init__(self, defence: DefenceConfig, seed: int, n_vehicles: int, target: int,
+                 beacon_interval_s: float | None = None) -> None:
         for vid in defence.defended:
             if not 2 <= vid <= n_vehicles:
                 raise ValueError(f"defended vehicle {vid} is not a follower of a "
@@ -162,7 +219,11 @@ class CoreModes:
         self.scorers: dict[int, Scorer] = {}
         self.configs: dict[int, CycleConfig] = {}
         for vid in defence.defended:
-            self.scorers[vid], self.configs[vid] = defence.scorer_and_config(vid, seed)
+            scorer, cfg = defence.scorer_and_config(vid, seed)
+            if beacon_interval_s is not None:  # each vehicle knows its radio's beacon rate
+                cfg = replace(cfg, validity=replace(cfg.validity,
+                                                    beacon_interval_s=beacon_interval_s))
+            self.scorers[vid], self.configs[vid] = scorer, cfg
         self.states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in self.configs}
         self.outputs: dict[int, CycleOutputs] = {}
         self._modes = [Mode.CACC] * n_vehicles
@@ -176,13 +237,11 @@ class CoreModes:
         modes, states, outputs = self._modes, self.states, self.outputs
         v, a = platoon.v, platoon.a
         for vid, cfg, scorer, needs_truth in self._cores:
-            pred, lead = link.received(vid)
-            assert pred is not None and lead is not None
             gap, rel = platoon.radar(vid)
             i = vid - 1
             # tuple.__new__: the same NamedTuples without their Python-level __new__ (hot)
             inputs = _new(CycleInputs, (
-                t, (pred,) if pred.sender_id == lead.sender_id else (pred, lead),
+                t, tuple(link.delivered(vid)),
                 _new(RadarSample, (max(gap, 0.0), rel, True, t)),
                 _new(EgoSample, (v[i], a[i], t)), ()))
             if needs_truth:
@@ -227,8 +286,9 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
         record: bool = True) -> RunResult:
     """One run; ``seed`` fixes radar noise, traffic, detector and decision draws."""
     target = attack.receiver_id
-    link = InProcessLink(attack, seed, world.n_vehicles)
-    modes = CoreModes(defence, seed, world.n_vehicles, target)
+    link = InProcessLink(attack, seed, world.n_vehicles, world.channel, world.dt_s)
+    modes = CoreModes(defence, seed, world.n_vehicles, target,
+                      world.channel.beacon_interval_s)
     platoon = Platoon(world, seed, target)
     recorder, record_step = trace_recorder(world.n_vehicles, target) if record else (None, None)
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]

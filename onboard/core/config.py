@@ -55,8 +55,12 @@ class PolicyConfig:
 class ValidityConfig:
     """Plausibility limits and time-outs of the inputs (validity travels with the data)."""
 
-    beacon_timeout_s: float = spec(0.1, gt=0, le=10, doc="no fresh beacon from predecessor "
-                                   "or leader this long -> fail-safe ACC")
+    beacon_interval_s: float = spec(0.01, gt=0, le=10, doc="how often the predecessor and "
+                                    "the leader beacon (the paper's 0.01 s; 0.1 s on an "
+                                    "802.11p radio as Plexe's)")
+    beacon_timeout_intervals: float = spec(3.0, ge=1, le=1000, doc="no fresh beacon from "
+                                           "predecessor or leader for this many intervals "
+                                           "-> fail-safe ACC")
     radar_timeout_s: float = spec(0.05, gt=0, le=10, doc="no fresh radar sample -> FAULT")
     ego_timeout_s: float = spec(0.05, gt=0, le=10, doc="no fresh ego sample -> FAULT")
     fault_recovery_s: float = spec(0.2, gt=0, le=10, doc="inputs valid this long to leave "
@@ -70,6 +74,12 @@ class ValidityConfig:
 
     def __post_init__(self) -> None:
         validate(self)
+
+    @property
+    def beacon_timeout_s(self) -> float:
+        """How old the newest beacon may be: the time-out counts beacon intervals, so the
+        fail-safe means the same (so many beacons missed) at 100 Hz and at 10 Hz."""
+        return self.beacon_timeout_intervals * self.beacon_interval_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,8 +115,13 @@ class CycleConfig:
         require(self.vehicle_id not in (self.predecessor_id, self.leader_id),
                 f"vehicle_id {self.vehicle_id} must differ from predecessor_id "
                 f"{self.predecessor_id} and leader_id {self.leader_id}")
-        for name in ("beacon_timeout_s", "radar_timeout_s", "ego_timeout_s"):
-            value = getattr(self.validity, name)
+        v = self.validity
+        require(v.beacon_timeout_s >= self.period_s,
+                f"[validity] beacon_timeout_intervals x beacon_interval_s = "
+                f"{v.beacon_timeout_intervals:g} x {v.beacon_interval_s:g} s is shorter than "
+                f"the period ({self.period_s:g} s): every beacon would be stale")
+        for name in ("radar_timeout_s", "ego_timeout_s"):
+            value = getattr(v, name)
             require(value >= self.period_s,
                     f"[validity] {name} = {value:g} s is shorter than the period "
                     f"({self.period_s:g} s): every input would be stale")

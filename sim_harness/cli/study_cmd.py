@@ -64,6 +64,7 @@ def parameter_table(scenario_name: str) -> list[str]:
 
     from onboard.core.schema import describe
     from sim_harness.attack import KMH
+    from sim_harness.channel import PROFILES
     from sim_harness.study.params import PARAMETERS, plan
 
     p = plan(scenario_name, "game", {}, 0)
@@ -82,17 +83,21 @@ def parameter_table(scenario_name: str) -> list[str]:
             return getattr(world, field)
         if space in ("vehicle", "cacc", "acc"):
             return getattr(getattr(world, space), field)
+        if name == "channel.profile":
+            return next((n for n, c in PROFILES.items() if c == world.channel), "(custom)")
+        if space == "channel":
+            return getattr(world.channel, field)
         if space == "attack":
             return getattr(attack, field)
         if space == "payoffs":
             return getattr(defence.cycle.payoffs, field)
         return getattr(getattr(defence.cycle, space), field)
 
-    lines = [f"{'parameter':<32} {'type':<40} {scenario_name} with the game"]
+    lines = [f"{'parameter':<34} {'type':<40} {scenario_name} with the game"]
     for name, tp in sorted(PARAMETERS.items()):
         v = value(name)
         shown = v.value if isinstance(v, Enum) else v
-        lines.append(f"{name:<32} {describe(tp):<40} {shown}")
+        lines.append(f"{name:<34} {describe(tp):<40} {shown}")
     return lines
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -55,13 +56,23 @@ class Transport:
         raise ValueError(f"no CAN channel given for vehicle {vehicle_id}")
 
 
-# The daemon's input time-outs in a rig. A vehicle ECU keeps the defaults (beacons 0.1 s,
-# radar 0.05 s), but a rig on a shared VM does not run its vCPUs for 40-120 ms about once a
-# second (bench/bench_daemon.py measures it; so does the live harness's late-step count):
-# with the defaults every such stall trips the radar fault, and a run would measure the
-# host rather than the defence. Every rig time-out stays well under the ~6 s an attack
-# needs to close the gap. ``platoon-sim demo --timeouts vehicle`` uses the defaults.
-RIG_VALIDITY = (("beacon_timeout_s", 0.3), ("radar_timeout_s", 0.3), ("fault_recovery_s", 0.2))
+# The daemon's input time-outs in a rig. A vehicle ECU keeps the defaults (3 beacon
+# intervals, radar 0.05 s), but a rig on a shared VM does not run its vCPUs for 40-120 ms
+# about once a second (bench/bench_daemon.py measures it; so does the live harness's
+# late-step count): with the defaults every such stall trips the radar fault, and a run
+# would measure the host rather than the defence. Every rig time-out stays well under the
+# ~6 s an attack needs to close the gap. ``platoon-sim demo --timeouts vehicle`` uses the defaults.
+RIG_TIMEOUT_S = 0.3
+RIG_VALIDITY = (("beacon_timeout_intervals", 30.0), ("radar_timeout_s", RIG_TIMEOUT_S),
+                ("fault_recovery_s", 0.2))
+
+
+def rig_validity(beacon_interval_s: float) -> tuple[tuple[str, float], ...]:
+    """The rig's time-outs for senders that beacon every ``beacon_interval_s``: beacons
+    missing for 0.3 s, and never fewer than the vehicle's 3 intervals."""
+    intervals = max(3.0, math.ceil(RIG_TIMEOUT_S / beacon_interval_s - 1e-9))
+    return (("beacon_interval_s", beacon_interval_s), ("beacon_timeout_intervals", intervals),
+            ("radar_timeout_s", RIG_TIMEOUT_S), ("fault_recovery_s", 0.2))
 
 
 @dataclass(frozen=True, slots=True)

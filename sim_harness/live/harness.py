@@ -26,6 +26,7 @@ import numpy as np
 from onboard.core.messages import Beacon, Mode, Reason
 from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
 from onboard.runtime.can_codec import EGO, RADAR, CanCodec, FrameError
+from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.live.radio import RadioMedium, listens_to, rx_key
 from sim_harness.platoon import (
     LEADER_ID,
@@ -36,6 +37,7 @@ from sim_harness.platoon import (
     StepView,
     WorldConfig,
     drive,
+    v2v_links,
 )
 
 __all__ = ["DaemonModes", "LinkStats", "LiveConfig", "LiveError", "LiveResult", "LiveWorld",
@@ -105,15 +107,24 @@ class RadioLink:
     """The live V2V channel: beacons into the radio medium (:mod:`sim_harness.live.radio`),
     each follower's deliveries drained from its own keys and judged against what was sent;
     each simulated vehicle's CACC reads the newest beacon it *received*, as its daemon does.
+    Which beacons each sender puts on air and which of them reach whom, when, is the run's
+    channel (:class:`sim_harness.channel.Air`, seeded as in the virtual world); while the
+    platoon stands still before the clock starts, the medium relays every beacon.
 
     ``beacon_keys``: every vehicle signs its beacons, and a simulated vehicle, like its
     daemon, takes only beacons whose tag verifies."""
 
     def __init__(self, session: Any, platoon_id: int, n_vehicles: int, target: int,
-                 beacon_keys: dict[int, bytes] | None = None) -> None:
+                 beacon_keys: dict[int, bytes] | None = None,
+                 channel: ChannelConfig | None = None, seed: int = 0, dt_s: float = 0.01
+                 ) -> None:
         import zenoh
 
         followers = tuple(range(2, n_vehicles + 1))
+        self.air = Air(channel or ChannelConfig(), seed, v2v_links(n_vehicles), dt_s)
+        self.in_flight = InFlight()
+        self.fates: list[Fate] = []  # with record_fates: every beacon's fate on every link
+        self.record_fates = False
         self.medium = RadioMedium(session, platoon_id, followers, LEADER_ID)
         self._rx = {(s, r): session.declare_subscriber(rx_key(platoon_id, r, s),
                                                        zenoh.handlers.RingChannel(64))
@@ -128,25 +139,49 @@ class RadioLink:
         self._genuine: dict[int, dict[int, bytes]] = {i: {} for i in range(1, n_vehicles + 1)}
         self._newest_seq: dict[tuple[int, int], int] = {}
         self._received: dict[tuple[int, int], Beacon] = {}
+        self._new: dict[int, list[Beacon]] = {r: [] for r in followers}
         self.counting = True  # False while the platoon stands still before the clock starts
         self._t_s = 0.0
 
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
-        keys = self.beacon_keys
+        keys, medium, air, k = self.beacon_keys, self.medium, self.air, platoon.k
+        if self.counting:
+            for sender, receiver, payload in self.in_flight.due(k):
+                medium.deliver(sender, (receiver,), payload)
         for b in beacons:
-            payload = encode_beacon(b, None if keys is None else keys[b.sender_id])
-            sent = self._genuine[b.sender_id]
+            sender = b.sender_id
+            number = air.beacon_number(sender, k) if self.counting else 0
+            if number is None:
+                continue  # not this sender's beacon time
+            payload = encode_beacon(b, None if keys is None else keys[sender])
+            sent = self._genuine[sender]
             sent[b.seq] = payload
             sent.pop(b.seq - GENUINE_KEPT, None)
-            self.medium.transmit(b.sender_id, payload)
+            if not self.counting or air.every_step:
+                medium.transmit(sender, payload)
+            else:
+                now = []
+                for fate in air.fates(sender, number, k, platoon.x):
+                    if self.record_fates:
+                        self.fates.append(fate)
+                    if not fate.delivered:
+                        continue
+                    due = air.due_step(fate.arrive_s)
+                    if due <= k:
+                        now.append(fate.receiver)
+                    else:
+                        self.in_flight.push(due, sender, fate.receiver, payload)
+                medium.transmit(sender, payload, now)
             if self.counting:
-                for stats in self._links_of.get(b.sender_id, ()):
+                for stats in self._links_of.get(sender, ()):
                     stats.sent += 1
         self._t_s = platoon.t_s
         self._drain()
 
     def _drain(self) -> None:
         t_s, counting = self._t_s, self.counting
+        for received in self._new.values():
+            received.clear()
         for link, sub in self._rx.items():
             stats = self.links[link]
             while (sample := sub.try_recv()) is not None:
@@ -160,6 +195,7 @@ class RadioLink:
                            and self._genuine[link[0]].get(beacon.seq) == payload)
                 if beacon is not None:
                     self._received[link] = beacon  # the vehicle's CACC reads what came in
+                    self._new[link[1]].append(beacon)
                 if not counting:
                     continue
                 if genuine and beacon.seq < self._newest_seq.get(link, 0):
@@ -177,6 +213,21 @@ class RadioLink:
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
         rx = self._received
         return rx.get((vehicle_id - 1, vehicle_id)), rx.get((LEADER_ID, vehicle_id))
+
+    def delivered(self, vehicle_id: int) -> list[Beacon]:
+        """The beacons that reached ``vehicle_id`` this step."""
+        return self._new[vehicle_id]
+
+    def truth_offset_mps(self, vehicle_id: int) -> float:
+        """How far the newest beacon ``vehicle_id`` holds from its predecessor is from the one
+        its predecessor sent with that sequence number (0: genuine, or no longer known)."""
+        pred = self._received.get((vehicle_id - 1, vehicle_id))
+        if pred is None:
+            return 0.0
+        sent = self._genuine[vehicle_id - 1].get(pred.seq)
+        if sent is None:
+            return 0.0
+        return pred.speed_mps - decode_beacon(sent, self.beacon_keys).speed_mps
 
     def onset_s(self) -> float | None:
         return self.links[self.target_link].first_falsified_s
@@ -442,8 +493,9 @@ class LiveWorld:
             if missing:
                 raise LiveError(f"no CAN bus for defended vehicles {sorted(missing)}")
             modes = DaemonModes(buses or {}, n, cfg.heartbeat_timeout_s)
-        self.link = link if link is not None else RadioLink(session, cfg.platoon, n, cfg.target,
-                                                           beacon_keys)
+        self.link = link if link is not None else RadioLink(
+            session, cfg.platoon, n, cfg.target, beacon_keys, cfg.world.channel, cfg.seed,
+            cfg.world.dt_s)
         self.modes = modes
         self.clock = clock if clock is not None else WallClock(cfg.world.dt_s)
         self.platoon = Platoon(cfg.world, cfg.seed, cfg.target)

@@ -8,8 +8,13 @@ into this medium, which delivers it, per receiver, on a key of that receiver's o
     platoon/{p}/tap/{sender}/{receiver}      the genuine beacon, for an attached injector
     platoon/{p}/injector/{sender}/{receiver} an injector's liveliness token
 
-With no injector attached the medium is a plain relay: each beacon goes to each receiver
-unchanged. An injector attaches to one link by declaring its liveliness token; from then
+Which beacons reach which receiver, and when, is the run's channel model
+(:class:`sim_harness.channel.Air`, the same as the virtual world's): the harness tells the
+medium, beacon by beacon, the receivers it reaches now, and hands it the delayed ones in the
+step they arrive; a lost beacon reaches nobody (nor an injector's tap). On the ideal radio
+the medium is a plain relay: each beacon goes to each receiver unchanged.
+
+An injector attaches to one link by declaring its liveliness token; from then
 on the medium sends that link's genuine beacons to the tap key and no longer to the
 receiver, so the receiver gets what the injector publishes on the rx key *instead of* the
 genuine beacon. When the token goes (detach, exit, or the injector killed: zenoh drops the
@@ -119,12 +124,23 @@ class RadioMedium:
         with self._lock:
             return set(self._diverted)
 
-    def transmit(self, sender: int, payload: bytes) -> None:
-        """One beacon of ``sender`` into the air, and on to each receiver or its injector."""
+    def receivers(self, sender: int) -> tuple[int, ...]:
+        return tuple(self._links.get(sender, ()))
+
+    def transmit(self, sender: int, payload: bytes,
+                 receivers: Iterable[int] | None = None) -> None:
+        """One beacon of ``sender`` into the air, and on to each receiver it reaches now
+        (``receivers``: those the channel delivers it to in this step; None: every one) or
+        to that receiver's injector."""
         self._air[sender].put(payload)
-        receivers = self._links.get(sender)
-        if not receivers:
+        listening = self._links.get(sender)
+        if not listening:
             return
+        self.deliver(sender, listening if receivers is None else receivers, payload)
+
+    def deliver(self, sender: int, receivers: Iterable[int], payload: bytes) -> None:
+        """``payload`` of ``sender`` to each of ``receivers`` (or its injector), now."""
+        receivers = list(receivers)
         with self._lock:  # never put under the lock: the token callback waits on it
             diverted = [(sender, r) in self._diverted for r in receivers]
         for r, tapped in zip(receivers, diverted, strict=True):

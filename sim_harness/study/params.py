@@ -11,6 +11,9 @@ fixed values address.
                       clear of alpha_d + alpha_m - beta_t: max(25, that + 5))
     policy.<field>    the decision rule (rule, threshold, acc_dwell_s, rule_hold_s)
     spacing.<field>, validity.<field>, window.<field>, rates.<field>   the cycle core's
+                      (validity.beacon_interval_s is the radio's: channel.beacon_interval_s)
+    channel.profile   ideal, plexe, lossy, bursty or jammed (sim_harness.channel), and
+    channel.<field>   any of its parameters over the profile
     defended          the followers that run the defender, e.g. [2, 3, 4]
 
 A run is a scenario, a defender (a baseline of ``sim_harness.scenarios``, or ``game`` with
@@ -72,6 +75,7 @@ def _types() -> dict[str, Any]:
         ValidityConfig,
     )
     from onboard.core.features import WindowConfig
+    from sim_harness.channel import ChannelConfig
     from sim_harness.controllers import AccGains, CaccGains
     from sim_harness.dynamics import VehicleParams
 
@@ -79,14 +83,16 @@ def _types() -> dict[str, Any]:
                                "cacc": CaccGains, "acc": AccGains, "attack": AttackConfig,
                                "payoffs": PayoffConfig, "policy": PolicyConfig,
                                "spacing": SpacingConfig, "validity": ValidityConfig,
-                               "window": WindowConfig, "rates": DetectorRates}
+                               "window": WindowConfig, "rates": DetectorRates,
+                               "channel": ChannelConfig}
     out: dict[str, Any] = {}
     for space, cls in spaces.items():
         for name, tp in _scalar_fields(cls).items():
             if (space, name) in (("policy", "defender"), ("policy", "seed"),
-                                 ("attack", "seed")):
-                continue  # the defender's name and the run's seed decide these
+                                 ("attack", "seed"), ("validity", "beacon_interval_s")):
+                continue  # the defender's name, the run's seed and the radio decide these
             out[f"{space}.{name}"] = tp
+    out["channel.profile"] = str
     out["attack.vmax_kmh"] = float
     out["detector.model"] = str
     out["detector.centre_mps"] = float
@@ -162,6 +168,13 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
     detector: dict[str, Any] = {"model": None, "centre_mps": defence.detector_centre_mps,
                                 "width_mps": defence.detector_width_mps}
     defended = defence.defended
+    if "channel.profile" in params:  # the profile first, its parameters over it
+        from sim_harness.channel import ChannelError, channel_config
+
+        try:
+            world = replace(world, channel=channel_config(params["channel.profile"]))
+        except ChannelError as err:
+            raise StudyError(str(err)) from None
     # payoffs are checked together (alpha_m and the k_c it needs are one setting)
     payoffs = {f.name: getattr(cycle.payoffs, f.name)
                for f in dataclasses.fields(PayoffConfig)}
@@ -170,12 +183,19 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
         space, _, field = name.partition(".")
         if name == "defended":
             defended = value
+        elif name == "channel.profile":
+            continue
         elif name == "attack.vmax_kmh":
             attack = _set(attack, "vmax_mps", value * KMH, name)
         elif space == "detector":
             detector[field] = None if field == "model" and value == "stochastic" else value
         elif space == "world":
             world = _set(world, field, value, name)
+        elif space == "channel":  # its errors name the parameter and the value
+            try:
+                world = replace(world, channel=replace(world.channel, **{field: value}))
+            except ValueError as err:
+                raise StudyError(str(err)) from None
         elif space in ("vehicle", "cacc", "acc"):
             world = replace(world, **{space: _set(getattr(world, space), field, value, name)})
         elif space == "attack":

@@ -50,11 +50,14 @@ BAD = [
     ("period_s = 1e9", "period_s must be a finite number > 0 and <= 1, got 1000000000.0"),
     ("vehicle_id = 3.7", "vehicle_id must be an integer"),
     ("[game]\nalpha_m = true", "[game] alpha_m must be a finite number, got true"),
-    ("[validity]\nbeacon_timeout_s = true", "[validity] beacon_timeout_s must be a finite"),
+    ("[validity]\nbeacon_timeout_intervals = true",
+     "[validity] beacon_timeout_intervals must be a finite"),
+    ("[validity]\nbeacon_timeout_s = 0.3", "[validity] unknown key 'beacon_timeout_s'"),
     ("[game]\nalpha_m = 40.0", "[game] k_c must exceed alpha_d + alpha_m - beta_t = 30"),
     ("[validity]\nradar_timeout_s = 0.005", "radar_timeout_s = 0.005 s is shorter than the "
      "period"),
-    ("period_s = 0.2", "beacon_timeout_s = 0.1 s is shorter than the period"),
+    ("period_s = 0.2", "beacon_timeout_intervals x beacon_interval_s = 3 x 0.01 s is shorter "
+     "than the period"),
     ("[realtime]\nwarm_us = 20000", "[realtime] warm_us must be shorter than the period"),
     ("vehicle_id = 2", "vehicle_id 2 must differ from predecessor_id 2"),
     ("[policy]\ndefender = \"magic\"", "[policy] defender must be one of 'none', 'rule', "

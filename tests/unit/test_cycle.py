@@ -86,8 +86,32 @@ def test_malformed_beacon_is_rejected_counted_and_the_cycle_goes_on() -> None:
     state, outs = drive(cfg, 5, bad, state=state, start=10)
     assert all(o.rejected == (Reject.BEACON_NOT_FINITE,) for o in outs)
     assert state.rejects[Reject.BEACON_NOT_FINITE] == 5
-    # the last good predecessor beacon is 50 ms old: still fresh, still CACC
-    assert outs[-1].mode is Mode.CACC
+    # the last good predecessor beacon is 3 intervals old at the third bad one: still fresh,
+    # still CACC; older than that, the beacon fail-safe
+    assert [o.mode for o in outs] == [Mode.CACC] * 3 + [Mode.ACC] * 2
+    assert outs[-1].reason & Reason.BEACON_LOSS
+
+
+def test_the_beacon_time_out_counts_beacon_intervals() -> None:
+    """At 10 Hz (an 802.11p radio) a beacon every 10 cycles is fresh; 3 missed are not."""
+    cfg = CycleConfig(validity=ValidityConfig(beacon_interval_s=0.1))
+    assert cfg.validity.beacon_timeout_s == pytest.approx(0.3)
+
+    def every_tenth(k: int) -> CycleInputs:
+        got = inputs(k)
+        return got if k % 10 == 0 else got._replace(beacons=())
+
+    state, outs = drive(cfg, 100, every_tenth)
+    assert all(o.mode is Mode.CACC for o in outs[20:])  # the radar filter warm: CACC
+
+    def silent(k: int) -> CycleInputs:
+        return inputs(k)._replace(beacons=())
+
+    state, outs = drive(cfg, 40, silent, state=state, start=100)
+    # the last beacon came at cycle 90: fresh until 0.3 s later (cycle 120), then ACC
+    modes = [o.mode for o in outs]
+    assert modes[:20] == [Mode.CACC] * 20
+    assert modes[21:] == [Mode.ACC] * 19
 
 
 @pytest.mark.parametrize(("mutate", "reason"), [
@@ -143,8 +167,8 @@ def test_beacon_loss_forces_acc_within_the_timeout_and_recovers() -> None:
         state, out = step(state, inputs(k, beacons=()), cfg, Silent())
         lost.append(out)
     first_acc = next(i for i, o in enumerate(lost) if o.mode is Mode.ACC)
-    # last beacon sent at k = 19; timeout 0.1 s -> ACC from k = 30 on
-    assert first_acc * DT + 0.2 == pytest.approx(0.3, abs=DT + 1e-9)
+    # last beacon sent at k = 19; time-out 3 intervals of 0.01 s -> ACC from k = 23 on
+    assert first_acc * DT + 0.2 == pytest.approx(0.23, abs=1e-9)
     assert lost[-1].reason is Reason.BEACON_LOSS
     state, back = drive(cfg, 5, state=state, start=60)
     assert back[0].mode is Mode.CACC
@@ -205,10 +229,12 @@ def test_rule_baseline_holds_after_a_report_and_none_never_switches() -> None:
 def test_config_errors_name_the_field() -> None:
     with pytest.raises(ConfigError, match="threshold"):
         PolicyConfig(threshold=2.0)
-    with pytest.raises(ConfigError, match="beacon_timeout_s"):
-        from onboard.core.config import ValidityConfig
+    from onboard.core.config import ValidityConfig
 
-        ValidityConfig(beacon_timeout_s=0.0)
+    with pytest.raises(ConfigError, match="beacon_timeout_intervals"):
+        ValidityConfig(beacon_timeout_intervals=0.5)
+    with pytest.raises(ConfigError, match="beacon_interval_s"):
+        ValidityConfig(beacon_interval_s=0.0)
     with pytest.raises(ConfigError, match="vehicle_id"):
         CycleConfig(vehicle_id=2)
     with pytest.raises(ConfigError, match="tpr"):

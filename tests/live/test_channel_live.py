@@ -1,0 +1,76 @@
+"""One channel model for both worlds: the live radio medium, on a real zenoh session and
+driven in virtual time with the in-process cores, drops and delays exactly the beacons the
+virtual world's channel does for the same seed, and the platoon drives the same."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from onboard.runtime.zenoh_config import ZenohConfig, open_session
+from sim_harness.channel import PROFILES
+from sim_harness.live.harness import LiveConfig, LiveWorld, RadioLink, link_counts
+from sim_harness.platoon import VirtualClock
+from sim_harness.scenarios import defence_for, scenario, scenario_for_baseline
+from sim_harness.world import CoreModes, InProcessLink, run
+
+
+@pytest.fixture(scope="module")
+def session():  # type: ignore[no-untyped-def]
+    s = open_session(ZenohConfig())  # peer, no endpoint: in-process deliveries only
+    yield s
+    s.close()
+
+
+@pytest.mark.parametrize("profile", ["lossy", "bursty"])
+def test_live_medium_loses_and_delays_the_beacons_the_model_says(session: object,
+                                                                 profile: str) -> None:
+    seed = 4
+    sc = scenario_for_baseline(scenario("S1"), "ideal")  # no attacker: the radio alone
+    world = replace(sc.world, distance_m=150.0, channel=PROFILES[profile])
+    defence = defence_for("game_am30", seed=seed, defended=(2, 3, 4))
+    n, target = world.n_vehicles, sc.attack.receiver_id
+    virtual_link = InProcessLink(sc.attack, seed, n, world.channel, world.dt_s)
+    virtual_link.record_fates = True
+    virtual = LiveWorld(LiveConfig(world, seed=seed, defended=(2, 3, 4), target=target),
+                        link=virtual_link, clock=VirtualClock(),
+                        modes=CoreModes(defence, seed, n, target, 0.1)).run()
+    radio = RadioLink(session, 7, n, target, None, world.channel, seed, world.dt_s)
+    radio.record_fates = True
+    try:
+        live = LiveWorld(LiveConfig(world, seed=seed, defended=(2, 3, 4), target=target),
+                         link=radio, clock=VirtualClock(),
+                         modes=CoreModes(defence, seed, n, target, 0.1)).run()
+    finally:
+        radio.close()
+    assert radio.fates == virtual_link.fates  # every beacon's fate on every link
+    lost = sum(not f.delivered for f in radio.fates)
+    assert 0 < lost < len(radio.fates) // 4
+    # the medium delivered exactly those: what each link did not deliver is what was lost
+    for (s, r), stats in radio.links.items():
+        counts = link_counts(stats)
+        assert counts["not_delivered"] == sum(
+            not f.delivered for f in radio.fates if (f.sender, f.receiver) == (s, r))
+        assert counts["falsified"] == counts["stale"] == counts["unauthentic"] == 0
+    for key in ("t_s", "x_m", "v_mps", "gap_m", "mode"):
+        assert np.array_equal(getattr(live, key), getattr(virtual, key)), key
+    assert live.min_gap_by_pair_m == virtual.min_gap_by_pair_m
+    assert live.mode_switches_by_vehicle == virtual.mode_switches_by_vehicle
+
+
+def test_the_virtual_world_run_is_the_live_driver_under_a_lossy_radio() -> None:
+    seed = 2
+    sc = scenario("S1")
+    world = replace(sc.world, channel=PROFILES["lossy"])
+    defence = defence_for("rule", seed=seed)
+    direct = run(world, sc.attack, defence, seed, record=True)
+    n, target = world.n_vehicles, sc.attack.receiver_id
+    live = LiveWorld(LiveConfig(world, seed=seed, target=target), clock=VirtualClock(),
+                     link=InProcessLink(sc.attack, seed, n, world.channel, world.dt_s),
+                     modes=CoreModes(defence, seed, n, target, 0.1)).run()
+    assert direct.trace is not None
+    assert np.array_equal(live.gap_m, direct.trace.gap_m)
+    assert live.min_gap_m == direct.min_gap_m
+    assert live.onset_s == direct.onset_time_s
