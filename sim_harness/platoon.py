@@ -20,7 +20,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from onboard.core.messages import Beacon, Mode
+from onboard.core.messages import Beacon, Mode, Reason
 from sim_harness.channel import ChannelConfig
 from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
 from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
@@ -115,6 +115,21 @@ def follower_command(world: WorldConfig, coefficients: tuple[float, float, float
 
 # ------------------------------------------------------------------------------ metrics
 
+LOSS, GUARD, FAULT = "loss", "guard", "fault"
+_GUARD_BITS = Reason.POLICY | Reason.DWELL
+
+
+def fallback_cause(reason: int, no_beacons: bool) -> str:
+    """Why a follower is out of CACC: ``loss`` (no fresh beacon: the fail-safe, or nothing
+    received yet), ``guard`` (its defender chose ACC, or holds it for the dwell time), or
+    ``fault`` (radar or ego invalid, a silent daemon)."""
+    if no_beacons or reason & Reason.BEACON_LOSS:
+        return LOSS
+    if reason & _GUARD_BITS:
+        return GUARD
+    return FAULT
+
+
 
 @dataclass
 class RunMetrics:
@@ -130,6 +145,11 @@ class RunMetrics:
     acc_pre: int = 0
     steps_post: int = 0
     acc_post: int = 0
+    # of acc_pre and acc_post: the steps out of CACC for beacon loss, and by the guard
+    loss_pre: int = 0
+    guard_pre: int = 0
+    loss_post: int = 0
+    guard_post: int = 0
     first_acc_after_onset_s: float | None = None
     first_report_after_onset_s: float | None = None
     switches_by_vehicle: list[int] = field(default_factory=list)
@@ -141,9 +161,10 @@ class RunMetrics:
         self._in_acc = [False] * self.n_followers
 
     def step(self, t_s: float, gaps: list[float], modes: list[Mode], onset_s: float | None,
-             reported: bool) -> None:
+             reported: bool, cause: str | None = None) -> None:
         """``modes``: of every vehicle (index 0 the leader); ``reported``: the target's
-        detector reported this step (where the mode source knows it)."""
+        detector reported this step (where the mode source knows it); ``cause``: why the
+        target is out of CACC (:func:`fallback_cause`), if it is."""
         in_acc = self._in_acc
         mins = self.min_gap_by_pair_m
         for j in range(self.n_followers):
@@ -156,11 +177,17 @@ class RunMetrics:
         target_acc = in_acc[self.target - 2]
         if onset_s is None:
             self.steps_pre += 1
-            self.acc_pre += target_acc
+            if target_acc:
+                self.acc_pre += 1
+                self.loss_pre += cause == LOSS
+                self.guard_pre += cause == GUARD
             return
         self.onset_s = onset_s
         self.steps_post += 1
-        self.acc_post += target_acc
+        if target_acc:
+            self.acc_post += 1
+            self.loss_post += cause == LOSS
+            self.guard_post += cause == GUARD
         since = t_s - onset_s
         if target_acc and self.first_acc_after_onset_s is None:
             self.first_acc_after_onset_s = since
@@ -196,6 +223,16 @@ class RunMetrics:
     def acc_fraction_post_onset(self) -> float:
         return self.acc_post / self.steps_post if self.steps_post else 0.0
 
+    def fallback_fractions(self) -> dict[str, float]:
+        """The target's time out of CACC before and after onset, split by cause: beacon
+        loss (``loss``) and its guard's choice (``guard``); ``acc_fraction_*`` is the total
+        (with faults)."""
+        pre, post = max(self.steps_pre, 1), max(self.steps_post, 1)
+        return {"fallback_fraction_loss_pre_onset": self.loss_pre / pre,
+                "fallback_fraction_guard_pre_onset": self.guard_pre / pre,
+                "fallback_fraction_loss_post_onset": self.loss_post / post,
+                "fallback_fraction_guard_post_onset": self.guard_post / post}
+
 
 # ---------------------------------------------------------------------------- the model
 
@@ -226,6 +263,7 @@ class Platoon:
         self.k = 0
         self.gaps: list[float] = []
         self.modes: list[Mode] = [Mode.CACC] * n
+        self.no_beacons = [False] * n  # in ACC this step for want of any beacon received
         self.metrics = RunMetrics(target, n - 1)
 
     @property
@@ -266,6 +304,7 @@ class Platoon:
         gap_noise, rel_noise, gaps = self.gap_noise[k], self.rel_noise[k], self.gaps
         cacc = Mode.CACC
         driven = [cacc] * n
+        unfed = self.no_beacons
         u = [0.0] * n
         u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
         head = 0  # the head of the (sub-)platoon vehicle i follows
@@ -277,12 +316,14 @@ class Platoon:
                 # stands in for the split manoeuvre's)
                 lead = sent[head]
             gap = gaps[i - 1] + gap_noise[i]
+            unfed[i] = False
             if mode is cacc and pred is not None and lead is not None:
                 u[i] = cacc_accel(coefficients, v[i], gap, desired_gap, pred.speed_mps,
                                   pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
                 continue
             if mode is cacc:
                 mode = Mode.ACC  # nothing received yet: radar only
+                unfed[i] = True
             driven[i] = mode
             u[i] = acc_accel(acc, v[i], gap, (v[i - 1] - v[i]) + rel_noise[i])
             head = i
@@ -332,6 +373,10 @@ class ModeSource(Protocol):
         """Whether the target's detector reported this step (False where unknown)."""
         ...
 
+    def reason(self, vehicle_id: int) -> int:
+        """The :class:`Reason` bits of the vehicle's mode this step (0 where none known)."""
+        ...
+
 
 class StepClock(Protocol):
     def wait(self, k: int) -> None:
@@ -374,6 +419,8 @@ def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
     ("collided"), the time limit ("timeout") or ``stopped()`` ("stopped")."""
     metrics = platoon.metrics
     dt = platoon.dt_s
+    target = metrics.target
+    target_index = target - 1
     while platoon.k < platoon.n_steps:
         if stopped is not None and stopped():
             return "stopped"
@@ -386,7 +433,10 @@ def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
         link.transmit(sent, platoon)
         u = platoon.control(modes.modes(platoon, link), link.received, sent)
         gaps = platoon.gaps
-        metrics.step(t, gaps, platoon.modes, link.onset_s(), modes.reported())
+        cause = None
+        if platoon.modes[target_index] is not Mode.CACC:
+            cause = fallback_cause(modes.reason(target), platoon.no_beacons[target_index])
+        metrics.step(t, gaps, platoon.modes, link.onset_s(), modes.reported(), cause)
         if record is not None:
             record(platoon, link, modes)
         if min(gaps) <= 0.0:

@@ -26,6 +26,13 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         "collision_time_s": _round(result.collision_time_s, 2),
         "acc_fraction_pre_onset": _round(result.acc_fraction_pre_onset, 6),
         "acc_fraction_post_onset": _round(result.acc_fraction_post_onset, 6),
+        "fallback_fraction_loss_pre_onset": _round(result.fallback_fraction_loss_pre_onset, 6),
+        "fallback_fraction_guard_pre_onset": _round(result.fallback_fraction_guard_pre_onset,
+                                                    6),
+        "fallback_fraction_loss_post_onset": _round(result.fallback_fraction_loss_post_onset,
+                                                    6),
+        "fallback_fraction_guard_post_onset": _round(
+            result.fallback_fraction_guard_post_onset, 6),
         "onset_time_s": _round(result.onset_time_s, 2),
         "collision_after_onset_s": _round(after, 2),
         "first_acc_after_onset_s": _round(result.first_acc_after_onset_s, 2),

@@ -87,6 +87,11 @@ class RunResult:
     min_gap_by_pair_m: dict[str, float]  # "3:2": vehicle 3 to vehicle 2
     acc_fraction_pre_onset: float  # of the target vehicle
     acc_fraction_post_onset: float
+    # of those: out of CACC for beacon loss, and by the guard's choice
+    fallback_fraction_loss_pre_onset: float
+    fallback_fraction_guard_pre_onset: float
+    fallback_fraction_loss_post_onset: float
+    fallback_fraction_guard_post_onset: float
     first_acc_after_onset_s: float | None  # seconds after onset
     first_report_after_onset_s: float | None
     mode_switches: int  # CACC <-> ACC/FAULT changes of the target vehicle (chattering)
@@ -255,6 +260,10 @@ class CoreModes:
         out = self.outputs.get(self.target)
         return out is not None and out.detection.report
 
+    def reason(self, vehicle_id: int) -> int:
+        out = self.outputs.get(vehicle_id)
+        return 0 if out is None else int(out.reason)
+
 
 def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
               onset_time_s: float | None) -> RunResult:
@@ -264,7 +273,7 @@ def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
         onset_time_s=onset_time_s, end_time_s=platoon.k * platoon.dt_s,
         min_gap_m=m.min_gap_m, min_gap_target_m=m.min_gap_target_m,
         min_gap_by_pair_m=m.pairs(), acc_fraction_pre_onset=m.acc_fraction_pre_onset,
-        acc_fraction_post_onset=m.acc_fraction_post_onset,
+        acc_fraction_post_onset=m.acc_fraction_post_onset, **m.fallback_fractions(),
         first_acc_after_onset_s=m.first_acc_after_onset_s,
         first_report_after_onset_s=m.first_report_after_onset_s,
         mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from onboard.core.config import DecisionRule
 from onboard.runtime.cliutil import (
@@ -13,6 +14,7 @@ from onboard.runtime.cliutil import (
     positive_int,
 )
 from sim_harness.attack import AttackKind
+from sim_harness.channel import ChannelConfig
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 from sim_harness.traffic import TrafficLevel
 
@@ -49,6 +51,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--defend", type=vehicle_ids, default=(3,), metavar="IDS",
                    help="followers that run the defender, e.g. 2,3,4 (default 3, the paper)")
     add_detector_argument(p)
+    add_channel_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
 
@@ -59,13 +62,18 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if args.onset_m is not None and args.onset_m >= base.world.distance_m:
             raise UsageError(f"--onset-m {args.onset_m:g}: past the end of the route ({base.name} "
                              f"ends after {base.world.distance_m:g} m driven)")
-        return with_overrides(
+        sc = with_overrides(
             base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
             traffic=None if args.traffic is None else TrafficLevel(args.traffic),
             attacker=None if args.attacker is None else AttackKind(args.attacker),
             no_attack=args.no_attack)
     except ScenarioError as err:
         raise UsageError(f"{err}") from err
+    channel = channel_from_args(args)
+    try:
+        return replace(sc, world=replace(sc.world, channel=channel))
+    except ValueError as err:  # the world's step against the radio's interval
+        raise UsageError(f"--channel {args.channel}: {err}") from None
 
 
 def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:
@@ -92,3 +100,57 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
         return str(checked_model(name))
     except (ModelCardError, ResourceError) as err:
         raise UsageError(f"--detector {name}: {err}") from err
+
+
+CHANNEL_HELP = ("the V2V radio: ideal (every beacon, at 100 Hz, at once: the paper's and the "
+                "default), plexe (802.11p at 10 Hz as Plexe's example: 200 bytes, 6 Mbps, free "
+                "space at 5.89 GHz, 100 mW, -95 dBm), lossy (plexe, Bernoulli 0.1), bursty "
+                "(plexe, Gilbert-Elliott bursts, 0.1 on average), jammed (plexe, a jammer "
+                "beside the route from 30 s to 60 s), or a TOML file with a [channel] table "
+                "(profile = NAME and parameters over it); platoon-sim channel lists them")
+
+
+def add_channel_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--channel", default="ideal", metavar="PROFILE|FILE", help=CHANNEL_HELP)
+    p.add_argument("--channel-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="one channel parameter over the profile, e.g. p_loss=0.2 "
+                   "(repeatable)")
+
+
+def _toml_value(text: str) -> object:
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string (an enum's value)
+
+
+def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
+    """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
+    import tomllib
+    from pathlib import Path
+
+    from sim_harness.channel import PROFILES, ChannelError, channel_config
+
+    spec: str | dict[str, object] = args.channel
+    name = args.channel
+    if name not in PROFILES and (name.endswith(".toml") or Path(name).exists()):
+        try:
+            doc = tomllib.loads(Path(name).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise UsageError(f"--channel {name}: {err}") from None
+        table = doc.get("channel", doc)
+        if not isinstance(table, dict):
+            raise UsageError(f"--channel {name}: [channel] must be a table")
+        spec = dict(table)
+    table = {"profile": spec} if isinstance(spec, str) else dict(spec)
+    for item in args.channel_set:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--channel-set {item!r}: KEY=VALUE, e.g. p_loss=0.2")
+        table[key.strip()] = _toml_value(value.strip())
+    try:
+        return channel_config(table)
+    except ChannelError as err:
+        raise UsageError(f"--channel {name}: {err}") from None

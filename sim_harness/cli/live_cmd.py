@@ -8,7 +8,13 @@ import sys
 from pathlib import Path
 
 from onboard.runtime.cliutil import UsageError, int_at_least, non_negative_float, positive_float
-from sim_harness.cli.args import add_detector_argument, detector_model_from_args, vehicle_ids
+from sim_harness.cli.args import (
+    add_channel_arguments,
+    add_detector_argument,
+    channel_from_args,
+    detector_model_from_args,
+    vehicle_ids,
+)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +55,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--heartbeat-timeout-s", type=positive_float, default=0.3,
                    help="a vehicle whose daemon is silent this long drives ACC (default 0.3)")
     add_detector_argument(p, live=True)
+    add_channel_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", default="out/demo",
                    help="write demo.png here (default out/demo; '' for none)")
@@ -86,6 +93,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     help="the daemons' input time-outs: rig (0.3 s, for hosts that stall) or "
                     "vehicle (beacons 0.1 s, radar 0.05 s)")
     add_detector_argument(lv, live=True)
+    add_channel_arguments(lv)
     lv.add_argument("--json", action="store_true",
                     help="the summary as one JSON object on stdout (the view on stderr)")
     lv.add_argument("--plot", metavar="DIR", default="out/live",
@@ -134,6 +142,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          onset_m=args.onset_m, distance_m=args.distance_m,
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
+                         channel=channel_from_args(args),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
@@ -211,7 +220,8 @@ def live_main(args: argparse.Namespace) -> int:
                             seed=args.seed, duration_s=args.duration_s,
                             distance_m=args.distance_m, listen=args.listen,
                             router=router.endpoint if router else args.router, can=args.can,
-                            rig_timeouts=args.timeouts == "rig", model=Path(model))
+                            rig_timeouts=args.timeouts == "rig", model=Path(model),
+                            channel=channel_from_args(args))
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)
     except ZenohConfigError as err:

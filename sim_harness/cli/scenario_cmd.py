@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
+from dataclasses import replace
+from enum import Enum
 from pathlib import Path
 
 from onboard.core.config import DecisionRule, DefenderKind
@@ -11,9 +15,12 @@ from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
 from onboard.runtime.plotting import PlotUnavailable
 from sim_harness.attack import AttackKind
+from sim_harness.channel import PROFILES, ChannelConfig, stationary_loss
 from sim_harness.cli.args import (
+    add_channel_arguments,
     add_detector_argument,
     add_scenario_arguments,
+    channel_from_args,
     detector_model_from_args,
     scenario_from_args,
 )
@@ -45,8 +52,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int_at_least(0), default=0, help="first seed")
     p.add_argument("--seeds", type=positive_int, default=3, help="number of seeds")
     add_detector_argument(p)
+    add_channel_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON list")
     p.set_defaults(func=table1_main)
+
+    p = sub.add_parser("channel", help="the V2V channel profiles and every parameter")
+    p.add_argument("profile", nargs="?", help="one profile, or a TOML file, in full "
+                   "(default: every profile, what each sets over ideal)")
+    p.add_argument("--channel-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a parameter over the profile (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=channel_main)
 
 
 def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
@@ -69,15 +85,19 @@ def _grouped(names: list[str], results: list[RunResult]) -> dict[str, list[RunRe
     return grouped
 
 
-def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> None:
+def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None,
+                 loss: bool = False) -> None:
+    """``loss``: with the share of the ACC time each side of onset that beacon loss caused."""
     header = (f"{'baseline':10s} {'min gap m':>9s} {'target m':>8s} {'collided':>8s} "
               f"{'coll. after onset s':>19s} {'ACC pre':>8s} {'ACC post':>8s} {'1st ACC s':>9s} "
               f"{'switches':>8s}")
+    if loss:
+        header += f" {'loss pre':>8s} {'loss post':>9s}"
     if paper:
         header += "  paper"
     print(header)
     print("(min gap: over every follower pair; target: the attacked follower to its "
-          "predecessor)")
+          "predecessor" + ("; loss: the time in ACC for want of fresh beacons)" if loss else ")"))
     for name, s in summaries.items():
         after = s["collision_after_onset_s"]
         first = s["first_acc_after_onset_s"]
@@ -87,6 +107,9 @@ def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None) -> No
                 f"{100 * s['acc_fraction_pre_onset']:7.3f}% "
                 f"{100 * s['acc_fraction_post_onset']:7.2f}% "
                 f"{'-' if first is None else f'{first:.2f}':>9s} {s['mode_switches']:8.0f}")
+        if loss:
+            line += (f" {100 * s['fallback_fraction_loss_pre_onset']:7.3f}% "
+                     f"{100 * s['fallback_fraction_loss_post_onset']:8.2f}%")
         if paper:
             line += f"  {paper.get(name, '')}"
         print(line)
@@ -111,7 +134,8 @@ def run_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({args.defender: summary}, indent=2))
     else:
-        _print_table({args.defender: summary}, None)
+        _print_table({args.defender: summary}, None,
+                     loss=jobs[0].scenario.world.channel != PROFILES["ideal"])
     _maybe_plot(args, {args.defender: results[0]}, f"{args.scenario.upper()} seed {args.seed}")
     return 0
 
@@ -125,17 +149,22 @@ def compare_main(args: argparse.Namespace) -> int:
         print(json.dumps(summaries, indent=2))
     else:
         sc = scenario_from_args(args)
-        print(f"{sc.name}: {sc.description}; seeds {args.seed}..{args.seed + args.seeds - 1}")
-        paper = PAPER_S1 if sc.name == "S1" and not args.no_attack else None
-        _print_table(summaries, paper)
+        print(f"{sc.name}: {sc.description}; channel {args.channel}; seeds "
+              f"{args.seed}..{args.seed + args.seeds - 1}")
+        ideal = sc.world.channel == PROFILES["ideal"]
+        # the paper's figures are of its radio, which loses nothing
+        paper = PAPER_S1 if sc.name == "S1" and not args.no_attack and ideal else None
+        _print_table(summaries, paper, loss=not ideal)
     _maybe_plot(args, {name: rs[0] for name, rs in grouped.items()},
                 f"{args.scenario.upper()} seed {args.seed}")
     return 0
 
 
-def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
-                ) -> list[dict]:
+def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None,
+                channel: ChannelConfig | None = None) -> list[dict]:
     base = scenario("S1")
+    if channel is not None:
+        base = replace(base, world=replace(base.world, channel=channel))
     utilities = PayoffConfig(alpha_m=30.0)
     pairings = [(atk, dfn) for atk in ("greedy", "intelligent") for dfn in ("rule", "game")]
     jobs = []
@@ -175,12 +204,14 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
 
 
 def table1_main(args: argparse.Namespace) -> int:
-    rows = table1_rows(args.seed, args.seeds, detector_model_from_args(args))
+    rows = table1_rows(args.seed, args.seeds, detector_model_from_args(args),
+                       channel_from_args(args))
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     print("Table 1 analog, S1, mean over 200-step windows after onset "
-          f"(attacker, defender); seeds {args.seed}..{args.seed + args.seeds - 1}")
+          f"(attacker, defender); channel {args.channel}; seeds "
+          f"{args.seed}..{args.seed + args.seeds - 1}")
     print(f"{'attacker':12s} {'defender':8s} {'realized':>16s} {'expected':>16s} {'paper':>14s}"
           f" {'min gap m':>9s}")
     for r in rows:
@@ -188,4 +219,43 @@ def table1_main(args: argparse.Namespace) -> int:
               f"{'(%.1f, %.1f)' % tuple(r['realized']):>16s} "
               f"{'(%.1f, %.1f)' % tuple(r['expected']):>16s} "
               f"{'(%.1f, %.1f)' % tuple(r['paper']):>14s} {r['min_gap_m']:9.3f}")
+    return 0
+
+
+def _plain(value: object) -> object:
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, float) and math.isinf(value):
+        return "inf"
+    return value
+
+
+def channel_main(args: argparse.Namespace) -> int:
+    """Every profile and what it sets over ideal, or one profile (or file) in full."""
+    ideal = PROFILES["ideal"]
+    if args.profile is None and args.channel_set:
+        raise UsageError("--channel-set needs a profile to set it over")
+    if args.profile is None:
+        chosen = dict(PROFILES)
+    else:
+        chosen = {args.profile: channel_from_args(argparse.Namespace(
+            channel=args.profile, channel_set=args.channel_set))}
+    out = {}
+    for name, cfg in chosen.items():
+        params = {f.name: _plain(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
+                  if args.profile is not None or getattr(cfg, f.name) != getattr(ideal, f.name)}
+        out[name] = {"parameters": params, "airtime_s": cfg.airtime_s,
+                     "random_loss": stationary_loss(cfg)}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for name, entry in out.items():
+        cfg = chosen[name]
+        print(f"{name}: a beacon every {cfg.beacon_interval_s:g} s, airtime "
+              f"{1e6 * cfg.airtime_s:.0f} us, random loss {entry['random_loss']:.3g}")
+        for key, value in entry["parameters"].items():
+            print(f"  {key} = {value}")
+    if args.profile is None:
+        print("(each profile: what it sets over ideal; platoon-sim channel PROFILE: all of "
+              "its parameters)")
     return 0

@@ -67,6 +67,15 @@ RIG_VALIDITY = (("beacon_timeout_intervals", 30.0), ("radar_timeout_s", RIG_TIME
                 ("fault_recovery_s", 0.2))
 
 
+def daemon_validity(rig_timeouts: bool, beacon_interval_s: float
+                    ) -> tuple[tuple[str, float], ...]:
+    """A rig daemon's ``[validity]`` for senders that beacon every ``beacon_interval_s``:
+    the rig's time-outs (``rig_timeouts``), or the vehicle's at that beacon rate."""
+    if rig_timeouts:
+        return rig_validity(beacon_interval_s)
+    return (("beacon_interval_s", beacon_interval_s),)
+
+
 def rig_validity(beacon_interval_s: float) -> tuple[tuple[str, float], ...]:
     """The rig's time-outs for senders that beacon every ``beacon_interval_s``: beacons
     missing for 0.3 s, and never fewer than the vehicle's 3 intervals."""

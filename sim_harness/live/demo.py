@@ -14,7 +14,8 @@ from typing import Any
 from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
-from sim_harness.live.daemons import RIG_VALIDITY, DaemonSpec
+from sim_harness.channel import ChannelConfig
+from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
 from sim_harness.scenarios import defence_for, scenario
@@ -40,6 +41,7 @@ class DemoConfig:
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
+    channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
 
 
@@ -69,7 +71,9 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
     policy, alpha_m, baseline = DEFENDERS[name]
     sc = scenario(cfg.scenario)
-    world = sc.world if cfg.distance_m is None else replace(sc.world, distance_m=cfg.distance_m)
+    world = replace(sc.world, channel=cfg.channel)
+    if cfg.distance_m is not None:
+        world = replace(world, distance_m=cfg.distance_m)
     onset_m = sc.attack.onset_m if cfg.onset_m is None else cfg.onset_m
     sender, receiver = cfg.link
     start = initial_positions(world)[receiver - 1]
@@ -77,7 +81,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     if cfg.can == "vcan" and channels is None:
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
-                        validity=RIG_VALIDITY if cfg.rig_timeouts else ())
+                        validity=daemon_validity(cfg.rig_timeouts,
+                                                 cfg.channel.beacon_interval_s))
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
@@ -109,7 +114,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     injector = {"attached": [], "detached": []} if events is None else {
         kind: [round(wall - result.start_wall_s, 3) for wall, link in getattr(events, kind)
                if link == (sender, receiver)] for kind in ("attached", "detached")}
-    virtual = run(sc.world if cfg.distance_m is None else world,
+    virtual = run(world,
                   replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
                   defence_for(baseline, seed=cfg.seed, defended=cfg.defended,
                               detector_model=str(cfg.model)), cfg.seed, record=True)

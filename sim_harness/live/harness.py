@@ -291,6 +291,10 @@ class DaemonModes:
     def reported(self) -> bool:
         return False  # the mode frame carries the score, not the report
 
+    def reason(self, vehicle_id: int) -> int:
+        veh = self.vehicles.get(vehicle_id)
+        return 0 if veh is None or veh.heartbeat_lost else veh.reason
+
     def mode_of(self, vid: int) -> Mode:
         veh = self.vehicles.get(vid)
         if veh is None:
@@ -430,6 +434,8 @@ class LiveResult:
     mode: np.ndarray  # (steps, followers) the mode each follower drove in
     received_offset_mps: np.ndarray  # target's received predecessor speed minus the genuine
     target_reason: np.ndarray  # the Reason bits of the target's last mode command
+    # the target's time out of CACC by cause (RunMetrics.fallback_fractions)
+    fallback_fractions: dict[str, float] = field(default_factory=dict)
     x_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (steps, vehicles)
     v_mps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
@@ -443,6 +449,7 @@ class LiveResult:
                 "onset_s": self.onset_s,
                 "first_acc_after_onset_s": self.first_acc_after_onset_s,
                 "acc_fraction_pre_onset": self.acc_fraction_pre_onset,
+                **self.fallback_fractions,
                 "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
                 "startup_s": self.startup_s,
                 "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in self.links.items()},
@@ -570,6 +577,7 @@ class LiveWorld:
             mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(),
             onset_s=self.link.onset_s(), first_acc_after_onset_s=m.first_acc_after_onset_s,
             acc_fraction_pre_onset=m.acc_fraction_pre_onset,
+            fallback_fractions=m.fallback_fractions(),
             links=getattr(self.link, "links", {}),
             heartbeat_gaps={v: veh.heartbeat_gaps for v, veh in vehicles.items()},
             mode_frames={v: veh.frames for v, veh in vehicles.items()},

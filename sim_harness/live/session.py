@@ -20,7 +20,8 @@ import numpy as np
 
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
-from sim_harness.live.daemons import RIG_VALIDITY, DaemonSpec
+from sim_harness.channel import ChannelConfig
+from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import DEFENDERS, vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, link_counts
 from sim_harness.live.rig import LiveRig
@@ -44,6 +45,7 @@ class SessionConfig:
     can: str = "auto"
     rig_timeouts: bool = True
     heartbeat_timeout_s: float = 0.3
+    channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
     model: Path = field(default_factory=model_path)
 
 
@@ -252,13 +254,16 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
     """The session; its summary (the --json object)."""
     policy, alpha_m, _ = DEFENDERS[cfg.defender]
     sc = scenario(cfg.scenario)
-    world = sc.world if cfg.distance_m is None else replace(sc.world, distance_m=cfg.distance_m)
+    world = replace(sc.world, channel=cfg.channel)
+    if cfg.distance_m is not None:
+        world = replace(world, distance_m=cfg.distance_m)
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
     if cfg.can == "vcan" and channels is None:
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
     target = 3 if 3 in cfg.defended else cfg.defended[0]
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
-                        validity=RIG_VALIDITY if cfg.rig_timeouts else ())
+                        validity=daemon_validity(cfg.rig_timeouts,
+                                                 cfg.channel.beacon_interval_s))
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=target,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)

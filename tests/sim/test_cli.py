@@ -118,3 +118,53 @@ def test_every_follower_can_run_a_defender(capsys: pytest.CaptureFixture[str]) -
     assert out["none"]["collided"] and not out["game_am30"]["collided"]
     assert out["ideal"]["acc_fraction_post_onset"] == 0.0
 
+
+
+def test_run_takes_a_channel_profile_and_splits_the_fallback_by_cause(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--channel",
+                         "bursty", "--json"])["rule"]
+    # bursts of lost beacons put the follower in ACC before any attack: all of it loss
+    assert out["acc_fraction_pre_onset"] > 0.01
+    assert out["fallback_fraction_loss_pre_onset"] == out["acc_fraction_pre_onset"]
+    assert out["fallback_fraction_guard_pre_onset"] == 0.0
+    # after onset the rule's detector reports put it there as well
+    assert out["fallback_fraction_guard_post_onset"] > 0.3
+    total = out["fallback_fraction_loss_post_onset"] + out["fallback_fraction_guard_post_onset"]
+    assert total == pytest.approx(out["acc_fraction_post_onset"], abs=1e-5)  # rounded
+    ideal = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--json"])["rule"]
+    assert ideal["fallback_fraction_loss_pre_onset"] == ideal["acc_fraction_pre_onset"] == 0.0
+
+
+def test_channel_from_a_toml_file_and_overrides(capsys: pytest.CaptureFixture[str],
+                                                 tmp_path: Path) -> None:
+    path = tmp_path / "radio.toml"
+    path.write_text('[channel]\nprofile = "plexe"\nloss = "bernoulli"\np_loss = 0.25\n')
+    out = _json(capsys, ["channel", str(path), "--channel-set", "beacon_interval_s=0.2",
+                         "--json"])
+    params = out[str(path)]["parameters"]
+    assert params["p_loss"] == 0.25 and params["beacon_interval_s"] == 0.2
+    assert params["path_loss"] is True and params["loss"] == "bernoulli"
+    listing = _json(capsys, ["channel", "--json"])
+    assert set(listing) == {"ideal", "plexe", "lossy", "bursty", "jammed"}
+    assert listing["ideal"]["parameters"] == {}  # what each sets over ideal
+    assert listing["lossy"]["random_loss"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--channel", "fast"], "unknown channel profile 'fast'; known: ideal, plexe"),
+    (["--channel", "lossy", "--channel-set", "p_loss=1.5"],
+     "channel.p_loss = 1.5: a probability, in [0, 1]"),
+    (["--channel", "lossy", "--channel-set", "p_loss=nan"], "channel.p_loss = nan"),
+    (["--channel", "plexe", "--channel-set", "beacon_interval_s=0.001"],
+     "channel.beacon_interval_s = 0.001: shorter than the step of 0.01 s"),
+    (["--channel-set", "p_los=0.1"], "unknown channel parameter 'p_los'"),
+    (["--channel-set", "p_loss"], "KEY=VALUE"),
+    (["--channel", "plexe", "--channel-set", "loss=sometimes"],
+     "channel.loss = 'sometimes': one of none, bernoulli, gilbert_elliott"),
+    (["--channel", "plexe", "--channel-set", "delay=1"], "channel.delay = 1: true or false"),
+])
+def test_bad_channel_parameters_are_refused_by_name(capsys: pytest.CaptureFixture[str],
+                                                    argv: list[str], message: str) -> None:
+    assert main(["run", "S1", *argv]) == 2
+    assert message in capsys.readouterr().err

@@ -173,3 +173,66 @@ def test_an_interval_shorter_than_the_step_is_refused() -> None:
     PROFILES["plexe"].check_period(0.01)
     with pytest.raises(ChannelError, match=r"shorter than the step of 0\.01 s"):
         channel_config({"beacon_interval_s": 0.005}).check_period(0.01)
+
+
+# -- the air of a run -------------------------------------------------------------------
+
+def test_air_on_the_ideal_radio_sends_every_beacon_every_step_at_once() -> None:
+    from sim_harness.channel import Air
+
+    air = Air(PROFILES["ideal"], 3, {1: (2, 3), 2: (3,)}, 0.01)
+    assert air.every_step
+    assert [air.beacon_number(1, k) for k in range(5)] == [0, 1, 2, 3, 4]
+    fates = air.fates(1, 7, 7, [0.0, -6.0, -12.0])
+    assert [(f.receiver, f.delivered, f.arrive_s) for f in fates] == [(2, True, 0.07),
+                                                                        (3, True, 0.07)]
+
+
+def test_air_at_10_hz_sends_one_beacon_an_interval_each_sender_at_its_offset() -> None:
+    from sim_harness.channel import Air
+
+    air = Air(PROFILES["plexe"], 11, {1: (2, 3, 4), 2: (3,), 3: (4,)}, 0.01)
+    assert not air.every_step
+    for sender in (1, 2, 3):
+        sent = [(k, n) for k in range(1000) if (n := air.beacon_number(sender, k)) is not None]
+        assert [n for _, n in sent] == list(range(100))  # 10 s: 100 beacons, numbered
+        steps = [k for k, _ in sent]
+        assert {b - a for a, b in itertools.pairwise(steps)} == {10}
+        # the first in the step its seeded offset within the interval falls in
+        assert steps[0] == math.floor(air.channel.offset_s(sender) / 0.01)
+    firsts = {min(k for k in range(10) if air.beacon_number(s, k) is not None)
+              for s in (1, 2, 3)}
+    assert len(firsts) > 1  # desynchronised: not all in the same step
+
+
+def test_air_delays_a_beacon_to_the_next_step_and_loses_what_the_channel_loses() -> None:
+    from sim_harness.channel import Air
+
+    air = Air(PROFILES["lossy"], 5, {1: (2,)}, 0.01)
+    fates = [air.fates(1, n, 10 * n, [0.0, -6.0])[0] for n in range(2000)]
+    for f in fates:
+        assert f.arrive_s - f.sent_s == pytest.approx(Channel(PROFILES["lossy"], 5).transmit(
+            1, 2, f.number, f.sent_s, 6.0).delay_s)
+        assert air.due_step(f.arrive_s) == 10 * f.number + 1  # well under a step: the next
+    assert 0.08 < sum(not f.delivered for f in fates) / 2000 < 0.12
+    assert {f.cause for f in fates if not f.delivered} == {"loss"}
+
+
+def test_in_flight_releases_in_the_step_due_in_the_order_sent() -> None:
+    from sim_harness.channel import InFlight
+
+    q = InFlight()
+    q.push(5, 1, 2, "a")
+    q.push(3, 2, 3, "b")
+    q.push(5, 1, 3, "c")
+    assert q.due(2) == []
+    assert q.due(4) == [(2, 3, "b")]
+    assert q.due(5) == [(1, 2, "a"), (1, 3, "c")]
+    assert len(q) == 0
+
+
+def test_a_world_refuses_a_beacon_interval_shorter_than_its_step() -> None:
+    from sim_harness.platoon import WorldConfig
+
+    with pytest.raises(ChannelError, match=r"beacon_interval_s = 0\.005: shorter than the step"):
+        WorldConfig(channel=ChannelConfig(beacon_interval_s=0.005))
