@@ -3,7 +3,8 @@ game defender running the full cycle core every 10 ms step.
 
     python bench/bench_sim.py [--json] [--seeds N]
 
-Target (issue 2): >= 200x real time for one run on one core.
+Targets: >= 200x real time for one run on one core (the paper's ideal radio, the defender on
+vehicle 3); >= 250x with the plexe channel and the game defender on every follower.
 """
 
 from __future__ import annotations
@@ -14,17 +15,21 @@ import os
 import platform
 import statistics
 import time
+from dataclasses import replace
 
+from sim_harness.channel import PROFILES
 from sim_harness.experiments import Job, run_jobs
 from sim_harness.scenarios import defence_for, scenario, with_overrides
 from sim_harness.world import run
 
 
-def one_run(name: str, baseline: str, seed: int, record: bool) -> dict[str, float]:
+def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "ideal",
+            defended: tuple[int, ...] = (3,)) -> dict[str, float]:
     sc = scenario(name)
     if baseline == "ideal":
         sc = with_overrides(sc, no_attack=True)
-    defence = defence_for(baseline, seed=seed)
+    sc = replace(sc, world=replace(sc.world, channel=PROFILES[channel]))
+    defence = defence_for(baseline, seed=seed, defended=defended)
     t0 = time.perf_counter()
     result = run(sc.world, sc.attack, defence, seed, record=record)
     wall = time.perf_counter() - t0
@@ -46,6 +51,12 @@ def main() -> int:
             key = f"{name} {baseline} {'recording' if record else 'metrics only'}"
             single[key] = {"real_time_factor_median": statistics.median(
                 r["real_time_factor"] for r in runs), "sim_s": runs[0]["sim_s"]}
+    for name in ("S1", "S3"):  # the field's radio, a defender on every follower
+        runs = [one_run(name, "game_am30", seed, False, "plexe", (2, 3, 4))
+                for seed in range(args.seeds)]
+        single[f"{name} game_am30 plexe, every follower"] = {
+            "real_time_factor_median": statistics.median(r["real_time_factor"] for r in runs),
+            "sim_s": runs[0]["sim_s"]}
     report["single_run"] = single
 
     sc = scenario("S3")
@@ -62,7 +73,7 @@ def main() -> int:
         return 0
     print(f"machine: {report['machine']}")
     for key, row in single.items():
-        print(f"{key:38s} {row['real_time_factor_median']:7.0f}x real time "
+        print(f"{key:40s} {row['real_time_factor_median']:7.0f}x real time "
               f"({row['sim_s']:.0f} s simulated)")
     a = report["all_cores"]
     print(f"S3 game_am30 x {a['runs']} seeds on all cores: "

@@ -387,8 +387,39 @@ class Air:
                            and not cfg.desynchronised and not cfg.delay
                            and not cfg.path_loss and not cfg.jammer
                            and cfg.loss is LossModel.NONE)
-        self._steps = cfg.beacon_interval_s / dt_s
         self._offsets = {s: self.channel.offset_s(s) for s in self.links}
+        # each sender's next beacon: (step, number), so a step costs a comparison
+        self._next: dict[int, tuple[int, int]] = {}
+
+    def sending(self, sender: int, k: int) -> int | None:
+        """:meth:`beacon_number`, for steps asked in increasing order (each world's loop):
+        the sender's next beacon step is kept, so most steps cost one comparison."""
+        if self.every_step:
+            return k
+        step, number = self._next.get(sender, (-1, -1))
+        if k > step:  # the first call, or steps skipped: find the next beacon from k on
+            n = max(0, math.ceil((k * self.dt_s - self._offsets.get(sender, 0.0))
+                                 / self.cfg.beacon_interval_s - 1e-9))
+            step, number = self._step_of(sender, n)
+            if step < k:  # rounding at a step's edge
+                step, number = self._step_of(sender, n + 1)
+            self._next[sender] = (step, number)
+        if k < step:
+            return None
+        self._next[sender] = self._step_of(sender, number + 1)
+        return number
+
+    def _guess(self, sender: int, number: int) -> int:
+        t = self._offsets.get(sender, 0.0) + number * self.cfg.beacon_interval_s
+        return math.floor(t / self.dt_s)
+
+    def _step_of(self, sender: int, number: int) -> tuple[int, int]:
+        """(the step beacon ``number`` is sent in, number), as :meth:`beacon_number` has it."""
+        guess = self._guess(sender, number)
+        for k in (guess, guess + 1, guess - 1):
+            if k >= 0 and self.beacon_number(sender, k) == number:
+                return k, number
+        raise AssertionError(f"beacon {number} of sender {sender} falls in no step")
 
     def beacon_number(self, sender: int, k: int) -> int | None:
         """The number of the beacon ``sender`` sends in step ``k``, or None: none this step."""

@@ -285,7 +285,8 @@ class Platoon:
         seq = self.seq
         length = self.params.length_m
         self.gaps = [x[i - 1] - length - x[i] for i in range(1, self.n)]
-        return [Beacon(i + 1, seq, stamp_s, x[i], v[i], u[i]) for i in range(self.n)]
+        new = tuple.__new__  # the NamedTuple without its Python-level __new__ (hot)
+        return [new(Beacon, (i + 1, seq, stamp_s, x[i], v[i], u[i])) for i in range(self.n)]
 
     def radar(self, vehicle_id: int) -> tuple[float, float]:
         """(gap, relative speed) vehicle ``vehicle_id``'s radar measures this step."""
@@ -334,8 +335,8 @@ class Platoon:
         """The engines lag, the vehicles move one step."""
         params, alpha, dt = self.params, self.alpha, self.dt_s
         x, v, a, u_prev = self.x, self.v, self.a, self.u_prev
-        for i in range(self.n):
-            command = clamp_command(u[i], params)
+        for i, command in enumerate(u):
+            command = clamp_command(command, params)
             u_prev[i] = command
             x[i], v[i], a[i] = advance(x[i], v[i], a[i], command, alpha, dt)
         self.k += 1

@@ -125,8 +125,11 @@ class InProcessLink:
         # the ramp's growth per falsified beacon at this radio's rate (1.0 at 100 Hz)
         self._gamma = attack.gamma * (self.air.cfg.beacon_interval_s / PAPER_BEACON_INTERVAL_S)
         self._links = list(self.air.links.items())
-        self._held: dict[tuple[int, int], Beacon] = {}
-        self._new: dict[int, list[Beacon]] = {r: [] for r in range(2, n_vehicles + 1)}
+        # the newest beacon each follower holds from its predecessor and from the leader,
+        # by vehicle id (index 0 and 1 unused)
+        self._pred: list[Beacon | None] = [None] * (n_vehicles + 1)
+        self._lead: list[Beacon | None] = [None] * (n_vehicles + 1)
+        self._new: list[list[Beacon]] = [[] for _ in range(n_vehicles + 1)]
         self.sent = dict.fromkeys(self.air.links, 0)  # beacons each sender put on air
         self.lost: dict[str, int] = {}  # beacons lost on some link, by cause
         self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
@@ -134,9 +137,9 @@ class InProcessLink:
 
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
         attack, target, air, k = self.attack, self.target, self.air, platoon.k
-        new = self._new
-        for received in new.values():
-            received.clear()
+        for received in self._new:
+            if received:
+                received.clear()
         if self.onset_step is None and platoon.driven_m(target) >= attack.onset_m:
             self.onset_step = k
             self._onset_s = k * platoon.dt_s
@@ -147,31 +150,19 @@ class InProcessLink:
             self._eps = filter_step(self._eps, raw_eps, platoon.dt_s, attack.spacing_tau_s)
             p_attack = attack_probability(attack, self._eps)
         self.p_attack = p_attack
-        for sender, receiver, (beacon, offset) in self.in_flight.due(k):
-            self._deliver(sender, receiver, beacon, offset)
-        every_step, pred_of_target = air.every_step, target - 1
-        for sender, receivers in self._links:
-            number = air.beacon_number(sender, k)
+        if air.every_step:  # the ideal radio: every beacon to every receiver, now
+            self._every_step(beacons, k, attacking, p_attack)
+            return
+        if self.in_flight:
+            for sender, receiver, (beacon, offset) in self.in_flight.due(k):
+                self._deliver(sender, receiver, beacon, offset)
+        for sender in self.air.links:
+            number = air.sending(sender, k)
             if number is None:
                 continue
             self.sent[sender] += 1
-            beacon = beacons[sender - 1]
-            if not every_step:
-                beacon = beacon._replace(seq=number + 1)
-            falsified, offset = beacon, 0.0
-            if attacking and sender == pred_of_target \
-                    and attacks_this_step(self.attacker, p_attack, number):
-                self.attacked_steps += 1
-                offset = boiling_frog_offset_mps(self.attacked_steps, self._gamma,
-                                                 attack.vmax_mps)
-                falsified = beacon._replace(speed_mps=beacon.speed_mps + offset)
-            if every_step:
-                for r in receivers:
-                    if r == target:
-                        self._deliver(sender, r, falsified, offset)
-                    else:
-                        self._deliver(sender, r, beacon, 0.0)
-                continue
+            beacon = beacons[sender - 1]._replace(seq=number + 1)
+            falsified, offset = self._falsify(beacon, sender, number, attacking, p_attack)
             for fate in air.fates(sender, number, k, platoon.x):
                 if self.record_fates:
                     self.fates.append(fate)
@@ -185,15 +176,44 @@ class InProcessLink:
                 else:
                     self.in_flight.push(due, sender, fate.receiver, item)
 
+    def _falsify(self, beacon: Beacon, sender: int, number: int, attacking: bool,
+                 p_attack: float) -> tuple[Beacon, float]:
+        """The beacon as the target receives it, and by how much its speed was falsified."""
+        if not (attacking and sender == self.target - 1
+                and attacks_this_step(self.attacker, p_attack, number)):
+            return beacon, 0.0
+        self.attacked_steps += 1
+        offset = boiling_frog_offset_mps(self.attacked_steps, self._gamma,
+                                         self.attack.vmax_mps)
+        return beacon._replace(speed_mps=beacon.speed_mps + offset), offset
+
+    def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float
+                    ) -> None:
+        target, pred, lead, new, sent = self.target, self._pred, self._lead, self._new, self.sent
+        for sender, receivers in self._links:
+            beacon = beacons[sender - 1]
+            sent[sender] += 1
+            for r in receivers:
+                got = beacon
+                if r == target and sender == target - 1:
+                    got, self.offset_mps = self._falsify(beacon, sender, k, attacking, p_attack)
+                if sender == r - 1:
+                    pred[r] = got
+                if sender == LEADER_ID:
+                    lead[r] = got
+                new[r].append(got)
+
     def _deliver(self, sender: int, receiver: int, beacon: Beacon, offset: float) -> None:
-        self._held[(sender, receiver)] = beacon
+        if sender == receiver - 1:
+            self._pred[receiver] = beacon
+            if receiver == self.target:
+                self.offset_mps = offset
+        if sender == LEADER_ID:
+            self._lead[receiver] = beacon
         self._new[receiver].append(beacon)
-        if receiver == self.target and sender == self.target - 1:
-            self.offset_mps = offset
 
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
-        held = self._held
-        return held.get((vehicle_id - 1, vehicle_id)), held.get((LEADER_ID, vehicle_id))
+        return self._pred[vehicle_id], self._lead[vehicle_id]
 
     def delivered(self, vehicle_id: int) -> list[Beacon]:
         """The beacons that reached ``vehicle_id`` this step (what its daemon would drain)."""
@@ -245,8 +265,9 @@ class CoreModes:
             gap, rel = platoon.radar(vid)
             i = vid - 1
             # tuple.__new__: the same NamedTuples without their Python-level __new__ (hot)
+            delivered = link.delivered(vid)
             inputs = _new(CycleInputs, (
-                t, tuple(link.delivered(vid)),
+                t, tuple(delivered) if delivered else (),
                 _new(RadarSample, (max(gap, 0.0), rel, True, t)),
                 _new(EgoSample, (v[i], a[i], t)), ()))
             if needs_truth:

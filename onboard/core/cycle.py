@@ -201,7 +201,9 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     window = state.window
     if beacons_fresh and radar_ok and ego_ok:
         assert pred is not None and leader is not None and radar is not None and ego is not None
-        residual = speed_residual_mps(pred, radar, ego)
+        # the predecessor's claimed speed carried forward to now by its claimed
+        # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
+        residual = speed_residual_mps(pred, radar, ego, now - pred.sent_s)
         window = update_window(window, residual, pred.seq, cfg.window)
         features = make_features(pred, leader, residual, window)
         if probe is not None:
@@ -225,15 +227,18 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
                                 state.cycle)
 
     mode_state, reason = next_mode(
-        state.mode, ModeInputs(now, radar_ok and ego_ok, beacons_fresh, wish),
+        state.mode, _new_tuple(ModeInputs, (now, radar_ok and ego_ok, beacons_fresh, wish)),
         policy.acc_dwell_s, validity.fault_recovery_s)
     if mode_state.mode is Mode.FAULT and radar_ok and not ego_ok:
         reason = Reason.EGO_INVALID
 
-    new_state = CycleState(state.cycle + 1, pred, leader, radar, ego, eps_filt, last_report_s,
-                           mode_state, _count(state.rejects, rejected), window, eps_samples)
+    # tuple.__new__: the NamedTuples without their Python-level __new__ (every cycle)
+    new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
+                                        last_report_s, mode_state,
+                                        _count(state.rejects, rejected), window, eps_samples))
     command = guard(mode_state.mode, reason, p_acc, detection.score,
                     0.0 if profile is None else float(profile.p_attack))
-    outputs = CycleOutputs(command.mode, command.reason, p_acc, profile, bs, eps_filt,
-                           detection, tuple(rejected), features, command)
+    outputs = _new_tuple(CycleOutputs, (command.mode, command.reason, p_acc, profile, bs,
+                                        eps_filt, detection, tuple(rejected), features,
+                                        command))
     return new_state, outputs

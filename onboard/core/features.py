@@ -59,8 +59,12 @@ class WindowState(NamedTuple):
 EMPTY_WINDOW = WindowState((), 0.0, 0.0, None)
 
 
-def speed_residual_mps(pred: Beacon, radar: RadarSample, ego: EgoSample) -> float:
-    return pred.speed_mps - (ego.speed_mps + radar.rel_speed_mps)
+def speed_residual_mps(pred: Beacon, radar: RadarSample, ego: EgoSample, age_s: float = 0.0
+                       ) -> float:
+    """The beacon's speed, carried ``age_s`` forward by its acceleration (the beacon's age
+    when the radar is read; 0 where it is newer), minus the radar's."""
+    claimed = pred.speed_mps + pred.accel_mps2 * age_s if age_s > 0.0 else pred.speed_mps
+    return claimed - (ego.speed_mps + radar.rel_speed_mps)
 
 
 def update_window(window: WindowState, residual_mps: float, seq: int, cfg: WindowConfig
@@ -79,6 +83,9 @@ def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: Win
                   ) -> Features:
     residuals = window.residuals
     mean = sum(residuals) / len(residuals) if residuals else 0.0
-    return Features(pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
-                    leader.speed_mps, leader.accel_mps2, residual_mps, mean,
-                    window.cusum_up_mps, window.cusum_down_mps)
+    return _new(Features, (pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
+                           leader.speed_mps, leader.accel_mps2, residual_mps, mean,
+                           window.cusum_up_mps, window.cusum_down_mps))
+
+
+_new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

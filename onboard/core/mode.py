@@ -55,4 +55,7 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
         mode, reason = Mode.CACC, Reason.NONE
 
     since = state.since_s if mode is state.mode else now
-    return ModeState(mode, since, valid_since, state.was_valid or recovered), reason
+    return _new(ModeState, (mode, since, valid_since, state.was_valid or recovered)), reason
+
+
+_new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

@@ -150,7 +150,7 @@ class RadioLink:
                 medium.deliver(sender, (receiver,), payload)
         for b in beacons:
             sender = b.sender_id
-            number = air.beacon_number(sender, k) if self.counting else 0
+            number = air.sending(sender, k) if self.counting else 0
             if number is None:
                 continue  # not this sender's beacon time
             payload = encode_beacon(b, None if keys is None else keys[sender])

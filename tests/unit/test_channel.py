@@ -236,3 +236,22 @@ def test_a_world_refuses_a_beacon_interval_shorter_than_its_step() -> None:
 
     with pytest.raises(ChannelError, match=r"beacon_interval_s = 0\.005: shorter than the step"):
         WorldConfig(channel=ChannelConfig(beacon_interval_s=0.005))
+
+
+@pytest.mark.parametrize("interval_s", [0.01, 0.013, 0.03, 0.1])
+def test_air_keeps_each_senders_schedule_the_same_asked_in_order_or_with_skips(
+        interval_s: float) -> None:
+    from dataclasses import replace
+
+    from sim_harness.channel import Air
+
+    cfg = replace(PROFILES["plexe"], beacon_interval_s=interval_s)
+    for seed in range(5):
+        reference = Air(cfg, seed, {1: (2,), 2: (3,)}, 0.01)
+        in_order = Air(cfg, seed, {1: (2,), 2: (3,)}, 0.01)
+        skipping = Air(cfg, seed, {1: (2,), 2: (3,)}, 0.01)
+        for k in range(2000):
+            for s in (1, 2):
+                assert in_order.sending(s, k) == reference.beacon_number(s, k)
+                if k % 7 in (0, 3):
+                    assert skipping.sending(s, k) == reference.beacon_number(s, k)
