@@ -14,6 +14,7 @@ the link, the mode source and the clock (:class:`VirtualClock`, or the wall cloc
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
@@ -24,6 +25,7 @@ from onboard.core.messages import Beacon, Mode, Reason
 from sim_harness.channel import ChannelConfig
 from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
 from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
+from sim_harness.maneuvers import LeaderManeuver, Maneuver, leader_command, maneuver_reference
 from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
 
 LEADER_ID = 1
@@ -50,6 +52,10 @@ class WorldConfig:
     acc: AccGains = field(default_factory=AccGains)
     # the V2V radio (sim_harness.channel): the ideal one by default, the paper's
     channel: ChannelConfig = field(default_factory=ChannelConfig)
+    # what the leader drives: the paper's start from rest, or a manoeuvre of the field's
+    # (sim_harness.maneuvers), which runs for duration_s instead of a distance
+    leader: LeaderManeuver = field(default_factory=LeaderManeuver)
+    duration_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.n_vehicles < 3:
@@ -57,9 +63,21 @@ class WorldConfig:
         if self.dt_s <= 0 or self.distance_m <= 0 or self.cruise_mps <= 0:
             raise ValueError("dt_s, distance_m and cruise_mps must be > 0")
         self.channel.check_period(self.dt_s)
+        if self.duration_s is not None and not (math.isfinite(self.duration_s)
+                                                and self.duration_s > 0):
+            raise ValueError(f"duration_s must be a finite number > 0, got {self.duration_s}")
+        if self.leader.kind is not Maneuver.FROM_REST and self.duration_s is None:
+            raise ValueError(f"the {self.leader.kind} manoeuvre runs for a duration_s")
+
+    @property
+    def initial_speed_mps(self) -> float:
+        """At cruise speed in steady state (sinusoidal, braking), else at rest."""
+        return self.cruise_mps if self.leader.starts_moving else 0.0
 
     @property
     def max_time_s(self) -> float:
+        if self.duration_s is not None:
+            return self.duration_s + 1.0
         return (self.cruise_mps / self.leader_accel_mps2
                 + 2.0 * self.distance_m / self.cruise_mps + 60.0)
 
@@ -79,7 +97,11 @@ def disturbances(world: WorldConfig, seed: int) -> Disturbances:
     rng = np.random.default_rng(seed)
     merges = sample_merges(world.traffic, world.max_time_s, rng)
     t_grid = np.arange(n_steps) * world.dt_s
-    v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2, merges)
+    if world.leader.kind is Maneuver.FROM_REST:
+        v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2,
+                                        merges)
+    else:  # the merges drawn all the same: the radar noise of a seed stays what it was
+        v_ref, a_ref = maneuver_reference(world.leader, t_grid, world.cruise_mps)
     shape = (n_steps, world.n_vehicles)
     return Disturbances(v_ref.tolist(), a_ref.tolist(),
                         (rng.standard_normal(shape) * world.radar_gap_sd_m).tolist(),
@@ -234,6 +256,65 @@ class RunMetrics:
                 "fallback_fraction_guard_post_onset": self.guard_post / post}
 
 
+class StringMetrics:
+    """String stability of a run, per follower (the field's measures, as Plexe's users and
+    Ploeg et al. report them): the spacing error (the true gap minus the controller's
+    desired gap) at its largest and as an RMS, and how the speed deviation from the
+    scenario's speed (the cruise speed) grows from each vehicle to the next, in the
+    L-infinity and L2 norms over the run. ``string_stable``: no follower amplifies its
+    predecessor's deviation in either norm."""
+
+    def __init__(self, n_vehicles: int, reference_mps: float,
+                 desired_gap_m: Callable[[float], float]) -> None:
+        self.n = n_vehicles
+        self.reference_mps = reference_mps
+        self.desired_gap_m = desired_gap_m
+        self.steps = 0
+        self.max_error = [0.0] * (n_vehicles - 1)
+        self.sum_sq_error = [0.0] * (n_vehicles - 1)
+        self.max_dev = [0.0] * n_vehicles
+        self.sum_sq_dev = [0.0] * n_vehicles
+
+    def step(self, gaps: list[float], v: list[float]) -> None:
+        ref, desired = self.reference_mps, self.desired_gap_m
+        max_error, sq_error, max_dev, sq_dev = (self.max_error, self.sum_sq_error,
+                                                self.max_dev, self.sum_sq_dev)
+        self.steps += 1
+        for i, vi in enumerate(v):
+            d = vi - ref
+            sq_dev[i] += d * d
+            if abs(d) > max_dev[i]:
+                max_dev[i] = abs(d)
+            if i:
+                e = gaps[i - 1] - desired(vi)
+                sq_error[i - 1] += e * e
+                if abs(e) > max_error[i - 1]:
+                    max_error[i - 1] = abs(e)
+
+    def summary(self) -> dict[str, object]:
+        """Per follower id: ``max_spacing_error_m``, ``rms_spacing_error_m`` and
+        ``speed_amplification`` ({"linf", "l2"}: its deviation over its predecessor's);
+        and ``string_stable``."""
+        per: dict[str, dict[str, object]] = {}
+        stable = True
+        tol = 1e-9
+        for i in range(1, self.n):
+            linf = _ratio(self.max_dev[i], self.max_dev[i - 1])
+            l2 = _ratio(math.sqrt(self.sum_sq_dev[i]), math.sqrt(self.sum_sq_dev[i - 1]))
+            stable = stable and linf <= 1.0 + tol and l2 <= 1.0 + tol
+            per[str(i + 1)] = {
+                "max_spacing_error_m": self.max_error[i - 1],
+                "rms_spacing_error_m": math.sqrt(self.sum_sq_error[i - 1] / max(self.steps, 1)),
+                "speed_amplification": {"linf": linf, "l2": l2}}
+        return {"followers": per, "string_stable": stable}
+
+
+def _ratio(num: float, den: float) -> float:
+    if den == 0.0:
+        return 0.0 if num == 0.0 else math.inf
+    return num / den
+
+
 # ---------------------------------------------------------------------------- the model
 
 
@@ -256,7 +337,7 @@ class Platoon:
         self._acc = world.acc
         self.x = initial_positions(world)
         self.start_x = list(self.x)
-        self.v = [0.0] * n
+        self.v = [world.initial_speed_mps] * n
         self.a = [0.0] * n
         self.u_prev = [0.0] * n
         self.seq = 0
@@ -265,12 +346,19 @@ class Platoon:
         self.modes: list[Mode] = [Mode.CACC] * n
         self.no_beacons = [False] * n  # in ACC this step for want of any beacon received
         self.metrics = RunMetrics(target, n - 1)
+        desired = world.cacc.desired_gap_m
+        self.string = StringMetrics(n, world.cruise_mps, lambda _v: desired)
+        self._maneuver = world.leader.kind
+        self._duration_steps = (None if world.duration_s is None
+                                else round(world.duration_s / world.dt_s))
 
     @property
     def t_s(self) -> float:
         return self.k * self.dt_s
 
     def arrived(self) -> bool:
+        if self._duration_steps is not None:
+            return self.k >= self._duration_steps
         return self.x[0] - self.start_x[0] >= self.world.distance_m
 
     def driven_m(self, vehicle_id: int) -> float:
@@ -307,7 +395,10 @@ class Platoon:
         driven = [cacc] * n
         unfed = self.no_beacons
         u = [0.0] * n
-        u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
+        if self._maneuver is Maneuver.FROM_REST:
+            u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
+        else:
+            u[0] = leader_command(self._maneuver, v[0], self.v_ref[k], self.a_ref[k])
         head = 0  # the head of the (sub-)platoon vehicle i follows
         for i in range(1, n):
             mode = modes[i]
@@ -438,6 +529,7 @@ def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
         if platoon.modes[target_index] is not Mode.CACC:
             cause = fallback_cause(modes.reason(target), platoon.no_beacons[target_index])
         metrics.step(t, gaps, platoon.modes, link.onset_s(), modes.reported(), cause)
+        platoon.string.step(gaps, platoon.v)
         if record is not None:
             record(platoon, link, modes)
         if min(gaps) <= 0.0:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
 from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack import KMH, AttackConfig, AttackKind
+from sim_harness.maneuvers import LeaderManeuver, Maneuver
 from sim_harness.traffic import TrafficLevel
 from sim_harness.world import DefenceConfig, WorldConfig
 
@@ -37,16 +38,37 @@ SCENARIOS: dict[str, Scenario] = {
         "attack after 4 km",
         WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY),
         AttackConfig(kind=AttackKind.GREEDY, onset_m=4000.0)),
+    # the field's manoeuvres (Plexe's scenarios), with the same boiling-frog attacker on
+    # 2->3; --no-attack for the controllers' string stability alone
+    "sinusoidal": Scenario(
+        "sinusoidal", "at 100 km/h, the leader oscillates +-10 km/h at 0.2 Hz from 5 s, for "
+        "60 s; attack on 2->3 after 300 m",
+        WorldConfig(cruise_mps=100.0 * KMH, initial_gap_m=2.0, duration_s=60.0,
+                    leader=LeaderManeuver(Maneuver.SINUSOIDAL)),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=300.0)),
+    "braking": Scenario(
+        "braking", "at 100 km/h, the leader brakes at 8 m/s^2 to a stop from 5 s; 20 s; "
+        "attack on 2->3 from the start",
+        WorldConfig(cruise_mps=100.0 * KMH, initial_gap_m=2.0, duration_s=20.0,
+                    leader=LeaderManeuver(Maneuver.BRAKING, decel_mps2=8.0)),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=0.0)),
+    "accel-brake": Scenario(
+        "accel-brake", "from rest, the leader accelerates at 2.5 m/s^2 to 100 km/h from 5 s "
+        "and brakes at 4 m/s^2 to a stop from 30 s; 45 s; attack on 2->3 after 200 m",
+        WorldConfig(cruise_mps=100.0 * KMH, initial_gap_m=2.0, duration_s=45.0,
+                    leader=LeaderManeuver(Maneuver.ACCEL_BRAKE, accel_mps2=2.5,
+                                          decel_mps2=4.0, brake_s=30.0)),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=200.0)),
 }
 
 BASELINES = ("ideal", "none", "rule", "game_am10", "game_am30")
 
 
 def scenario(name: str) -> Scenario:
-    try:
-        return SCENARIOS[name.upper()]
-    except KeyError:
-        raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+    for key in (name, name.upper(), name.lower()):
+        if key in SCENARIOS:
+            return SCENARIOS[key]
+    raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
 
 
 def with_overrides(base: Scenario, *, gamma: float | None = None,

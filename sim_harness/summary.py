@@ -39,12 +39,31 @@ def run_summary(result: RunResult) -> dict[str, Any]:
         "first_report_after_onset_s": _round(result.first_report_after_onset_s, 2),
         "mode_switches": result.mode_switches,
         "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
+        "string_stability": _rounded_tree(result.string_stability),
     }
+
+
+def _rounded_tree(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _rounded_tree(v) for k, v in value.items()}
+    if isinstance(value, float):
+        return _round(value, 6)
+    return value
 
 
 def _mean(values: list[float | None]) -> float | None:
     kept = [v for v in values if v is not None]
     return _round(sum(kept) / len(kept)) if kept else None
+
+
+def _merged(values: list[Any]) -> Any:
+    """Nested per-pair or per-vehicle values over runs: numbers averaged, flags all()."""
+    first = values[0]
+    if isinstance(first, dict):
+        return {k: _merged([v[k] for v in values]) for k in first}
+    if isinstance(first, bool):
+        return all(values)
+    return _mean(values)
 
 
 def seeds_summary(results: list[RunResult], first_seed: int) -> dict[str, Any]:
@@ -60,7 +79,7 @@ def seeds_summary(results: list[RunResult], first_seed: int) -> dict[str, Any]:
             out[key] = any(r[key] for r in runs)
             continue
         if isinstance(runs[0][key], dict):  # per pair or vehicle: the mean of each
-            out[key] = {k: _mean([r[key][k] for r in runs]) for k in runs[0][key]}
+            out[key] = _merged([r[key] for r in runs])
             continue
         values = [r[key] for r in runs if r[key] is not None]
         out[key] = _round(sum(values) / len(values)) if values else None

@@ -97,6 +97,8 @@ class RunResult:
     mode_switches: int  # CACC <-> ACC/FAULT changes of the target vehicle (chattering)
     mode_switches_by_vehicle: dict[str, int]
     trace: Trace | None
+    # per follower: max and RMS spacing error, speed amplification; and string_stable
+    string_stability: dict[str, object] = field(default_factory=dict)
 
 
 class InProcessLink:
@@ -297,7 +299,8 @@ def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
         acc_fraction_post_onset=m.acc_fraction_post_onset, **m.fallback_fractions(),
         first_acc_after_onset_s=m.first_acc_after_onset_s,
         first_report_after_onset_s=m.first_report_after_onset_s,
-        mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace)
+        mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace,
+        string_stability=platoon.string.summary())
 
 
 def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]:

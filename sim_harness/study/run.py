@@ -83,7 +83,7 @@ def model_sha256(scenario: str, defender: str, params: dict[str, Any]) -> str | 
 
 def metrics(summary: dict[str, Any]) -> dict[str, Any]:
     """The compare JSON of one run, flat: per pair ``min_gap_3_2_m``, per vehicle
-    ``mode_switches_v3``."""
+    ``mode_switches_v3``, ``max_spacing_error_v3_m``, ``speed_amplification_l2_v3``."""
     out: dict[str, Any] = {}
     for key, value in summary.items():
         if key == "min_gap_by_pair_m":
@@ -92,6 +92,13 @@ def metrics(summary: dict[str, Any]) -> dict[str, Any]:
         elif key == "mode_switches_by_vehicle":
             for vid, n in value.items():
                 out[f"mode_switches_v{vid}"] = n
+        elif key == "string_stability":
+            out["string_stable"] = value["string_stable"]
+            for vid, f in value["followers"].items():
+                out[f"max_spacing_error_v{vid}_m"] = f["max_spacing_error_m"]
+                out[f"rms_spacing_error_v{vid}_m"] = f["rms_spacing_error_m"]
+                out[f"speed_amplification_linf_v{vid}"] = f["speed_amplification"]["linf"]
+                out[f"speed_amplification_l2_v{vid}"] = f["speed_amplification"]["l2"]
         else:
             out[key] = value
     return out

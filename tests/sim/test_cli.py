@@ -168,3 +168,18 @@ def test_bad_channel_parameters_are_refused_by_name(capsys: pytest.CaptureFixtur
                                                     argv: list[str], message: str) -> None:
     assert main(["run", "S1", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_manoeuvre_scenario_reports_string_stability(capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    out = _json(capsys, ["run", "sinusoidal", "--no-attack", "--defender", "none",
+                         "--channel", "plexe", "--json"])["none"]
+    stability = out["string_stability"]
+    assert set(stability["followers"]) == {"2", "3", "4"}
+    for follower in stability["followers"].values():
+        assert set(follower) == {"max_spacing_error_m", "rms_spacing_error_m",
+                                 "speed_amplification"}
+        assert set(follower["speed_amplification"]) == {"linf", "l2"}
+        assert 0.0 < follower["max_spacing_error_m"] < 1.0
+    assert isinstance(stability["string_stable"], bool)
+    assert not out["collided"]
