@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
-from onboard.core.config import DecisionRule
+from onboard.core.config import DecisionRule, Fallback
 from sim_harness.scenarios import Scenario, defence_for, scenario_for_baseline
 from sim_harness.world import RunResult, run
 
@@ -23,12 +23,14 @@ class Job:
     record: bool = True
     defended: tuple[int, ...] = (3,)
     detector_model: str | None = None  # an ONNX detector instead of the stochastic model
+    fallback: Fallback = Fallback.ACC
 
 
 def run_job(job: Job) -> RunResult:
     sc = scenario_for_baseline(job.scenario, job.baseline)
     defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed,
-                          defended=job.defended, detector_model=job.detector_model)
+                          defended=job.defended, detector_model=job.detector_model,
+                          fallback=job.fallback)
     return run(sc.world, sc.attack, defence, job.seed, record=job.record)
 
 

@@ -23,9 +23,29 @@ import numpy as np
 
 from onboard.core.messages import Beacon, Mode, Reason
 from sim_harness.channel import ChannelConfig
-from sim_harness.controllers import AccGains, CaccGains, acc_accel, cacc_accel, speed_tracking_accel
+from sim_harness.controllers import (
+    AccGains,
+    AccLaw,
+    CaccGains,
+    Cooperative,
+    DcaccGains,
+    PaperAccGains,
+    PloegGains,
+    acc_accel,
+    cacc_accel,
+    estimated_pred_accel,
+    paper_acc_accel,
+    ploeg_accel,
+    speed_tracking_accel,
+)
 from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
-from sim_harness.maneuvers import LeaderManeuver, Maneuver, leader_command, maneuver_reference
+from sim_harness.maneuvers import (
+    CRUISE_GAIN_PER_S,
+    LeaderManeuver,
+    Maneuver,
+    leader_command,
+    maneuver_reference,
+)
 from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
 
 LEADER_ID = 1
@@ -50,6 +70,16 @@ class WorldConfig:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     cacc: CaccGains = field(default_factory=CaccGains)
     acc: AccGains = field(default_factory=AccGains)
+    # the cooperative law (PATH: the paper's; Ploeg's), the sensor-only law (Rajamani's time
+    # gap, or the paper's own), the degraded CACC a follower may fall back to instead
+    cooperative: Cooperative = Cooperative.PATH
+    ploeg: PloegGains = field(default_factory=PloegGains)
+    acc_law: AccLaw = AccLaw.RAJAMANI
+    paper_acc: PaperAccGains = field(default_factory=PaperAccGains)
+    dcacc: DcaccGains = field(default_factory=DcaccGains)
+    # beyond it the radar sees no target; None: the ACC law's radar (the paper's 20 m, a
+    # long-range ACC radar's 200 m with Rajamani's)
+    radar_range_m: float | None = None
     # the V2V radio (sim_harness.channel): the ideal one by default, the paper's
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     # what the leader drives: the paper's start from rest, or a manoeuvre of the field's
@@ -68,6 +98,35 @@ class WorldConfig:
             raise ValueError(f"duration_s must be a finite number > 0, got {self.duration_s}")
         if self.leader.kind is not Maneuver.FROM_REST and self.duration_s is None:
             raise ValueError(f"the {self.leader.kind} manoeuvre runs for a duration_s")
+        if not isinstance(self.cooperative, Cooperative) or not isinstance(self.acc_law,
+                                                                           AccLaw):
+            raise ValueError(f"cooperative {self.cooperative!r} / acc_law {self.acc_law!r}: "
+                             f"one of {[c.value for c in Cooperative]} / "
+                             f"{[a.value for a in AccLaw]}")
+        if self.radar_range_m is not None and not (math.isfinite(self.radar_range_m)
+                                                   and self.radar_range_m > 0):
+            raise ValueError(f"radar_range_m must be a finite number > 0, got "
+                             f"{self.radar_range_m}")
+
+    @property
+    def radar_range(self) -> float:
+        if self.radar_range_m is not None:
+            return self.radar_range_m
+        return 20.0 if self.acc_law is AccLaw.PAPER else 200.0
+
+    def cooperative_gap_m(self, v_mps: float) -> float:
+        """The gap the cooperative law keeps at a speed (PATH: constant; Ploeg: r + h v)."""
+        if self.cooperative is Cooperative.PLOEG:
+            return self.ploeg.desired_gap_m(v_mps)
+        return self.cacc.desired_gap_m
+
+    @property
+    def start_gap_m(self) -> float:
+        """The gaps at the start: the cooperative law's at the cruise speed where the
+        platoon starts moving in steady state, else ``initial_gap_m`` at rest."""
+        if self.leader.starts_moving:
+            return self.cooperative_gap_m(self.cruise_mps)
+        return self.initial_gap_m
 
     @property
     def initial_speed_mps(self) -> float:
@@ -119,20 +178,8 @@ def v2v_links(n_vehicles: int, leader: int = LEADER_ID) -> dict[int, tuple[int, 
 
 
 def initial_positions(world: WorldConfig) -> list[float]:
-    """Front bumpers at rest, the leader (index 0) at 0 m, the initial gap between each."""
-    return [-(world.vehicle.length_m + world.initial_gap_m) * i for i in range(world.n_vehicles)]
-
-
-def follower_command(world: WorldConfig, coefficients: tuple[float, float, float, float, float],
-                     mode: Mode, v_mps: float, radar_gap_m: float, radar_rel_mps: float,
-                     pred: Beacon, lead: Beacon) -> float:
-    """What a follower's controller commands in its mode: CACC on the beacons it received,
-    ACC on its radar (the fault state falls back to ACC as well). ``coefficients``:
-    ``world.cacc.coefficients``, computed once per run by the caller."""
-    if mode is Mode.CACC:
-        return cacc_accel(coefficients, v_mps, radar_gap_m, world.cacc.desired_gap_m,
-                          pred.speed_mps, pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
-    return acc_accel(world.acc, v_mps, radar_gap_m, radar_rel_mps)
+    """Front bumpers, the leader (index 0) at 0 m, the start gap between each."""
+    return [-(world.vehicle.length_m + world.start_gap_m) * i for i in range(world.n_vehicles)]
 
 
 # ------------------------------------------------------------------------------ metrics
@@ -334,7 +381,17 @@ class Platoon:
         self.alpha = engine_alpha(world.dt_s, world.vehicle.engine_tau_s)
         self.coefficients = world.cacc.coefficients
         self._desired_gap_m = world.cacc.desired_gap_m
-        self._acc = world.acc
+        self._ploeg = world.cooperative is Cooperative.PLOEG
+        self._paper_acc = world.acc_law is AccLaw.PAPER
+        self._dcacc_gains = world.dcacc.ploeg
+        self._radar_range = world.radar_range
+        # per vehicle: the controller's last desired acceleration (Ploeg's state, and what a
+        # switch to it starts from), dCACC's estimate of the predecessor's acceleration and
+        # the relative speed it differentiates (kept warm only where dCACC may be driven)
+        self.ctrl_u = [0.0] * n
+        self.pred_accel_est = [0.0] * n
+        self.prev_rel = [0.0] * n
+        self.estimate_pred_accel = False  # set where a follower may drive dCACC
         self.x = initial_positions(world)
         self.start_x = list(self.x)
         self.v = [world.initial_speed_mps] * n
@@ -346,8 +403,7 @@ class Platoon:
         self.modes: list[Mode] = [Mode.CACC] * n
         self.no_beacons = [False] * n  # in ACC this step for want of any beacon received
         self.metrics = RunMetrics(target, n - 1)
-        desired = world.cacc.desired_gap_m
-        self.string = StringMetrics(n, world.cruise_mps, lambda _v: desired)
+        self.string = StringMetrics(n, world.cruise_mps, world.cooperative_gap_m)
         self._maneuver = world.leader.kind
         self._duration_steps = (None if world.duration_s is None
                                 else round(world.duration_s / world.dt_s))
@@ -382,15 +438,26 @@ class Platoon:
         return (self.gaps[i - 1] + self.gap_noise[k][i],
                 (self.v[i - 1] - self.v[i]) + self.rel_noise[k][i])
 
+    def radar_sees(self, vehicle_id: int) -> bool:
+        """Whether the vehicle ahead is within the radar's range (else: no target)."""
+        return self.gaps[vehicle_id - 2] <= self._radar_range
+
     def control(self, modes: list[Mode], received: Callable[[int], tuple[Beacon | None,
                                                                          Beacon | None]],
                 sent: list[Beacon]) -> list[float]:
         """The commands of this step. ``modes``: what each follower's mode source says
         (index 0 unused); ``received(vid)``: the newest (predecessor, leader) beacons the
-        vehicle holds. What each vehicle drives is left in ``self.modes``."""
-        k, v, n = self.k, self.v, self.n
-        coefficients, desired_gap, acc = self.coefficients, self._desired_gap_m, self._acc
+        vehicle holds. What each vehicle drives is left in ``self.modes``.
+
+        A follower in CACC runs the cooperative law on the beacons it holds and its radar
+        gap (beyond the radar's range: the gap from the predecessor's beaconed position, as
+        Plexe's GPS option); in DCACC the degraded law on its radar; otherwise (ACC, FAULT,
+        or nothing received yet) its ACC law, or, with no radar target, the cruise control
+        at the scenario's speed."""
+        k, v, a, n, dt = self.k, self.v, self.a, self.n, self.dt_s
         gap_noise, rel_noise, gaps = self.gap_noise[k], self.rel_noise[k], self.gaps
+        ctrl, est, prev_rel = self.ctrl_u, self.pred_accel_est, self.prev_rel
+        world, radar_range = self.world, self._radar_range
         cacc = Mode.CACC
         driven = [cacc] * n
         unfed = self.no_beacons
@@ -407,17 +474,41 @@ class Platoon:
                 # a split: the member that left CACC leads those behind it (its beacon
                 # stands in for the split manoeuvre's)
                 lead = sent[head]
+            seen = gaps[i - 1] <= radar_range
             gap = gaps[i - 1] + gap_noise[i]
+            rel = (v[i - 1] - v[i]) + rel_noise[i]
+            if self.estimate_pred_accel:  # dCACC's estimate of the predecessor's acceleration
+                if seen:
+                    est[i] = estimated_pred_accel(world.dcacc, est[i], a[i], rel,
+                                                  prev_rel[i], dt)
+                prev_rel[i] = rel
             unfed[i] = False
             if mode is cacc and pred is not None and lead is not None:
-                u[i] = cacc_accel(coefficients, v[i], gap, desired_gap, pred.speed_mps,
-                                  pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
+                if not seen:  # no radar target: the gap from the beaconed positions
+                    gap = pred.position_m - self.params.length_m - self.x[i]
+                if self._ploeg:
+                    u[i] = ctrl[i] = ploeg_accel(world.ploeg, ctrl[i], dt, v[i], a[i], gap,
+                                                 pred.speed_mps, pred.accel_mps2)
+                else:
+                    u[i] = ctrl[i] = cacc_accel(self.coefficients, v[i], gap,
+                                                self._desired_gap_m, pred.speed_mps,
+                                                pred.accel_mps2, lead.speed_mps,
+                                                lead.accel_mps2)
                 continue
             if mode is cacc:
                 mode = Mode.ACC  # nothing received yet: radar only
                 unfed[i] = True
             driven[i] = mode
-            u[i] = acc_accel(acc, v[i], gap, (v[i - 1] - v[i]) + rel_noise[i])
+            if not seen:
+                command = CRUISE_GAIN_PER_S * (world.cruise_mps - v[i])
+            elif mode is Mode.DCACC:
+                command = ploeg_accel(self._dcacc_gains, ctrl[i], dt, v[i], a[i], gap,
+                                      v[i] + rel, est[i])
+            elif self._paper_acc:
+                command = paper_acc_accel(world.paper_acc, gap, rel)
+            else:
+                command = acc_accel(world.acc, v[i], gap, rel)
+            u[i] = ctrl[i] = command
             head = i
         self.modes = driven
         return u

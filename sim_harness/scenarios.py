@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, PolicyConfig
+from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, Fallback, PolicyConfig
 from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack import KMH, AttackConfig, AttackKind
 from sim_harness.maneuvers import LeaderManeuver, Maneuver
@@ -96,8 +96,10 @@ def with_overrides(base: Scenario, *, gamma: float | None = None,
 def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
                 acc_dwell_s: float = 0.0, seed: int = 0,
                 defended: tuple[int, ...] = (3,),
-                detector_model: str | None = None) -> DefenceConfig:
-    """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``."""
+                detector_model: str | None = None,
+                fallback: Fallback = Fallback.ACC) -> DefenceConfig:
+    """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``;
+    ``fallback``: what leaving CACC means (ACC, or Ploeg's degraded CACC)."""
     if baseline in ("ideal", "game_am30"):
         kind, alpha_m = DefenderKind.GAME, 30.0
     elif baseline == "game_am10":
@@ -108,7 +110,8 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
         kind, alpha_m = DefenderKind.NONE, 30.0
     else:
         raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
-    policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed)
+    policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed,
+                          fallback=fallback)
     return DefenceConfig(cycle=CycleConfig(payoffs=PayoffConfig(alpha_m=alpha_m),
                                            policy=policy), defended=defended,
                          detector_model=detector_model)

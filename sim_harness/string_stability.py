@@ -1,8 +1,19 @@
-"""ACC string stability: the analytic gain against a closed-loop measurement.
+"""String stability: the analytic gain against a closed-loop measurement.
 
 For the constant-time-gap ACC law with a first-order engine lag, the predecessor-to-ego
 transfer function is H(s) = (s + lambda) / (h tau s^3 + h s^2 + (1 + lambda h) s + lambda);
 the ACC is string stable when |H(jw)| <= 1 at every w, which holds for h >= 2 tau.
+
+For Ploeg's law, h du/dt = -u + K e + D u_pred with K(s) = kp + kd s, the spacing policy
+H(s) = 1 + h s and the vehicle G(s) = 1 / (s^2 (tau s + 1)), the transfer from the
+predecessor to the ego (in acceleration, speed or position alike) is
+
+    Gamma(s) = (K G + D) / (H (1 + K G)),
+
+where D is what the feed-forward sees of the predecessor's commanded acceleration: the
+beacon's, one step late (D = exp(-dt s); with no delay Gamma = 1 / H, string stable at any
+h), or, for dCACC, its acceleration estimated from the radar, which lags the command by the
+engine and the estimator's filter: D = 1 / ((tau s + 1)(T_f s + 1)).
 """
 
 from __future__ import annotations
@@ -11,7 +22,14 @@ import math
 
 import numpy as np
 
-from sim_harness.controllers import AccGains, acc_accel
+from sim_harness.controllers import (
+    AccGains,
+    DcaccGains,
+    PloegGains,
+    acc_accel,
+    estimated_pred_accel,
+    ploeg_accel,
+)
 from sim_harness.dynamics import VehicleParams, advance, engine_alpha
 
 
@@ -54,3 +72,67 @@ def _amplitude(t: np.ndarray, y: np.ndarray, omega: float) -> float:
     basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t)])
     coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
     return float(math.hypot(coef[0], coef[1]))
+
+
+def ploeg_analytic_gain(gains: PloegGains, tau_s: float, omega_rad_s: float,
+                        delay_s: float = 0.0, filter_s: float | None = None,
+                        feed_forward: bool = True) -> float:
+    """|Gamma(jw)| with the beacon's command ``delay_s`` late, or (``filter_s`` given) the
+    radar's estimate behind a filter of that time constant (dCACC); without
+    ``feed_forward``, D = 0 (the same law as an ACC)."""
+    s = 1j * omega_rad_s
+    g = 1.0 / (s * s * (tau_s * s + 1.0))
+    k = gains.kp + gains.kd * s
+    h = 1.0 + gains.headway_s * s
+    d = (1.0 / ((tau_s * s + 1.0) * (filter_s * s + 1.0)) if filter_s is not None
+         else np.exp(-delay_s * s))
+    if not feed_forward:
+        d = 0.0
+    return float(abs((k * g + d) / (h * (1.0 + k * g))))
+
+
+def ploeg_peak_gain(gains: PloegGains, tau_s: float, delay_s: float = 0.0,
+                    filter_s: float | None = None, feed_forward: bool = True) -> float:
+    """The largest |Gamma(jw)| over 1e-3..1e2 rad/s."""
+    return max(ploeg_analytic_gain(gains, tau_s, w, delay_s, filter_s, feed_forward)
+               for w in np.logspace(-3, 2, 4000))
+
+
+def ploeg_measured_gain(gains: PloegGains, params: VehicleParams, omega_rad_s: float,
+                        dcacc: DcaccGains | None = None, dt_s: float = 0.01,
+                        v0_mps: float = 20.0, amplitude_mps: float = 0.5,
+                        periods: int = 12) -> float:
+    """The follower's speed amplitude over its predecessor's, in steady state, with the
+    law as the platoon model runs it: ``ploeg_accel`` on exact gap and speeds, fed the
+    predecessor's commanded acceleration as its beacon carries it (last step's), or, with
+    ``dcacc``, the radar's estimate (``estimated_pred_accel``) instead."""
+    period_s = 2 * math.pi / omega_rad_s
+    settle_s = max(6 * period_s, 60.0)
+    n_steps = int((settle_s + periods * period_s) / dt_s)
+    tau = params.engine_tau_s
+    alpha = engine_alpha(dt_s, tau)
+    x_pred = gains.desired_gap_m(v0_mps) + params.length_m
+    x, v, a, u = 0.0, v0_mps, 0.0, 0.0
+    est, prev_rel = 0.0, 0.0
+    t = np.arange(n_steps) * dt_s
+    w, amp = omega_rad_s, amplitude_mps
+    v_pred = v0_mps + amp * np.sin(w * t)
+    # what the predecessor commanded to drive that speed through its lag: a + tau da/dt
+    u_pred = amp * w * np.cos(w * t) - tau * amp * w * w * np.sin(w * t)
+    v_follow = np.empty(n_steps)
+    for k in range(n_steps):
+        gap = x_pred - params.length_m - x
+        rel = float(v_pred[k]) - v
+        if dcacc is None:
+            feed = float(u_pred[k - 1]) if k else 0.0  # the beacon carries last step's
+        else:
+            est = estimated_pred_accel(dcacc, est, a, rel, prev_rel if k else rel, dt_s)
+            feed = est
+        prev_rel = rel
+        u = ploeg_accel(gains, u, dt_s, v, a, gap, float(v_pred[k]), feed)
+        x, v, a = advance(x, v, a, u, alpha, dt_s)
+        v_follow[k] = v
+        x_pred += float(v_pred[k]) * dt_s
+    keep = t >= settle_s
+    return _amplitude(t[keep], v_follow[keep], omega_rad_s) / _amplitude(
+        t[keep], v_pred[keep], omega_rad_s)

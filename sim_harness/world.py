@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from onboard.core.config import CycleConfig, DetectorRates
+from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
@@ -36,14 +36,13 @@ from sim_harness.platoon import (
     WorldConfig,
     disturbances,
     drive,
-    follower_command,
     initial_positions,
     v2v_links,
 )
 from sim_harness.trace import Trace, TraceRecorder
 
 __all__ = ["LEADER_ID", "CoreModes", "DefenceConfig", "Disturbances", "InProcessLink",
-           "RunResult", "SimulationError", "WorldConfig", "disturbances", "follower_command",
+           "RunResult", "SimulationError", "WorldConfig", "disturbances",
            "initial_positions", "run"]
 
 
@@ -270,7 +269,8 @@ class CoreModes:
             delivered = link.delivered(vid)
             inputs = _new(CycleInputs, (
                 t, tuple(delivered) if delivered else (),
-                _new(RadarSample, (max(gap, 0.0), rel, True, t)),
+                # no target beyond the radar's range: the status the daemon would get
+                _new(RadarSample, (max(gap, 0.0), rel, platoon.radar_sees(vid), t)),
                 _new(EgoSample, (v[i], a[i], t)), ()))
             if needs_truth:
                 scorer.set_truth(link.truth_offset_mps(vid))  # type: ignore[attr-defined]
@@ -323,6 +323,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     modes = CoreModes(defence, seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s)
     platoon = Platoon(world, seed, target)
+    platoon.estimate_pred_accel = any(cfg.policy.fallback is Fallback.DCACC
+                                      for cfg in modes.configs.values())
     recorder, record_step = trace_recorder(world.n_vehicles, target) if record else (None, None)
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]
     if outcome == "timeout":

@@ -11,6 +11,7 @@ from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import ConfigError, require, spec, validate
 
 __all__ = ["ConfigError", "CycleConfig", "DecisionRule", "DefenderKind", "DetectorRates",
+           "Fallback",
            "PolicyConfig", "SpacingConfig", "ValidityConfig"]
 
 
@@ -18,6 +19,14 @@ class DefenderKind(StrEnum):
     NONE = "none"  # no mitigation: CACC unless a fail-safe forces otherwise
     RULE = "rule"  # ACC while the detector reports (plus a hold time)
     GAME = "game"  # the security game's equilibrium decides
+
+
+class Fallback(StrEnum):
+    """What a follower drives when it leaves CACC (the guard's choice or beacon loss)."""
+
+    ACC = "acc"  # sensor-only ACC (the paper's)
+    DCACC = "dcacc"  # Ploeg's degraded CACC: the radar's estimate of the predecessor's
+    # acceleration, a time gap between CACC's and ACC's
 
 
 class DecisionRule(StrEnum):
@@ -45,6 +54,8 @@ class PolicyConfig:
     acc_dwell_s: float = spec(0.0, ge=0, le=60, doc="minimum time in ACC once entered")
     rule_hold_s: float = spec(1.0, ge=0, le=60, doc="the rule baseline stays in ACC this "
                               "long after a report")
+    fallback: Fallback = spec(Fallback.ACC, doc="what leaving CACC means: acc, or dcacc "
+                              "(degraded CACC on the radar; the mode frame says DCACC)")
     seed: int = spec(0, ge=0, lt=2**64, doc="of the sample rule's per-cycle draw")
 
     def __post_init__(self) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
-from onboard.core.config import CycleConfig, DefenderKind, ValidityConfig
+from onboard.core.config import CycleConfig, DefenderKind, Fallback, ValidityConfig
 from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
 from onboard.core.features import (
     EMPTY_WINDOW,
@@ -236,7 +236,10 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
                                         last_report_s, mode_state,
                                         _count(state.rejects, rejected), window, eps_samples))
-    command = guard(mode_state.mode, reason, p_acc, detection.score,
+    mode = mode_state.mode
+    if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
+        mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC
+    command = guard(mode, reason, p_acc, detection.score,
                     0.0 if profile is None else float(profile.p_attack))
     outputs = _new_tuple(CycleOutputs, (command.mode, command.reason, p_acc, profile, bs,
                                         eps_filt, detection, tuple(rejected), features,

@@ -44,6 +44,7 @@ class Mode(IntEnum):
     CACC = 0
     ACC = 1
     FAULT = 2  # an input the controller needs is invalid: the vehicle falls back to ACC
+    DCACC = 3  # degraded CACC (radar only, a longer time gap): the fallback where chosen
 
 
 class Reason(IntFlag):

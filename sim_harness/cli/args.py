@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from onboard.core.config import DecisionRule
+from onboard.core.config import DecisionRule, Fallback
 from onboard.runtime.cliutil import (
     UsageError,
     int_at_least,
@@ -15,6 +15,8 @@ from onboard.runtime.cliutil import (
 )
 from sim_harness.attack import AttackKind
 from sim_harness.channel import ChannelConfig
+from sim_harness.controllers import AccLaw, Cooperative
+from sim_harness.platoon import WorldConfig
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 from sim_harness.traffic import TrafficLevel
 
@@ -52,6 +54,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                    help="followers that run the defender, e.g. 2,3,4 (default 3, the paper)")
     add_detector_argument(p)
     add_channel_arguments(p)
+    add_controller_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
 
@@ -71,9 +74,47 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise UsageError(f"{err}") from err
     channel = channel_from_args(args)
     try:
-        return replace(sc, world=replace(sc.world, channel=channel))
+        sc = replace(sc, world=replace(sc.world, channel=channel))
     except ValueError as err:  # the world's step against the radio's interval
         raise UsageError(f"--channel {args.channel}: {err}") from None
+    return replace(sc, world=world_with_controllers(sc.world, args))
+
+
+def add_controller_arguments(p: argparse.ArgumentParser, fallback: bool = True) -> None:
+    p.add_argument("--controller", choices=[c.value for c in Cooperative],
+                   help="the cooperative law: path (PATH CACC, 2 m, the paper's) or ploeg "
+                   "(Ploeg's CACC, 0.5 s time gap); default: the scenario's (path)")
+    p.add_argument("--acc", choices=[a.value for a in AccLaw],
+                   help="the sensor-only law: paper (KP 1, KI -0.25, 2 m, on a 20 m radar) "
+                   "or rajamani (1.2 s time gap, on a 200 m radar); default: the "
+                   "scenario's")
+    p.add_argument("--radar-range-m", type=positive_float,
+                   help="beyond it the radar sees no target (default: the ACC law's radar)")
+    if fallback:
+        p.add_argument("--fallback", choices=[f.value for f in Fallback], default="acc",
+                       help="what a follower drives when it leaves CACC: acc, or dcacc "
+                       "(Ploeg's degraded CACC on the radar, 1 s time gap); default acc")
+
+
+def controllers_from_args(args: argparse.Namespace) -> dict[str, object]:
+    """The live configs' controller fields (DemoConfig, SessionConfig)."""
+    out: dict[str, object] = {"fallback": args.fallback, "radar_range_m": args.radar_range_m}
+    if args.controller:
+        out["cooperative"] = Cooperative(args.controller)
+    if args.acc:
+        out["acc_law"] = AccLaw(args.acc)
+    return out
+
+
+def world_with_controllers(world: WorldConfig, args: argparse.Namespace) -> WorldConfig:
+    changes: dict[str, object] = {}
+    if getattr(args, "controller", None):
+        changes["cooperative"] = Cooperative(args.controller)
+    if getattr(args, "acc", None):
+        changes["acc_law"] = AccLaw(args.acc)
+    if getattr(args, "radar_range_m", None):
+        changes["radar_range_m"] = args.radar_range_m
+    return replace(world, **changes) if changes else world
 
 
 def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:

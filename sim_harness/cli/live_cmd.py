@@ -10,8 +10,10 @@ from pathlib import Path
 from onboard.runtime.cliutil import UsageError, int_at_least, non_negative_float, positive_float
 from sim_harness.cli.args import (
     add_channel_arguments,
+    add_controller_arguments,
     add_detector_argument,
     channel_from_args,
+    controllers_from_args,
     detector_model_from_args,
     vehicle_ids,
 )
@@ -56,6 +58,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="a vehicle whose daemon is silent this long drives ACC (default 0.3)")
     add_detector_argument(p, live=True)
     add_channel_arguments(p)
+    add_controller_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", default="out/demo",
                    help="write demo.png here (default out/demo; '' for none)")
@@ -94,6 +97,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "vehicle (beacons 0.1 s, radar 0.05 s)")
     add_detector_argument(lv, live=True)
     add_channel_arguments(lv)
+    add_controller_arguments(lv)
     lv.add_argument("--json", action="store_true",
                     help="the summary as one JSON object on stdout (the view on stderr)")
     lv.add_argument("--plot", metavar="DIR", default="out/live",
@@ -143,6 +147,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
                          channel=channel_from_args(args),
+                         **controllers_from_args(args),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
@@ -221,7 +226,7 @@ def live_main(args: argparse.Namespace) -> int:
                             distance_m=args.distance_m, listen=args.listen,
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
-                            channel=channel_from_args(args))
+                            channel=channel_from_args(args), **controllers_from_args(args))
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)
     except ZenohConfigError as err:

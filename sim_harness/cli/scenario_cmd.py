@@ -10,7 +10,7 @@ from dataclasses import replace
 from enum import Enum
 from pathlib import Path
 
-from onboard.core.config import DecisionRule, DefenderKind
+from onboard.core.config import DecisionRule, DefenderKind, Fallback
 from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
 from onboard.runtime.plotting import PlotUnavailable
@@ -73,7 +73,7 @@ def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Jo
         for seed in seeds(args.seed, args.seeds):
             jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
                             record=bool(args.plot), defended=args.defend,
-                            detector_model=detector))
+                            detector_model=detector, fallback=Fallback(args.fallback)))
             names.append(baseline)
     return jobs, names
 

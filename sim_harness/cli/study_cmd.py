@@ -81,7 +81,7 @@ def parameter_table(scenario_name: str) -> list[str]:
             return "stochastic" if field == "model" and got is None else got
         if space == "world":
             return getattr(world, field)
-        if space in ("vehicle", "cacc", "acc"):
+        if space in ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc"):
             return getattr(getattr(world, space), field)
         if name == "channel.profile":
             return next((n for n, c in PROFILES.items() if c == world.channel), "(custom)")

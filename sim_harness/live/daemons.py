@@ -16,6 +16,7 @@ from onboard.core.config import (
     CycleConfig,
     DecisionRule,
     DefenderKind,
+    Fallback,
     PolicyConfig,
     ValidityConfig,
 )
@@ -97,6 +98,7 @@ class DaemonSpec:
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
     beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
+    fallback: str = "acc"  # acc or dcacc (onboard.core.config.Fallback)
 
 
 def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> DaemonConfig:
@@ -117,7 +119,8 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
         vehicle_id=vid, predecessor_id=vid - 1, leader_id=LEADER_ID,
         payoffs=PayoffConfig(alpha_m=spec.alpha_m),
         policy=PolicyConfig(defender=DefenderKind(spec.defender), rule=DecisionRule(spec.rule),
-                            acc_dwell_s=spec.acc_dwell_s, seed=spec.seed),
+                            acc_dwell_s=spec.acc_dwell_s, seed=spec.seed,
+                            fallback=Fallback(spec.fallback)),
         validity=ValidityConfig(**dict(spec.validity)))
     return DaemonConfig(
         cycle=cycle, platoon_id=1, model=str(spec.model),

@@ -11,10 +11,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from onboard.core.config import Fallback
 from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.channel import ChannelConfig
+from sim_harness.controllers import AccLaw, Cooperative
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
@@ -42,6 +44,10 @@ class DemoConfig:
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
     channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
+    cooperative: Cooperative = Cooperative.PATH
+    acc_law: AccLaw | None = None  # None: the scenario's
+    fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
+    radar_range_m: float | None = None  # None: the ACC law's radar
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
 
 
@@ -71,7 +77,9 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
     policy, alpha_m, baseline = DEFENDERS[name]
     sc = scenario(cfg.scenario)
-    world = replace(sc.world, channel=cfg.channel)
+    world = replace(sc.world, channel=cfg.channel, cooperative=cfg.cooperative,
+                    acc_law=cfg.acc_law or sc.world.acc_law,
+                    radar_range_m=cfg.radar_range_m or sc.world.radar_range_m)
     if cfg.distance_m is not None:
         world = replace(world, distance_m=cfg.distance_m)
     onset_m = sc.attack.onset_m if cfg.onset_m is None else cfg.onset_m
@@ -81,6 +89,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     if cfg.can == "vcan" and channels is None:
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
+                        fallback=cfg.fallback,
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  cfg.channel.beacon_interval_s))
              for v in cfg.defended]
@@ -117,7 +126,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     virtual = run(world,
                   replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
                   defence_for(baseline, seed=cfg.seed, defended=cfg.defended,
-                              detector_model=str(cfg.model)), cfg.seed, record=True)
+                              detector_model=str(cfg.model),
+                              fallback=Fallback(cfg.fallback)), cfg.seed, record=True)
     daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
     say(f"  {'collided' if result.collided else 'no collision'}, min gap "
         f"{result.min_gap_m:.2f} m (virtual time {virtual.min_gap_m:.2f} m)")

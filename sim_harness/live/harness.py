@@ -273,6 +273,7 @@ class DaemonModes:
         self.ids = self.codec.ids
         self._stopping = self.codec.states["STOPPING"]
         self._radar_ok = self.codec.radar_ok
+        self._no_target = self.codec.choice(RADAR, "status", "NOT_AVAILABLE")
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self._modes = [Mode.CACC] * n_vehicles
         # fault injection on the CAN side, set by an on_step hook: vehicle id -> scenario
@@ -364,8 +365,9 @@ class DaemonModes:
             else:
                 gap = platoon.gaps[i - 1] + still_noise[0][i]
                 rel = v[i - 1] - v[i] + still_noise[1][i]
+            status = self._radar_ok if platoon.radar_sees(vid) else self._no_target
             radar = self.codec.encode(RADAR, {"gap": min(max(gap, 0.0), 655.0),
-                                              "rel_speed": rel, "status": self._radar_ok},
+                                              "rel_speed": rel, "status": status},
                                       veh.counter)
             ego = self.codec.encode(EGO, {"speed": v[i], "accel": a[i]}, veh.counter)
             veh.counter = (veh.counter + 1) % 16
@@ -506,6 +508,7 @@ class LiveWorld:
         self.modes = modes
         self.clock = clock if clock is not None else WallClock(cfg.world.dt_s)
         self.platoon = Platoon(cfg.world, cfg.seed, cfg.target)
+        self.platoon.estimate_pred_accel = True  # a daemon may say DCACC
         self.stop = False
 
     # the rig's parts, for hooks and tests

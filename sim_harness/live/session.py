@@ -21,6 +21,7 @@ import numpy as np
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
 from sim_harness.channel import ChannelConfig
+from sim_harness.controllers import AccLaw, Cooperative
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import DEFENDERS, vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, link_counts
@@ -46,6 +47,10 @@ class SessionConfig:
     rig_timeouts: bool = True
     heartbeat_timeout_s: float = 0.3
     channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
+    cooperative: Cooperative = Cooperative.PATH
+    acc_law: AccLaw | None = None  # None: the scenario's
+    fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
+    radar_range_m: float | None = None  # None: the ACC law's radar
     model: Path = field(default_factory=model_path)
 
 
@@ -254,7 +259,9 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
     """The session; its summary (the --json object)."""
     policy, alpha_m, _ = DEFENDERS[cfg.defender]
     sc = scenario(cfg.scenario)
-    world = replace(sc.world, channel=cfg.channel)
+    world = replace(sc.world, channel=cfg.channel, cooperative=cfg.cooperative,
+                    acc_law=cfg.acc_law or sc.world.acc_law,
+                    radar_range_m=cfg.radar_range_m or sc.world.radar_range_m)
     if cfg.distance_m is not None:
         world = replace(world, distance_m=cfg.distance_m)
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
@@ -262,6 +269,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
     target = 3 if 3 in cfg.defended else cfg.defended[0]
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
+                        fallback=cfg.fallback,
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  cfg.channel.beacon_interval_s))
              for v in cfg.defended]

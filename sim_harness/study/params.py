@@ -4,6 +4,8 @@ fixed values address.
     world.<field>     WorldConfig (distance_m, cruise_mps, traffic, radar noise, ...)
     vehicle.<field>   VehicleParams (length, engine lag, limits)
     cacc.<field>      PATH CACC gains          acc.<field>  the radar ACC's gains
+    ploeg.<field>, paper_acc.<field>, dcacc.<field>   Ploeg's CACC, the paper's ACC, dCACC
+                      (world.cooperative, world.acc_law choose the laws)
     attack.<field>    AttackConfig (kind, gamma, vmax_mps or vmax_kmh, onset_m, ...)
     detector.model    stochastic, a shipped ONNX detector's name, or a path
     detector.centre_mps, detector.width_mps   the stochastic stand-in's lateness
@@ -76,11 +78,19 @@ def _types() -> dict[str, Any]:
     )
     from onboard.core.features import WindowConfig
     from sim_harness.channel import ChannelConfig
-    from sim_harness.controllers import AccGains, CaccGains
+    from sim_harness.controllers import (
+        AccGains,
+        CaccGains,
+        DcaccGains,
+        PaperAccGains,
+        PloegGains,
+    )
     from sim_harness.dynamics import VehicleParams
 
     spaces: dict[str, type] = {"world": WorldConfig, "vehicle": VehicleParams,
-                               "cacc": CaccGains, "acc": AccGains, "attack": AttackConfig,
+                               "cacc": CaccGains, "acc": AccGains, "ploeg": PloegGains,
+                               "paper_acc": PaperAccGains, "dcacc": DcaccGains,
+                               "attack": AttackConfig,
                                "payoffs": PayoffConfig, "policy": PolicyConfig,
                                "spacing": SpacingConfig, "validity": ValidityConfig,
                                "window": WindowConfig, "rates": DetectorRates,
@@ -122,6 +132,8 @@ def coerce(name: str, value: Any) -> Any:
     wrong = StudyError(f"{name} must be {describe(tp)}, got {value!r}")
     if isinstance(value, bool) and tp is not bool:
         raise wrong
+    if tp == float | None:  # an optional number (its default, None, is not written)
+        tp = float
     if tp is float:
         if not isinstance(value, int | float) or not math.isfinite(value):
             raise wrong
@@ -196,7 +208,7 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
                 world = replace(world, channel=replace(world.channel, **{field: value}))
             except ValueError as err:
                 raise StudyError(str(err)) from None
-        elif space in ("vehicle", "cacc", "acc"):
+        elif space in ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc"):
             world = replace(world, **{space: _set(getattr(world, space), field, value, name)})
         elif space == "attack":
             attack = _set(attack, field, value, name)

@@ -300,3 +300,25 @@ def test_the_output_guard_is_the_cores_last_stage() -> None:
     assert guarded and all(o.mode is Mode.FAULT and o.reason & Reason.OUTPUT_GUARD
                            for o in guarded)
     assert all(o.command.mode is o.mode and 0.0 <= o.command.score <= 1.0 for o in outs)
+
+
+def test_fallback_dcacc_says_dcacc_where_acc_would_be_and_the_frame_carries_it() -> None:
+    from onboard.core.config import Fallback
+    from onboard.runtime.can_codec import MODE, CanCodec
+
+    acc = CycleConfig(policy=PolicyConfig(defender=DefenderKind.RULE))
+    dcacc = CycleConfig(policy=PolicyConfig(defender=DefenderKind.RULE,
+                                            fallback=Fallback.DCACC))
+    _, outs_acc = drive(acc, 30, scorer=Always())
+    _, outs_dcacc = drive(dcacc, 30, scorer=Always())
+    assert [o.mode for o in outs_acc[5:]] == [Mode.ACC] * 25
+    assert [o.mode for o in outs_dcacc[5:]] == [Mode.DCACC] * 25
+    assert outs_dcacc[-1].reason == outs_acc[-1].reason == Reason.POLICY
+    # beacon loss: the fail-safe falls back the same way; a radar fault is still FAULT
+    state, _ = drive(dcacc, 20)
+    state, lost = drive(dcacc, 10, lambda k: inputs(k, beacons=()), state=state, start=20)
+    assert lost[-1].mode is Mode.DCACC and lost[-1].reason & Reason.BEACON_LOSS
+    codec = CanCodec()
+    frame = codec.encode(MODE, {"mode": int(Mode.DCACC), "reason": int(Reason.POLICY),
+                                "p_acc": 1.0, "score": 1.0, "p_attack": 0.0}, 0)
+    assert codec.decode(codec.ids.mode, frame).values["mode"] == int(Mode.DCACC)

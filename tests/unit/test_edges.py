@@ -109,14 +109,15 @@ def test_malformed_frames_are_refused_by_reason(codec: CanCodec, mutate, reason:
 def test_out_of_range_values(codec: CanCodec) -> None:
     with pytest.raises(CanCodecError, match="GUARD_MODE"):
         codec.encode(MODE, {**SAMPLES[MODE], "p_acc": 1.5}, 0)
-    # a frame with a valid checksum but mode 3 (undefined): refused on decode
+    # a frame with a valid checksum but p_acc raw 255 (1.02, above its [0|1]): refused on
+    # decode (every value of the 2-bit mode is defined since DCACC)
     import cantools
 
     mode_id = codec.ids.mode
     message = codec.db.get_message_by_frame_id(mode_id)
     raw = bytearray(message.encode({**SAMPLES[MODE], "counter": 0, "checksum": 0},
                                    strict=False))
-    raw[0] = (raw[0] & ~0x3) | 3
+    raw[2] = 255  # p_acc: bits 16-23
     from onboard.runtime.can_codec import frame_checksum
 
     raw[7] = frame_checksum(mode_id, raw)
