@@ -6,7 +6,14 @@ import argparse
 import sys
 
 from onboard.runtime.cliutil import ArgumentParser, UsageError
-from sim_harness.cli import detector_cmd, game_cmd, live_cmd, scenario_cmd, study_cmd
+from sim_harness.cli import (
+    detector_cmd,
+    game_cmd,
+    live_cmd,
+    scenario_cmd,
+    study_cmd,
+    validate_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     detector_cmd.add_parser(sub)
     live_cmd.add_parsers(sub)
     study_cmd.add_parsers(sub)
+    validate_cmd.add_parser(sub)
     return parser
 
 
