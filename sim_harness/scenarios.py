@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, Fallback, PolicyConfig
 from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack import KMH, AttackConfig, AttackKind
+from sim_harness.controllers import AccLaw
 from sim_harness.maneuvers import LeaderManeuver, Maneuver
 from sim_harness.traffic import TrafficLevel
 from sim_harness.world import DefenceConfig, WorldConfig
@@ -24,19 +25,24 @@ class Scenario:
     attack: AttackConfig
 
 
+# S1-S3 are the paper's world: its own ACC on its 20 m radar (--acc rajamani for a 1.2 s
+# time gap on a long-range radar)
 SCENARIOS: dict[str, Scenario] = {
     "S1": Scenario(
         "S1", "1 km from rest, no traffic, boiling-frog attack on 2->3 after 500 m",
-        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE),
+        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE,
+                    acc_law=AccLaw.PAPER),
         AttackConfig(kind=AttackKind.GREEDY, onset_m=500.0)),
     "S2": Scenario(
         "S2", "S1 with the intelligent attacker (plays the game's P(a) each step)",
-        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE),
+        WorldConfig(distance_m=1000.0, cruise_mps=25.0, traffic=TrafficLevel.NONE,
+                    acc_law=AccLaw.PAPER),
         AttackConfig(kind=AttackKind.INTELLIGENT, onset_m=500.0)),
     "S3": Scenario(
         "S3", "5 km at 90 km/h with heavy traffic (merges make the leader brake), "
         "attack after 4 km",
-        WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY),
+        WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY,
+                    acc_law=AccLaw.PAPER),
         AttackConfig(kind=AttackKind.GREEDY, onset_m=4000.0)),
     # the field's manoeuvres (Plexe's scenarios), with the same boiling-frog attacker on
     # 2->3; --no-attack for the controllers' string stability alone

@@ -56,12 +56,46 @@ def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
     for name in ("game_am10", "game_am30"):
         assert not any(r.collided for r in s1[name])
     rule, am10, am30 = (_mean_gap(s1[n]) for n in ("rule", "game_am10", "game_am30"))
-    assert am30 > am10 > rule
+    assert am30 > am10 > rule  # the paper's ordering (its figures are means as well)
     for r10, r30, rr in zip(s1["game_am10"], s1["game_am30"], s1["rule"], strict=True):
-        assert r30.min_gap_m > r10.min_gap_m > rr.min_gap_m  # seed by seed as well
+        # seed by seed am30 beats both; am10 and the rule, whose gap depends on when its
+        # detector happens to report, change places in some seeds under the paper's ACC
+        assert r30.min_gap_m > r10.min_gap_m and r30.min_gap_m > rr.min_gap_m
     # the game acts on the spacing error before the detector reports
     for r in s1["game_am30"]:
         assert r.first_acc_after_onset_s < r.first_report_after_onset_s
+
+
+def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
+    from sim_harness.controllers import AccLaw
+
+    base = scenario("S1")
+    sc = replace(base, world=replace(base.world, acc_law=AccLaw.RAJAMANI))
+    jobs = [Job(sc, b, seed, record=False) for b in ("rule", "game_am10", "game_am30")
+            for seed in SEEDS]
+    results = run_jobs(jobs, progress=lambda _: None)
+    gaps = {b: [r.min_gap_m for j, r in zip(jobs, results, strict=True) if j.baseline == b]
+            for b in ("rule", "game_am10", "game_am30")}
+    for rr, r10, r30 in zip(gaps["rule"], gaps["game_am10"], gaps["game_am30"], strict=True):
+        assert r30 > r10 > rr
+    # a 1.2 s time gap opens the gap after the switch: the game keeps more than under the
+    # paper's constant 2 m law
+    assert sum(gaps["game_am30"]) / len(SEEDS) > 1.4
+
+
+def test_s3_heavy_traffic_braking_defeats_the_papers_acc_after_a_fallback() -> None:
+    """The paper's ACC holds 2 m on the radar alone and is not string stable: a follower
+    that has fallen back to it collides when a merge makes its predecessor brake hard; a
+    1.2 s time gap (Rajamani's) does not (the README's S3 table shows both)."""
+    from sim_harness.controllers import AccLaw
+
+    sc = scenario("S3")
+    paper = run(sc.world, sc.attack, defence_for("rule"), 0, record=False)
+    assert paper.collided and paper.min_gap_by_pair_m["3:2"] == 0.0
+    assert paper.first_acc_after_onset_s is not None  # it had fallen back: ACC, not CACC
+    rajamani = run(replace(sc.world, acc_law=AccLaw.RAJAMANI), sc.attack, defence_for("rule"),
+                   0, record=False)
+    assert not rajamani.collided
 
 
 def test_s1_ideal_never_leaves_cacc(s1) -> None:
