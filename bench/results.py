@@ -1,5 +1,7 @@
-"""The README's results tables in virtual time, in one run: every baseline of S1, S2 and S3,
-the decision policies, the scenarios with the ONNX detectors, and Table 1.
+"""The README's results tables in virtual time, in one run: every baseline of S1, S2 and S3
+under both ACC laws (the paper's, the default, and Rajamani's), S1 and S3 under the channel
+profiles, the field's manoeuvres with both cooperative laws, the decision policies, the
+scenarios with the ONNX detectors, and Table 1.
 
     python bench/results.py [--seeds 5] [--json] [--out docs/results.json]
 
@@ -15,19 +17,30 @@ import json
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from onboard.core.config import DecisionRule
+from onboard.core.config import DecisionRule, Fallback
 from onboard.runtime.resources import model_path
+from sim_harness.channel import PROFILES
 from sim_harness.cli.scenario_cmd import table1_rows
+from sim_harness.controllers import AccLaw, Cooperative
 from sim_harness.experiments import Job, run_jobs
-from sim_harness.scenarios import BASELINES, scenario
+from sim_harness.scenarios import BASELINES, Scenario, scenario, with_overrides
 from sim_harness.world import RunResult
 
 POLICIES = (("sample", 0.0), ("sample", 1.0), ("threshold", 0.0), ("threshold", 1.0))
 DETECTORS = ("paper_dnn", "residual_cusum")
 DETECTOR_BASELINES = ("none", "rule", "game_am10", "game_am30")
+CHANNELS = ("plexe", "lossy", "bursty")
+# (scenario, ACC law, fallback, radar range: None for the law's) under each channel profile;
+# dCACC keeps a 1.6 s time gap, beyond the paper's 20 m radar: it gets a 200 m one
+CHANNEL_SETS = (("S1", AccLaw.PAPER, Fallback.ACC, None),
+                ("S3", AccLaw.PAPER, Fallback.ACC, None),
+                ("S3", AccLaw.RAJAMANI, Fallback.ACC, None),
+                ("S3", AccLaw.PAPER, Fallback.DCACC, 200.0))
+MANOEUVRES = ("sinusoidal", "braking", "accel-brake")
 
 
 def cell(results: list[RunResult]) -> dict[str, Any]:
@@ -48,8 +61,27 @@ def cell(results: list[RunResult]) -> dict[str, Any]:
         "collision_after_onset_s": stats(after) if after else None,
         "first_acc_after_onset_s": stats(first_acc) if first_acc else None,
         "acc_fraction_pre_onset": stats([r.acc_fraction_pre_onset for r in results]),
+        "acc_fraction_post_onset": stats([r.acc_fraction_post_onset for r in results]),
+        "fallback_fraction_loss_pre_onset": stats(
+            [r.fallback_fraction_loss_pre_onset for r in results]),
+        "fallback_fraction_loss_post_onset": stats(
+            [r.fallback_fraction_loss_post_onset for r in results]),
+        "fallback_fraction_guard_post_onset": stats(
+            [r.fallback_fraction_guard_post_onset for r in results]),
         "mode_switches": round(statistics.mean(r.mode_switches for r in results), 1),
+        "string_stable_runs": sum(bool(r.string_stability.get("string_stable"))
+                                  for r in results),
+        "max_spacing_error_m": {v: round(statistics.mean(
+            r.string_stability["followers"][v]["max_spacing_error_m"] for r in results), 4)
+            for v in results[0].string_stability.get("followers", {})},
+        "speed_amplification_l2": {v: round(statistics.mean(
+            r.string_stability["followers"][v]["speed_amplification"]["l2"] for r in results), 4)
+            for v in results[0].string_stability.get("followers", {})},
     }
+
+
+def _with(sc: Scenario, **world: Any) -> Scenario:
+    return replace(sc, world=replace(sc.world, **world))
 
 
 def batch(jobs: list[Job], keys: list[tuple[str, ...]], label: str
@@ -74,6 +106,37 @@ def measure(seeds: int) -> dict[str, Any]:
                 keys.append((name, baseline))
     out["scenarios"] = {f"{k[0]} {k[1]}": cell(v)
                         for k, v in batch(jobs, keys, "S1-S3 baselines").items()}
+    jobs, keys = [], []
+    for name in ("S1", "S2", "S3"):
+        for baseline in BASELINES:
+            for seed in range(seeds):
+                jobs.append(Job(_with(scenario(name), acc_law=AccLaw.RAJAMANI), baseline, seed,
+                                record=False))
+                keys.append((name, baseline))
+    out["scenarios_rajamani"] = {f"{k[0]} {k[1]}": cell(v) for k, v in batch(
+        jobs, keys, "S1-S3 baselines, Rajamani's ACC").items()}
+    jobs, keys = [], []
+    for name, law, fallback, radar_m in CHANNEL_SETS:
+        for profile in CHANNELS:
+            sc = _with(scenario(name), channel=PROFILES[profile], acc_law=law,
+                       radar_range_m=radar_m)
+            for baseline in BASELINES:
+                for seed in range(seeds):
+                    jobs.append(Job(sc, baseline, seed, record=False, fallback=fallback))
+                    keys.append((name, profile, f"{law.value}/{fallback.value}", baseline))
+    out["channels"] = {" ".join(k): cell(v)
+                       for k, v in batch(jobs, keys, "channel profiles").items()}
+    jobs, keys = [], []
+    for name in MANOEUVRES:
+        for law in Cooperative:
+            for profile in ("ideal", "plexe"):
+                sc = with_overrides(_with(scenario(name), cooperative=law,
+                                          channel=PROFILES[profile]), no_attack=True)
+                for seed in range(seeds):
+                    jobs.append(Job(sc, "none", seed, record=False))
+                    keys.append((name, law.value, profile))
+    out["manoeuvres"] = {" ".join(k): cell(v)
+                         for k, v in batch(jobs, keys, "manoeuvres").items()}
     jobs, keys = [], []
     for rule, dwell in POLICIES:
         for baseline in ("game_am10", "game_am30"):
@@ -122,6 +185,34 @@ def markdown(out: dict[str, Any]) -> str:
         lines.append(f"| {name} | {baseline} | {_gap(c)} | {_gap(c, 'min_gap_target_m')} | "
                      f"{first} | "
                      f"{100 * c['acc_fraction_pre_onset']['mean']:.3f}% | {c['mode_switches']} |")
+    lines += ["", "Rajamani's ACC:", "",
+              "| scenario | baseline | min gap, all pairs | vehicle 3 to 2 | 1st ACC after onset |",
+              "|---|---|---|---|---|"]
+    for key, c in out["scenarios_rajamani"].items():
+        name, baseline = key.split()
+        lines.append(f"| {name} | {baseline} | {_gap(c)} | {_gap(c, 'min_gap_target_m')} | "
+                     f"{_seconds(c['first_acc_after_onset_s'])} |")
+    lines += ["", "| scenario | channel | ACC law / fallback | baseline | min gap, all pairs | "
+              "ACC before onset (loss) | ACC after onset: loss / guard | 1st ACC after onset |",
+              "|---|---|---|---|---|---|---|---|"]
+    for key, c in out["channels"].items():
+        name, profile, law, baseline = key.split()
+        lines.append(
+            f"| {name} | {profile} | {law} | {baseline} | {_gap(c)} | "
+            f"{100 * c['acc_fraction_pre_onset']['mean']:.2f}% "
+            f"({100 * c['fallback_fraction_loss_pre_onset']['mean']:.2f}%) | "
+            f"{100 * c['fallback_fraction_loss_post_onset']['mean']:.1f}% / "
+            f"{100 * c['fallback_fraction_guard_post_onset']['mean']:.1f}% | "
+            f"{_seconds(c['first_acc_after_onset_s'])} |")
+    lines += ["", "| manoeuvre | controller | channel | max spacing error, followers 2/3/4 "
+              "| speed amplification (L2) | string stable | collided |",
+              "|---|---|---|---|---|---|---|"]
+    for key, c in out["manoeuvres"].items():
+        name, law, profile = key.split()
+        errors = " / ".join(f"{1000 * e:.0f} mm" for e in c["max_spacing_error_m"].values())
+        amp = " / ".join(f"{a:.3f}" for a in c["speed_amplification_l2"].values())
+        lines.append(f"| {name} | {law} | {profile} | {errors} | {amp} | "
+                     f"{c['string_stable_runs']}/{c['runs']} | {c['collided_runs']}/{c['runs']} |")
     lines += ["", "| policy | dwell | baseline | min gap, all pairs | vehicle 3 to 2 | switches |",
               "|---|---|---|---|---|---|"]
     for key, c in out["policies"].items():

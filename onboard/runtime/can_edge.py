@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from onboard.core.guard import ModeCommand
@@ -61,6 +63,26 @@ def open_bus(cfg: CanConfig) -> Any:
         raise CanEdgeError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {err}") from err
 
 
+# what can.Logger writes by extension (python-can's own writers), as the recorder takes them
+CAN_LOG_FORMATS = (".log", ".asc", ".blf", ".csv", ".trc")
+
+
+def open_can_log(path: str) -> Any:
+    """A python-can ``can.Logger`` on ``path``, its format from the extension: candump's
+    ``.log`` (frames marked R/T), Vector's ``.asc`` and ``.blf``, ``.csv``, PEAK's ``.trc``."""
+    import can
+
+    target = Path(path)
+    if target.suffix.lower() not in CAN_LOG_FORMATS:
+        raise CanEdgeError(f"[recorder] can_log {path!r}: the format comes from the "
+                           f"extension, one of {', '.join(CAN_LOG_FORMATS)}")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return can.Logger(str(target))
+    except (OSError, ValueError) as err:
+        raise CanEdgeError(f"[recorder] can_log {path!r}: cannot write it: {err}") from err
+
+
 def mode_values(command: ModeCommand) -> dict[str, float]:
     """GUARD_MODE's signals from the guarded command (one builder per outgoing frame)."""
     return {"mode": int(command.mode), "reason": int(command.reason) & 0xFF,
@@ -70,8 +92,11 @@ def mode_values(command: ModeCommand) -> dict[str, float]:
 class CanEdge:
     """Decodes the radar and ego frames; builds and sends the daemon's frames."""
 
-    def __init__(self, bus: Any, codec: CanCodec, cfg: CanConfig) -> None:
+    def __init__(self, bus: Any, codec: CanCodec, cfg: CanConfig, logger: Any = None) -> None:
+        """``logger``: a python-can listener (``can.Logger``) that gets every frame read
+        (rx) and every frame sent (tx, ``is_rx`` False), or None."""
         self.bus = bus
+        self.logger = logger
         self.codec = codec
         self.cfg = cfg
         self.ids = codec.ids
@@ -102,6 +127,8 @@ class CanEdge:
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
                 break
+            if self.logger is not None:
+                self.logger(msg)
             if msg.arbitration_id in self._own:
                 # no interface we open loops our own frames back (socketcan, virtual and
                 # zenoh all leave them out): another node is sending with our ids
@@ -147,7 +174,12 @@ class CanEdge:
         import can
 
         data = self.codec.encode(frame_id, values, counter)
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
         try:
-            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            self.bus.send(msg)
+            if self.logger is not None:
+                msg.timestamp, msg.is_rx = time.time(), False
+                msg.channel = self.cfg.channel or None
+                self.logger(msg)
         except can.CanError as err:
             self._log.warning(f"send{frame_id}", "CAN send 0x%X failed: %s", frame_id, err)

@@ -21,7 +21,7 @@ from onboard.core.config import DetectorRates
 from onboard.core.cycle import CycleOutputs, CycleState
 from onboard.runtime.beacon_wire import load_keys
 from onboard.runtime.can_codec import CanCodec
-from onboard.runtime.can_edge import CanEdge, open_bus
+from onboard.runtime.can_edge import CanEdge, open_bus, open_can_log
 from onboard.runtime.daemon_config import DaemonConfig
 from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
 from onboard.runtime.monitor import Monitor
@@ -105,7 +105,14 @@ class Daemon:
         except Exception:
             self.v2v.close()
             raise
-        self.can = CanEdge(self.bus, self.codec, cfg.can)
+        try:
+            self.can_log = (open_can_log(cfg.recorder.can_log) if cfg.recorder.can_log
+                            else None)
+        except Exception:
+            self.bus.shutdown()
+            self.v2v.close()
+            raise
+        self.can = CanEdge(self.bus, self.codec, cfg.can, self.can_log)
         self.stop = threading.Event()
         t0 = time.time()
         # the card's sha256 is the model's: OnnxScorer has checked them against each other
@@ -184,6 +191,8 @@ class Daemon:
         if self.recorder is not None:
             log.info("recording the first %d cycles to %s", cfg.recorder.max_cycles,
                      cfg.recorder.path)
+        if self.can_log is not None:
+            log.info("logging the CAN bus to %s (can.Logger)", cfg.recorder.can_log)
 
     def close(self) -> None:
         """Idempotent: status STOPPING, bus down, sessions closed, recording flushed."""
@@ -197,6 +206,8 @@ class Daemon:
         try:
             if self.recorder is not None:
                 self.recorder.flush()
+            if self.can_log is not None:
+                self.can_log.stop()  # flushes and closes the file
         finally:
             try:
                 self.bus.shutdown()

@@ -87,6 +87,9 @@ class RealtimeConfig:
 class RecorderConfig:
     path: str = spec("", doc="record inputs and outputs here for onboard replay; empty: off")
     max_cycles: int = spec(360_000, ge=1, le=10**9, doc="cycles recorded at most (1 h)")
+    can_log: str = spec("", doc="every CAN frame the daemon reads and writes, through "
+                        "python-can's can.Logger; the format by extension: .log (candump), "
+                        ".asc, .blf, .csv, .trc; empty: off")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -136,7 +139,8 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
         zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir)),
         can=replace(cfg.can, channel=cfg.can_channel, dbc=_relative(cfg.can.dbc, base_dir)),
         auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir)),
-        recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir)))
+        recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir),
+                         can_log=_relative(cfg.recorder.can_log, base_dir)))
 
 
 def check_host(cfg: DaemonConfig) -> None:

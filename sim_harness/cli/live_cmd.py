@@ -59,6 +59,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_detector_argument(p, live=True)
     add_channel_arguments(p)
     add_controller_arguments(p)
+    p.add_argument("--can-log", type=Path, metavar="DIR",
+                   help="each daemon logs its CAN bus into DIR (DEFENDER-vehicleN.log, "
+                   "candump format through python-can's can.Logger)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", default="out/demo",
                    help="write demo.png here (default out/demo; '' for none)")
@@ -98,6 +101,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_detector_argument(lv, live=True)
     add_channel_arguments(lv)
     add_controller_arguments(lv)
+    lv.add_argument("--can-log", type=Path, metavar="DIR",
+                    help="each daemon logs its CAN bus into DIR (vehicleN.log, candump "
+                    "format through python-can's can.Logger)")
     lv.add_argument("--json", action="store_true",
                     help="the summary as one JSON object on stdout (the view on stderr)")
     lv.add_argument("--plot", metavar="DIR", default="out/live",
@@ -147,7 +153,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
                          channel=channel_from_args(args),
-                         **controllers_from_args(args),
+                         **controllers_from_args(args), can_log=_absolute(args.can_log),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
@@ -226,7 +232,8 @@ def live_main(args: argparse.Namespace) -> int:
                             distance_m=args.distance_m, listen=args.listen,
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
-                            channel=channel_from_args(args), **controllers_from_args(args))
+                            channel=channel_from_args(args), **controllers_from_args(args),
+                            can_log=_absolute(args.can_log))
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)
     except ZenohConfigError as err:
@@ -276,3 +283,8 @@ def router_main(args: argparse.Namespace) -> int:
     finally:
         session.close()
     return 0
+
+
+def _absolute(path: Path | None) -> Path | None:
+    """The daemons run in their own work directories: a relative DIR is the caller's."""
+    return None if path is None else path.resolve()

@@ -99,6 +99,7 @@ class DaemonSpec:
     beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
     fallback: str = "acc"  # acc or dcacc (onboard.core.config.Fallback)
+    can_log: Path | None = None  # the daemon logs its bus here (can.Logger, by extension)
 
 
 def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> DaemonConfig:
@@ -130,7 +131,8 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
                       options=options),
         auth=AuthConfig(beacon_keys="" if spec.beacon_keys is None else str(spec.beacon_keys)),
         recorder=RecorderConfig(path=str(workdir / f"vehicle{vid}.jsonl") if spec.record
-                                else ""))
+                                else "",
+                                can_log="" if spec.can_log is None else str(spec.can_log)))
 
 
 def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:

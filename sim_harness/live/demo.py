@@ -48,6 +48,7 @@ class DemoConfig:
     acc_law: AccLaw | None = None  # None: the scenario's
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     radar_range_m: float | None = None  # None: the ACC law's radar
+    can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
 
 
@@ -90,6 +91,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
                         fallback=cfg.fallback,
+                        can_log=None if cfg.can_log is None
+                        else cfg.can_log / f"{name}-vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  cfg.channel.beacon_interval_s))
              for v in cfg.defended]

@@ -51,6 +51,7 @@ class SessionConfig:
     acc_law: AccLaw | None = None  # None: the scenario's
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     radar_range_m: float | None = None  # None: the ACC law's radar
+    can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     model: Path = field(default_factory=model_path)
 
 
@@ -270,6 +271,8 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
     target = 3 if 3 in cfg.defended else cfg.defended[0]
     specs = [DaemonSpec(v, defender=policy, alpha_m=alpha_m, seed=cfg.seed, model=cfg.model,
                         fallback=cfg.fallback,
+                        can_log=None if cfg.can_log is None
+                        else cfg.can_log / f"vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  cfg.channel.beacon_interval_s))
              for v in cfg.defended]
