@@ -43,7 +43,7 @@ class Falsification(StrEnum):
 class FalsifierConfig:
     kind: Falsification = Falsification.BOILING_FROG
     strategy: AttackKind = AttackKind.GREEDY  # boiling frog: greedy or intelligent
-    gamma: float = 0.001  # per beacon
+    gamma: float = 0.001  # per 10 ms of falsified beacons, as the virtual attacker's
     vmax_mps: float = 10.0 * KMH
     speed_offset_mps: float = 2.0
     accel_offset_mps2: float = 1.0
@@ -109,6 +109,11 @@ class Falsifier:
         self._eps_m: float | None = None
         self._last_eps_s: float | None = None
         self._attacked = 0  # beacons falsified so far (eq. 1's step count)
+        # the link's beacon interval in 10 ms steps: the rig numbers every vehicle's beacons
+        # by the step they are sent in, so it is the least sequence-number spacing of the
+        # last genuine beacons (a lost beacon only makes one spacing longer)
+        self._last_seq: int | None = None
+        self._spacings: deque[int] = deque(maxlen=8)
         self._history: deque[Beacon] = deque()
         self._attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
                                     payoffs=cfg.payoffs, rates=cfg.rates,
@@ -144,9 +149,21 @@ class Falsifier:
                                   self.cfg.spacing_tau_s)
         self._last_eps_s = genuine.sent_s
 
+    @property
+    def interval_steps(self) -> int:
+        """The link's beacon interval in 10 ms steps, as observed (1 at the paper's 100 Hz,
+        and until two beacons have been seen)."""
+        return min(self._spacings) if self._spacings else 1
+
+    def _observe_interval(self, seq: int) -> None:
+        last, self._last_seq = self._last_seq, seq
+        if last is not None and seq > last:
+            self._spacings.append(seq - last)
+
     def falsify(self, genuine: Beacon, now_s: float) -> Beacon | None:
         cfg, status = self.cfg, self.status
         status.seen += 1
+        self._observe_interval(genuine.seq)
         if cfg.kind is Falsification.REPLAY:
             self._history.append(genuine)
         if cfg.strategy is AttackKind.INTELLIGENT:
@@ -179,7 +196,9 @@ class Falsifier:
             if not attacks_this_step(self._attack, p, status.seen):
                 return genuine
             self._attacked += 1
-            offset = boiling_frog_offset_mps(self._attacked, cfg.gamma, cfg.vmax_mps)
+            # the paper's ramp in time at any beacon rate (sim_harness.attack)
+            offset = boiling_frog_offset_mps(self._attacked, cfg.gamma * self.interval_steps,
+                                             cfg.vmax_mps)
             status.offset_mps = offset
             status.falsified += 1
             return genuine._replace(speed_mps=genuine.speed_mps + offset)

@@ -29,6 +29,20 @@ def test_boiling_frog_grows_by_gamma_vmax_per_beacon_and_caps() -> None:
     assert f.status.falsified == 1200
 
 
+def test_boiling_frog_keeps_the_papers_ramp_in_time_on_a_10_hz_link() -> None:
+    """Beacons numbered by the 10 ms step they are sent in, one every 10 steps, one lost:
+    each falsified beacon grows by ten steps' worth, so Vmax comes after 10 s as at 100 Hz."""
+    f = Falsifier(FalsifierConfig(), attached_s=0.0)
+    steps = [10 * n for n in range(1, 121) if n != 7]  # beacon 7 lost on the way
+    offsets = [f.falsify(genuine(k), 10.0).speed_mps - 25.0 for k in steps]
+    step = 0.001 * 10.0 * KMH
+    assert f.interval_steps == 10
+    assert offsets[0] == pytest.approx(step)  # before a spacing is known: one step's worth
+    assert offsets[1] == pytest.approx(2 * 10 * step)  # then ten steps' worth a beacon
+    assert offsets[10] == pytest.approx(11 * 10 * step)
+    assert offsets[99] == pytest.approx(10.0 * KMH)  # 100 beacons, 10 s: Vmax
+
+
 def test_onset_by_receiver_position_and_by_time() -> None:
     f = Falsifier(FalsifierConfig(kind=Falsification.OFFSET, onset_m=486.0), attached_s=0.0)
     f.observe_receiver(Beacon(3, 1, 0.0, 485.9, 25.0, 0.0))
