@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from onboard.runtime.zenoh_config import ZenohConfig, open_session
-from sim_harness.channel import PROFILES
+from sim_harness.channel import PROFILES, channel_config
 from sim_harness.live.harness import LiveConfig, LiveWorld, RadioLink, link_counts
 from sim_harness.platoon import VirtualClock
 from sim_harness.scenarios import defence_for, scenario, scenario_for_baseline
@@ -24,12 +24,18 @@ def session():  # type: ignore[no-untyped-def]
     s.close()
 
 
-@pytest.mark.parametrize("profile", ["lossy", "bursty"])
+# the jammed profile's jammer moved to where and when this short run passes it
+JAMMED_HERE = channel_config({"profile": "jammed", "jammer_position_m": 40.0,
+                              "jammer_on_s": 5.0, "jammer_off_s": 12.0})
+
+
+@pytest.mark.parametrize("profile", ["lossy", "bursty", "jammed here"])
 def test_live_medium_loses_and_delays_the_beacons_the_model_says(session: object,
                                                                  profile: str) -> None:
     seed = 4
     sc = scenario_for_baseline(scenario("S1"), "ideal")  # no attacker: the radio alone
-    world = replace(sc.world, distance_m=150.0, channel=PROFILES[profile])
+    radio = JAMMED_HERE if profile == "jammed here" else PROFILES[profile]
+    world = replace(sc.world, distance_m=150.0, channel=radio)
     defence = defence_for("game_am30", seed=seed, defended=(2, 3, 4))
     n, target = world.n_vehicles, sc.attack.receiver_id
     virtual_link = InProcessLink(sc.attack, seed, n, world.channel, world.dt_s)
@@ -37,22 +43,26 @@ def test_live_medium_loses_and_delays_the_beacons_the_model_says(session: object
     virtual = LiveWorld(LiveConfig(world, seed=seed, defended=(2, 3, 4), target=target),
                         link=virtual_link, clock=VirtualClock(),
                         modes=CoreModes(defence, seed, n, target, 0.1)).run()
-    radio = RadioLink(session, 7, n, target, None, world.channel, seed, world.dt_s)
-    radio.record_fates = True
+    medium = RadioLink(session, 7, n, target, None, world.channel, seed, world.dt_s)
+    medium.record_fates = True
     try:
         live = LiveWorld(LiveConfig(world, seed=seed, defended=(2, 3, 4), target=target),
-                         link=radio, clock=VirtualClock(),
+                         link=medium, clock=VirtualClock(),
                          modes=CoreModes(defence, seed, n, target, 0.1)).run()
     finally:
-        radio.close()
-    assert radio.fates == virtual_link.fates  # every beacon's fate on every link
-    lost = sum(not f.delivered for f in radio.fates)
-    assert 0 < lost < len(radio.fates) // 4
+        medium.close()
+    assert medium.fates == virtual_link.fates  # every beacon's fate on every link
+    lost = sum(not f.delivered for f in medium.fates)
+    assert 0 < lost < len(medium.fates) // (2 if radio.jammer else 4)
+    if radio.jammer:  # lost while the jammer is on, and only then
+        lost_at = [f.sent_s for f in medium.fates if not f.delivered]
+        assert {f.cause for f in medium.fates if not f.delivered} == {"jammed"}
+        assert radio.jammer_on_s <= min(lost_at) and max(lost_at) < radio.jammer_off_s
     # the medium delivered exactly those: what each link did not deliver is what was lost
-    for (s, r), stats in radio.links.items():
+    for (s, r), stats in medium.links.items():
         counts = link_counts(stats)
         assert counts["not_delivered"] == sum(
-            not f.delivered for f in radio.fates if (f.sender, f.receiver) == (s, r))
+            not f.delivered for f in medium.fates if (f.sender, f.receiver) == (s, r))
         assert counts["falsified"] == counts["stale"] == counts["unauthentic"] == 0
     for key in ("t_s", "x_m", "v_mps", "gap_m", "mode"):
         assert np.array_equal(getattr(live, key), getattr(virtual, key)), key
