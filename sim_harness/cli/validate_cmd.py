@@ -24,9 +24,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def sumo_main(args: argparse.Namespace) -> int:
+    import importlib.util
+
     from sim_harness.controllers import Cooperative
     from sim_harness.validate_sumo import SumoUnavailable, validate
 
+    try:
+        missing = importlib.util.find_spec("libsumo") is None
+    except ValueError:  # a module entry without a spec: as good as missing
+        missing = True
+    if missing:  # said before running anything of ours
+        raise UsageError("validate sumo needs libsumo and eclipse-sumo: pip install "
+                         "'platoon-guard[sumo]'")
     scenarios = args.scenario or ["sinusoidal", "braking"]
     controllers = args.controller or ["path", "ploeg"]
     results = []

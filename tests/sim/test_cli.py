@@ -183,3 +183,13 @@ def test_a_manoeuvre_scenario_reports_string_stability(capsys: pytest.CaptureFix
         assert 0.0 < follower["max_spacing_error_m"] < 1.0
     assert isinstance(stability["string_stable"], bool)
     assert not out["collided"]
+
+
+def test_validate_sumo_without_the_extra_says_what_to_install(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("libsumo") is not None:
+        pytest.skip("libsumo is installed here: tests/sumo runs the cross-check itself")
+    assert main(["validate", "sumo", "--scenario", "braking", "--controller", "path"]) == 2
+    assert "pip install 'platoon-guard[sumo]'" in capsys.readouterr().err
