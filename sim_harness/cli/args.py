@@ -177,8 +177,16 @@ def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
     spec: str | dict[str, object] = args.channel
     name = args.channel
     if name not in PROFILES and (name.endswith(".toml") or Path(name).exists()):
+        path = Path(name)
+        if not path.exists() and path.parent == Path("."):  # a shipped example, by name
+            from onboard.runtime.resources import ResourceError, config_path
+
+            try:
+                path = config_path(name)
+            except ResourceError:
+                pass
         try:
-            doc = tomllib.loads(Path(name).read_text())
+            doc = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
             raise UsageError(f"--channel {name}: {err}") from None
         table = doc.get("channel", doc)

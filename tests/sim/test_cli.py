@@ -193,3 +193,15 @@ def test_validate_sumo_without_the_extra_says_what_to_install(
         pytest.skip("libsumo is installed here: tests/sumo runs the cross-check itself")
     assert main(["validate", "sumo", "--scenario", "braking", "--controller", "path"]) == 2
     assert "pip install 'platoon-guard[sumo]'" in capsys.readouterr().err
+
+
+def test_the_shipped_channel_example_loads_by_path_and_by_name(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    root = Path(__file__).resolve().parents[2]
+    by_path = _json(capsys, ["channel", str(root / "configs/channel-highway-lossy.toml"),
+                             "--json"])
+    by_name = _json(capsys, ["channel", "channel-highway-lossy.toml", "--json"])
+    params = next(iter(by_path.values()))["parameters"]
+    assert params == next(iter(by_name.values()))["parameters"]
+    assert params["p_loss"] == 0.05 and params["path_loss_exponent"] == 2.5
+    assert params["beacon_interval_s"] == 0.1  # plexe's, underneath
