@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from dataclasses import replace
 
 from onboard.core.config import DecisionRule, Fallback
@@ -181,10 +182,8 @@ def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
         if not path.exists() and path.parent == Path("."):  # a shipped example, by name
             from onboard.runtime.resources import ResourceError, config_path
 
-            try:
+            with contextlib.suppress(ResourceError):
                 path = config_path(name)
-            except ResourceError:
-                pass
         try:
             doc = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
