@@ -232,10 +232,22 @@ _METRIC_WORDS = {"min_gap_m": "min gap over every pair, m",
                  "acc_fraction_post_onset": "fraction in ACC after onset",
                  "first_acc_after_onset_s": "s from onset to the first fallback",
                  "collided": "fraction of runs that collided",
-                 "mode_switches": "mode switches"}
+                 "mode_switches": "mode switches",
+                 "fallback_fraction_loss_pre_onset": "fraction out of CACC before the attack "
+                 "for beacon loss",
+                 "fallback_fraction_guard_pre_onset": "fraction out of CACC before the attack "
+                 "by the guard",
+                 "fallback_fraction_loss_post_onset": "fraction out of CACC after onset for "
+                 "beacon loss",
+                 "fallback_fraction_guard_post_onset": "fraction out of CACC after onset by "
+                 "the guard",
+                 "string_stable": "fraction of runs string stable"}
 
 
-_FRACTIONS = frozenset({"acc_fraction_pre_onset", "acc_fraction_post_onset", "collided"})
+_FRACTIONS = frozenset({"acc_fraction_pre_onset", "acc_fraction_post_onset", "collided",
+                        "fallback_fraction_loss_pre_onset", "fallback_fraction_guard_pre_onset",
+                        "fallback_fraction_loss_post_onset",
+                        "fallback_fraction_guard_post_onset", "string_stable"})
 
 
 def heatmap_figure(study: Study, rows: list[dict[str, Any]], spec: Heatmap) -> Any:

@@ -156,7 +156,8 @@ def _table(doc: dict[str, Any], key: str) -> dict[str, Any]:
 _RESERVED = frozenset({"key", "code_version", "study", "scenario", "defender", "seed", "cell",
                        "wall_s", "host", "error", "name"})
 _RESERVED_PREFIXES = ("min_gap", "acc_fraction", "mode_switches", "first_", "collision",
-                      "collided", "onset_")
+                      "collided", "onset_", "fallback_fraction", "max_spacing_error",
+                      "rms_spacing_error", "speed_amplification", "string_stable")
 
 
 def _axis(name: str, values: Any) -> Axis:
@@ -264,7 +265,13 @@ def _heatmap(i: int, table: Any, study: Study) -> Heatmap:
 METRICS = ("min_gap_m", "min_gap_target_m", "collided", "collision_time_s",
            "acc_fraction_pre_onset", "acc_fraction_post_onset", "onset_time_s",
            "collision_after_onset_s", "first_acc_after_onset_s", "first_report_after_onset_s",
-           "mode_switches")
+           "mode_switches", "fallback_fraction_loss_pre_onset",
+           "fallback_fraction_guard_pre_onset", "fallback_fraction_loss_post_onset",
+           "fallback_fraction_guard_post_onset", "string_stable",
+           *(f"{m}_v{v}{unit}" for v in (2, 3, 4)
+             for m, unit in (("max_spacing_error", "_m"), ("rms_spacing_error", "_m"),
+                             ("speed_amplification_l2", ""),
+                             ("speed_amplification_linf", ""))))
 
 
 def parse(doc: dict[str, Any], name: str = "study") -> Study:

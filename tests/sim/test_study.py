@@ -148,6 +148,33 @@ def test_the_study_sets_what_it_names() -> None:
     assert row["key"] == "k" and "min_gap_m" in row
 
 
+def test_a_study_sets_the_radio_and_the_controllers_and_its_rows_carry_string_stability(
+        ) -> None:
+    params = {"channel.profile": "lossy", "channel.p_loss": 0.2,
+              "world.cooperative": "ploeg", "policy.fallback": "dcacc"}
+    from sim_harness.study.params import coerce
+
+    p = plan("sinusoidal", "game", {k: coerce(k, v) for k, v in params.items()}, 1)
+    world = p.scenario.world
+    assert world.channel.p_loss == 0.2 and world.channel.beacon_interval_s == 0.1
+    assert world.cooperative.value == "ploeg"
+    assert p.defence.cycle.policy.fallback.value == "dcacc"
+    row = run_one({"key": "k", "scenario": "sinusoidal", "defender": "none",
+                   "params": {"channel.profile": "plexe",
+                              "attack.kind": coerce("attack.kind", "none")}, "seed": 0})
+    assert isinstance(row["string_stable"], bool)
+    for v in (2, 3, 4):
+        assert 0.0 < row[f"max_spacing_error_v{v}_m"] < 2.0
+        assert row[f"speed_amplification_l2_v{v}"] > 0.0
+    assert "fallback_fraction_loss_pre_onset" in row
+    doc = ("[study]\nscenario='sinusoidal'\ndefenders=['none']\n[grid]\n"
+           "'channel.profile'=['ideal','plexe']\n[[report.heatmap]]\nx='channel.profile'\n"
+           "y='channel.profile'\nmetric='max_spacing_error_v3_m'\ndefender='none'")
+    import tomllib
+
+    assert parse(tomllib.loads(doc)).heatmaps[0].metric == "max_spacing_error_v3_m"
+
+
 @pytest.mark.parametrize(("text", "says"), [
     ("[study]\nscenario='S1'\ndefenders=['rule']\n[grid]\n'attack.vmax_kmhh'=[1]",
      "attack.vmax_kmh"),
