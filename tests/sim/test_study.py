@@ -167,7 +167,7 @@ def test_a_study_sets_the_radio_and_the_controllers_and_its_rows_carry_string_st
         assert 0.0 < row[f"max_spacing_error_v{v}_m"] < 2.0
         assert row[f"speed_amplification_l2_v{v}"] > 0.0
     assert "fallback_fraction_loss_pre_onset" in row
-    doc = ("[study]\nscenario='sinusoidal'\ndefenders=['none']\n[grid]\n"
+    doc = ("[study]\nscenario='sinusoidal'\ndefenders=['none']\nseeds=1\n[grid]\n"
            "'channel.profile'=['ideal','plexe']\n[[report.heatmap]]\nx='channel.profile'\n"
            "y='channel.profile'\nmetric='max_spacing_error_v3_m'\ndefender='none'")
     import tomllib
