@@ -115,6 +115,20 @@ def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None,
         print(line)
 
 
+def _print_string_stability(summaries: dict[str, dict]) -> None:
+    """The manoeuvres' measures: per follower the largest spacing error and the speed
+    amplification over its predecessor (L2), and whether the run was string stable."""
+    print(f"\n{'baseline':10s} {'max spacing error, followers 2/3/4':>36s} "
+          f"{'speed amplification L2':>24s} {'string stable':>13s}")
+    for name, s in summaries.items():
+        ss = s["string_stability"]
+        followers = ss["followers"].values()
+        errors = " / ".join(f"{1000 * f['max_spacing_error_m']:.0f}" for f in followers)
+        amps = " / ".join(f"{f['speed_amplification']['l2']:.3f}" for f in followers)
+        print(f"{name:10s} {errors + ' mm':>36s} {amps:>24s} "
+              f"{('yes' if ss['string_stable'] else 'no'):>13s}")
+
+
 def _maybe_plot(args: argparse.Namespace, runs: dict[str, RunResult], title: str) -> None:
     if not args.plot:
         return
@@ -134,8 +148,10 @@ def run_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({args.defender: summary}, indent=2))
     else:
-        _print_table({args.defender: summary}, None,
-                     loss=jobs[0].scenario.world.channel != PROFILES["ideal"])
+        world = jobs[0].scenario.world
+        _print_table({args.defender: summary}, None, loss=world.channel != PROFILES["ideal"])
+        if world.duration_s is not None:
+            _print_string_stability({args.defender: summary})
     _maybe_plot(args, {args.defender: results[0]}, f"{args.scenario.upper()} seed {args.seed}")
     return 0
 
@@ -155,6 +171,8 @@ def compare_main(args: argparse.Namespace) -> int:
         # the paper's figures are of its radio, which loses nothing
         paper = PAPER_S1 if sc.name == "S1" and not args.no_attack and ideal else None
         _print_table(summaries, paper, loss=not ideal)
+        if sc.world.duration_s is not None:  # one of the field's manoeuvres
+            _print_string_stability(summaries)
     _maybe_plot(args, {name: rs[0] for name, rs in grouped.items()},
                 f"{args.scenario.upper()} seed {args.seed}")
     return 0
