@@ -110,8 +110,8 @@ def test_a_log_played_back_into_a_daemon_gives_the_same_mode_frames(tmp_path: Pa
         ids, k = CODEC.ids, 0
         # good sensors, a radar fault, good again, the radar silent (stale), good again;
         # no beacons at all: the daemon's answer is all fail-safes
-        for phase_s, status, radar_on in ((1.0, 0, True), (0.5, 2, True), (1.0, 0, True),
-                                          (0.3, 0, False), (1.0, 0, True)):
+        for phase_s, status, radar_on in ((0.6, 0, True), (0.4, 2, True), (0.6, 0, True),
+                                          (0.3, 0, False), (0.6, 0, True)):
             end = time.monotonic() + phase_s
             while time.monotonic() < end:
                 k += 1
