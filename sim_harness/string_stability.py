@@ -19,6 +19,7 @@ engine and the estimator's filter: D = 1 / ((tau s + 1)(T_f s + 1)).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -48,18 +49,35 @@ def measured_gain(gains: AccGains, params: VehicleParams, omega_rad_s: float,
     on exact gap and relative speed. The first half of the run is discarded as transient;
     amplitudes come from a least-squares fit of a sinusoid at w.
     """
+    def acc(t: np.ndarray) -> Command:
+        return lambda k, gap, v, a, v_pred: acc_accel(gains, v, gap, v_pred - v)
+
+    return _closed_loop_gain(params, omega_rad_s, dt_s, v0_mps, amplitude_mps, periods,
+                             gains.headway_s * v0_mps + gains.standstill_m, acc)
+
+
+# the follower's command at step k from (k, gap, its speed, its acceleration, the
+# predecessor's speed); made for the run's time grid
+Command = Callable[[int, float, float, float, float], float]
+
+
+def _closed_loop_gain(params: VehicleParams, omega_rad_s: float, dt_s: float, v0_mps: float,
+                      amplitude_mps: float, periods: int, gap0_m: float,
+                      make_command: Callable[[np.ndarray], Command]) -> float:
+    """A follower behind a predecessor whose speed is prescribed, v0 + A sin(w t), from the
+    gap ``gap0_m``: its speed amplitude over the predecessor's once settled."""
     period_s = 2 * math.pi / omega_rad_s
     settle_s = max(6 * period_s, 60.0)
     n_steps = int((settle_s + periods * period_s) / dt_s)
     alpha = engine_alpha(dt_s, params.engine_tau_s)
-    gap0 = gains.headway_s * v0_mps + gains.standstill_m
-    x_pred, x, v, a = gap0 + params.length_m, 0.0, v0_mps, 0.0
+    x_pred, x, v, a = gap0_m + params.length_m, 0.0, v0_mps, 0.0
     t = np.arange(n_steps) * dt_s
     v_pred = v0_mps + amplitude_mps * np.sin(omega_rad_s * t)
+    command = make_command(t)
     v_follow = np.empty(n_steps)
     for k in range(n_steps):
         gap = x_pred - params.length_m - x
-        u = acc_accel(gains, v, gap, float(v_pred[k]) - v)
+        u = command(k, gap, v, a, float(v_pred[k]))
         x, v, a = advance(x, v, a, u, alpha, dt_s)
         v_follow[k] = v
         x_pred += float(v_pred[k]) * dt_s
@@ -106,33 +124,26 @@ def ploeg_measured_gain(gains: PloegGains, params: VehicleParams, omega_rad_s: f
     law as the platoon model runs it: ``ploeg_accel`` on exact gap and speeds, fed the
     predecessor's commanded acceleration as its beacon carries it (last step's), or, with
     ``dcacc``, the radar's estimate (``estimated_pred_accel``) instead."""
-    period_s = 2 * math.pi / omega_rad_s
-    settle_s = max(6 * period_s, 60.0)
-    n_steps = int((settle_s + periods * period_s) / dt_s)
-    tau = params.engine_tau_s
-    alpha = engine_alpha(dt_s, tau)
-    x_pred = gains.desired_gap_m(v0_mps) + params.length_m
-    x, v, a, u = 0.0, v0_mps, 0.0, 0.0
-    est, prev_rel = 0.0, 0.0
-    t = np.arange(n_steps) * dt_s
-    w, amp = omega_rad_s, amplitude_mps
-    v_pred = v0_mps + amp * np.sin(w * t)
-    # what the predecessor commanded to drive that speed through its lag: a + tau da/dt
-    u_pred = amp * w * np.cos(w * t) - tau * amp * w * w * np.sin(w * t)
-    v_follow = np.empty(n_steps)
-    for k in range(n_steps):
-        gap = x_pred - params.length_m - x
-        rel = float(v_pred[k]) - v
-        if dcacc is None:
-            feed = float(u_pred[k - 1]) if k else 0.0  # the beacon carries last step's
-        else:
-            est = estimated_pred_accel(dcacc, est, a, rel, prev_rel if k else rel, dt_s)
-            feed = est
-        prev_rel = rel
-        u = ploeg_accel(gains, u, dt_s, v, a, gap, float(v_pred[k]), feed)
-        x, v, a = advance(x, v, a, u, alpha, dt_s)
-        v_follow[k] = v
-        x_pred += float(v_pred[k]) * dt_s
-    keep = t >= settle_s
-    return _amplitude(t[keep], v_follow[keep], omega_rad_s) / _amplitude(
-        t[keep], v_pred[keep], omega_rad_s)
+    w, amp, tau = omega_rad_s, amplitude_mps, params.engine_tau_s
+
+    def ploeg(t: np.ndarray) -> Command:
+        # what the predecessor commanded to drive its speed through its lag: a + tau da/dt
+        u_pred = amp * w * np.cos(w * t) - tau * amp * w * w * np.sin(w * t)
+        state = {"u": 0.0, "est": 0.0, "prev_rel": 0.0}
+
+        def command(k: int, gap: float, v: float, a: float, v_pred: float) -> float:
+            rel = v_pred - v
+            if dcacc is None:
+                feed = float(u_pred[k - 1]) if k else 0.0  # the beacon carries last step's
+            else:
+                state["est"] = estimated_pred_accel(dcacc, state["est"], a, rel,
+                                                    state["prev_rel"] if k else rel, dt_s)
+                feed = state["est"]
+            state["prev_rel"] = rel
+            state["u"] = ploeg_accel(gains, state["u"], dt_s, v, a, gap, v_pred, feed)
+            return state["u"]
+
+        return command
+
+    return _closed_loop_gain(params, w, dt_s, v0_mps, amp, periods,
+                             gains.desired_gap_m(v0_mps), ploeg)
