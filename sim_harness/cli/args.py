@@ -17,7 +17,7 @@ from onboard.runtime.cliutil import (
 from sim_harness.attack import AttackKind
 from sim_harness.channel import ChannelConfig
 from sim_harness.controllers import AccLaw, Cooperative
-from sim_harness.platoon import WorldConfig
+from sim_harness.platoon import WorldOverrides
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 from sim_harness.traffic import TrafficLevel
 
@@ -73,12 +73,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             no_attack=args.no_attack)
     except ScenarioError as err:
         raise UsageError(f"{err}") from err
-    channel = channel_from_args(args)
     try:
-        sc = replace(sc, world=replace(sc.world, channel=channel))
-    except ValueError as err:  # the world's step against the radio's interval
-        raise UsageError(f"--channel {args.channel}: {err}") from None
-    return replace(sc, world=world_with_controllers(sc.world, args))
+        return replace(sc, world=world_overrides_from_args(args).over(sc.world))
+    except ValueError as err:  # e.g. the world's step against the radio's interval
+        raise UsageError(str(err)) from None
 
 
 def add_controller_arguments(p: argparse.ArgumentParser, fallback: bool = True) -> None:
@@ -97,25 +95,13 @@ def add_controller_arguments(p: argparse.ArgumentParser, fallback: bool = True) 
                        "(Ploeg's degraded CACC on the radar, 1 s time gap); default acc")
 
 
-def controllers_from_args(args: argparse.Namespace) -> dict[str, object]:
-    """The live configs' controller fields (DemoConfig, SessionConfig)."""
-    out: dict[str, object] = {"fallback": args.fallback, "radar_range_m": args.radar_range_m}
-    if args.controller:
-        out["cooperative"] = Cooperative(args.controller)
-    if args.acc:
-        out["acc_law"] = AccLaw(args.acc)
-    return out
-
-
-def world_with_controllers(world: WorldConfig, args: argparse.Namespace) -> WorldConfig:
-    changes: dict[str, object] = {}
-    if getattr(args, "controller", None):
-        changes["cooperative"] = Cooperative(args.controller)
-    if getattr(args, "acc", None):
-        changes["acc_law"] = AccLaw(args.acc)
-    if getattr(args, "radar_range_m", None):
-        changes["radar_range_m"] = args.radar_range_m
-    return replace(world, **changes) if changes else world
+def world_overrides_from_args(args: argparse.Namespace) -> WorldOverrides:
+    """--channel (with --channel-set), --controller, --acc and --radar-range-m."""
+    return WorldOverrides(
+        channel=channel_from_args(args),
+        cooperative=Cooperative(args.controller) if args.controller else None,
+        acc_law=AccLaw(args.acc) if args.acc else None,
+        radar_range_m=args.radar_range_m)
 
 
 def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:

@@ -12,10 +12,9 @@ from sim_harness.cli.args import (
     add_channel_arguments,
     add_controller_arguments,
     add_detector_argument,
-    channel_from_args,
-    controllers_from_args,
     detector_model_from_args,
     vehicle_ids,
+    world_overrides_from_args,
 )
 
 
@@ -152,8 +151,8 @@ def demo_main(args: argparse.Namespace) -> int:
                          onset_m=args.onset_m, distance_m=args.distance_m,
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
-                         channel=channel_from_args(args),
-                         **controllers_from_args(args), can_log=_absolute(args.can_log),
+                         world=world_overrides_from_args(args), fallback=args.fallback,
+                         can_log=_absolute(args.can_log),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
@@ -232,7 +231,7 @@ def live_main(args: argparse.Namespace) -> int:
                             distance_m=args.distance_m, listen=args.listen,
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
-                            channel=channel_from_args(args), **controllers_from_args(args),
+                            world=world_overrides_from_args(args), fallback=args.fallback,
                             can_log=_absolute(args.can_log))
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)

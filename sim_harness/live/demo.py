@@ -15,11 +15,10 @@ from onboard.core.config import Fallback
 from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
-from sim_harness.channel import ChannelConfig
-from sim_harness.controllers import AccLaw, Cooperative
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
+from sim_harness.platoon import WorldOverrides
 from sim_harness.scenarios import defence_for, scenario
 from sim_harness.world import RunResult, initial_positions, run
 
@@ -43,11 +42,9 @@ class DemoConfig:
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
-    channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
-    cooperative: Cooperative = Cooperative.PATH
-    acc_law: AccLaw | None = None  # None: the scenario's
+    # the radio (the medium's and the daemons' beacon interval), the controllers
+    world: WorldOverrides = field(default_factory=WorldOverrides)
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
-    radar_range_m: float | None = None  # None: the ACC law's radar
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
 
@@ -78,9 +75,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
     policy, alpha_m, baseline = DEFENDERS[name]
     sc = scenario(cfg.scenario)
-    world = replace(sc.world, channel=cfg.channel, cooperative=cfg.cooperative,
-                    acc_law=cfg.acc_law or sc.world.acc_law,
-                    radar_range_m=cfg.radar_range_m or sc.world.radar_range_m)
+    world = cfg.world.over(sc.world)
     if cfg.distance_m is not None:
         world = replace(world, distance_m=cfg.distance_m)
     onset_m = sc.attack.onset_m if cfg.onset_m is None else cfg.onset_m
@@ -94,7 +89,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                         can_log=None if cfg.can_log is None
                         else cfg.can_log / f"{name}-vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
-                                                 cfg.channel.beacon_interval_s))
+                                                 world.channel.beacon_interval_s))
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)

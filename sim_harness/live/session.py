@@ -20,13 +20,11 @@ import numpy as np
 
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
-from sim_harness.channel import ChannelConfig
-from sim_harness.controllers import AccLaw, Cooperative
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import DEFENDERS, vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, link_counts
 from sim_harness.live.rig import LiveRig
-from sim_harness.platoon import StepView
+from sim_harness.platoon import StepView, WorldOverrides
 from sim_harness.scenarios import scenario
 
 REFRESH_S = 0.5  # the view, twice a second
@@ -46,11 +44,9 @@ class SessionConfig:
     can: str = "auto"
     rig_timeouts: bool = True
     heartbeat_timeout_s: float = 0.3
-    channel: ChannelConfig = field(default_factory=ChannelConfig)  # the radio medium's
-    cooperative: Cooperative = Cooperative.PATH
-    acc_law: AccLaw | None = None  # None: the scenario's
+    # the radio (the medium's and the daemons' beacon interval), the controllers
+    world: WorldOverrides = field(default_factory=WorldOverrides)
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
-    radar_range_m: float | None = None  # None: the ACC law's radar
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     model: Path = field(default_factory=model_path)
 
@@ -260,9 +256,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
     """The session; its summary (the --json object)."""
     policy, alpha_m, _ = DEFENDERS[cfg.defender]
     sc = scenario(cfg.scenario)
-    world = replace(sc.world, channel=cfg.channel, cooperative=cfg.cooperative,
-                    acc_law=cfg.acc_law or sc.world.acc_law,
-                    radar_range_m=cfg.radar_range_m or sc.world.radar_range_m)
+    world = cfg.world.over(sc.world)
     if cfg.distance_m is not None:
         world = replace(world, distance_m=cfg.distance_m)
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
@@ -274,7 +268,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                         can_log=None if cfg.can_log is None
                         else cfg.can_log / f"vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
-                                                 cfg.channel.beacon_interval_s))
+                                                 world.channel.beacon_interval_s))
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=target,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
