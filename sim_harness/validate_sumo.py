@@ -32,7 +32,7 @@ import numpy as np
 from onboard.core.messages import Mode
 from sim_harness.attack import AttackKind
 from sim_harness.controllers import Cooperative
-from sim_harness.platoon import Platoon, VirtualClock, WorldConfig, drive
+from sim_harness.platoon import Platoon, VirtualClock, WorldConfig, drive, initial_positions
 from sim_harness.scenarios import Scenario, scenario
 from sim_harness.world import CoreModes, DefenceConfig, InProcessLink
 
@@ -120,7 +120,7 @@ def run_sumo(name: str, cooperative: Cooperative, leader_u: np.ndarray) -> Traje
     traci = _libsumo()
     _, world = world_for(name, cooperative)
     n, p = world.n_vehicles, world.vehicle
-    start_x = [ROUTE_START_M + x for x in _start_positions(world)]
+    start_x = [ROUTE_START_M + x for x in initial_positions(world)]
     v0 = world.initial_speed_mps
     with tempfile.TemporaryDirectory(prefix="platoon-sumo-") as tmp_dir:
         tmp = Path(tmp_dir)
@@ -167,12 +167,6 @@ def run_sumo(name: str, cooperative: Cooperative, leader_u: np.ndarray) -> Traje
             traci.close()
     x = np.asarray(xs) - ROUTE_START_M
     return Trajectory(np.arange(len(xs)) * world.dt_s, x, np.asarray(vs))
-
-
-def _start_positions(world: WorldConfig) -> list[float]:
-    from sim_harness.platoon import initial_positions
-
-    return initial_positions(world)
 
 
 def spacing_errors(traj: Trajectory, world: WorldConfig) -> np.ndarray:

@@ -131,8 +131,6 @@ class InProcessLink:
         self._pred: list[Beacon | None] = [None] * (n_vehicles + 1)
         self._lead: list[Beacon | None] = [None] * (n_vehicles + 1)
         self._new: list[list[Beacon]] = [[] for _ in range(n_vehicles + 1)]
-        self.sent = dict.fromkeys(self.air.links, 0)  # beacons each sender put on air
-        self.lost: dict[str, int] = {}  # beacons lost on some link, by cause
         self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
         self.fates: list[Fate] = []
 
@@ -161,14 +159,12 @@ class InProcessLink:
             number = air.sending(sender, k)
             if number is None:
                 continue
-            self.sent[sender] += 1
             beacon = beacons[sender - 1]._replace(seq=number + 1)
             falsified, offset = self._falsify(beacon, sender, number, attacking, p_attack)
             for fate in air.fates(sender, number, k, platoon.x):
                 if self.record_fates:
                     self.fates.append(fate)
                 if not fate.delivered:
-                    self.lost[fate.cause] = self.lost.get(fate.cause, 0) + 1
                     continue
                 item = (falsified, offset) if fate.receiver == target else (beacon, 0.0)
                 due = air.due_step(fate.arrive_s)
@@ -190,10 +186,9 @@ class InProcessLink:
 
     def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float
                     ) -> None:
-        target, pred, lead, new, sent = self.target, self._pred, self._lead, self._new, self.sent
+        target, pred, lead, new = self.target, self._pred, self._lead, self._new
         for sender, receivers in self._links:
             beacon = beacons[sender - 1]
-            sent[sender] += 1
             for r in receivers:
                 got = beacon
                 if r == target and sender == target - 1:
