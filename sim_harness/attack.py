@@ -1,14 +1,19 @@
-"""The attacker on one V2V link: boiling frog (eq. 1), greedy or intelligent."""
+"""The attacker on one V2V link: what it does to the beacons (an attack of the catalog,
+:mod:`sim_harness.threats`; the paper's boiling frog, eq. 1, by default), where, from when,
+and its strategy: greedy (every beacon from the onset) or intelligent (each beacon with the
+game's P(a))."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
 from onboard.core.config import DetectorRates
 from onboard.core.payoffs import PayoffConfig, beta_s, solve_paper_cached
 from onboard.core.rng import STREAM_ATTACKER, uniform
+from sim_harness.threats import ThreatError, ThreatSpec, boiling_frog_offset, threat_spec
 
 KMH = 1.0 / 3.6  # m/s per km/h
 # gamma is the paper's growth per falsified beacon at its 100 Hz beacons; on a radio that
@@ -36,6 +41,12 @@ class AttackConfig:
     rates: DetectorRates = field(default_factory=DetectorRates)
     spacing_tau_s: float = 1.0  # its own filter on the spacing error it observes
     seed: int = 0
+    # what it does to the beacons: an attack of the catalog and its parameters (the boiling
+    # frog's gamma and vmax are the fields above unless given here)
+    threat: str = "BoilingFrog"
+    params: tuple[tuple[str, float | str], ...] = ()
+    all_links: bool = False  # every receiver of the sender's beacons, not only receiver_id
+    onset_s: float | None = None  # seconds into the run; with onset_m, whichever comes first
 
     def __post_init__(self) -> None:
         if not isinstance(self.kind, AttackKind):
@@ -49,11 +60,55 @@ class AttackConfig:
             raise ValueError(f"vmax must be > 0, got {self.vmax_mps}")
         if self.onset_m < 0.0:
             raise ValueError(f"onset must be >= 0 m, got {self.onset_m}")
+        if self.onset_s is not None and not (math.isfinite(self.onset_s)
+                                             and self.onset_s >= 0.0):
+            raise ValueError(f"onset must be a time >= 0 s, got {self.onset_s}")
+        spec = threat_spec(self.threat)  # refuses an unknown name, listing the catalog
+        object.__setattr__(self, "threat", spec.name)
+        self.resolved()  # refuses unknown or out-of-range parameters, naming them
+
+    @property
+    def spec(self) -> ThreatSpec:
+        return threat_spec(self.threat)
+
+    def resolved(self) -> dict[str, float | str]:
+        """Every parameter of the attack as it runs (defaults filled in)."""
+        given: dict[str, object] = {}
+        if self.threat == "BoilingFrog":
+            given.update(gamma=self.gamma, vmax=self.vmax_mps)
+        given.update(dict(self.params))
+        return self.spec.resolve(given)
+
+    def with_params(self, params: Mapping[str, object]) -> AttackConfig:
+        """This attack with more parameters set (later ones win)."""
+        merged = dict(self.params)
+        merged.update({k: v if isinstance(v, str) and not _is_number(v) else float(v)  # type: ignore[arg-type]
+                       for k, v in params.items()})
+        return _replace_checked(self, params=tuple(sorted(merged.items())))
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _replace_checked(cfg: AttackConfig, **changes: object) -> AttackConfig:
+    from dataclasses import replace
+
+    try:
+        return replace(cfg, **changes)  # type: ignore[arg-type]
+    except ThreatError:
+        raise
+    except ValueError as err:
+        raise ThreatError(str(err)) from err
 
 
 def boiling_frog_offset_mps(steps_attacked: int, gamma: float, vmax_mps: float) -> float:
     """Eq. 1 with ``min``: the offset grows by gamma * Vmax a step and is capped at Vmax."""
-    return min(steps_attacked * gamma * vmax_mps, vmax_mps)
+    return boiling_frog_offset(steps_attacked, gamma, vmax_mps)
 
 
 def attack_probability(cfg: AttackConfig, eps_estimate_m: float) -> float:

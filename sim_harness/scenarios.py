@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, Fallback, PolicyConfig
@@ -80,9 +81,22 @@ def scenario(name: str) -> Scenario:
 def with_overrides(base: Scenario, *, gamma: float | None = None,
                    vmax_kmh: float | None = None, onset_m: float | None = None,
                    traffic: TrafficLevel | None = None, attacker: AttackKind | None = None,
-                   no_attack: bool = False) -> Scenario:
+                   no_attack: bool = False, threat: str | None = None,
+                   threat_params: Mapping[str, object] | None = None,
+                   onset_s: float | None = None, all_links: bool = False,
+                   link: tuple[int, int] | None = None) -> Scenario:
     attack = base.attack
     try:
+        if threat is not None:
+            attack = replace(attack, threat=threat, params=())
+        if threat_params:
+            attack = attack.with_params(threat_params)
+        if onset_s is not None:
+            attack = replace(attack, onset_s=onset_s)
+        if all_links:
+            attack = replace(attack, all_links=True)
+        if link is not None:
+            attack = replace(attack, sender_id=link[0], receiver_id=link[1])
         if gamma is not None:
             attack = replace(attack, gamma=gamma)
         if vmax_kmh is not None:

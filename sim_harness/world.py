@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
-from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample
+from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reject
 from onboard.core.spacing import filter_step
 from sim_harness.attack import (
     PAPER_BEACON_INTERVAL_S,
@@ -22,7 +22,6 @@ from sim_harness.attack import (
     AttackKind,
     attack_probability,
     attacks_this_step,
-    boiling_frog_offset_mps,
 )
 from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.detectors.stochastic import StochasticDetector, StochasticDetectorModel
@@ -39,6 +38,7 @@ from sim_harness.platoon import (
     initial_positions,
     v2v_links,
 )
+from sim_harness.threats import make_threat
 from sim_harness.trace import Trace, TraceRecorder
 
 __all__ = ["LEADER_ID", "CoreModes", "DefenceConfig", "Disturbances", "InProcessLink",
@@ -98,33 +98,51 @@ class RunResult:
     trace: Trace | None
     # per follower: max and RMS spacing error, speed amplification; and string_stable
     string_stability: dict[str, object] = field(default_factory=dict)
+    # the target's detector, cycle by cycle where it scored: tp/fp/fn/tn against whether
+    # the attacker's beacons reached it that cycle (or it held one from its predecessor)
+    detection_counts: dict[str, int] = field(default_factory=dict)
+    rejects: dict[str, int] = field(default_factory=dict)  # the target core's, by reason
 
 
 class InProcessLink:
     """The V2V channel in virtual time: each vehicle's beacons through the run's
     :class:`sim_harness.channel.Air` (on the ideal radio every beacon arrives in the step it
     is sent), each follower holding the newest beacon it received from its predecessor and
-    from the leader; the attacker falsifies the speed field of the beacons on its link
-    (eq. 1), from when the target has driven ``onset_m``, beacon by beacon."""
+    from the leader (by the sender id the beacon carries); the attacker's
+    :class:`sim_harness.threats.Threat` transforms the sender's beacons to the attacked
+    receivers, from the onset (the target's distance or the run's time), beacon by beacon.
+    The copies and ghosts an attack adds share the genuine beacon's fate on the air."""
 
     def __init__(self, attack: AttackConfig, seed: int, n_vehicles: int,
                  channel: ChannelConfig | None = None, dt_s: float = 0.01) -> None:
         target, sender = attack.receiver_id, attack.sender_id
-        if not (2 <= target <= n_vehicles and sender == target - 1):
-            raise ValueError(f"attack link {sender}->{target} must be predecessor->follower")
+        links = v2v_links(n_vehicles)
+        if target not in links.get(sender, ()):
+            raise ValueError(f"attack link {sender}->{target} is not a V2V link of a "
+                             f"{n_vehicles}-platoon (predecessor->follower or "
+                             f"leader->follower)")
         self.attack = attack
         self.target = target
+        self.sender = sender
         self.attacker = replace(attack, seed=seed * 7919 + 1)
-        self.attacked_steps = 0  # falsified beacons so far (a beacon a step on the ideal radio)
         self.onset_step: int | None = None
         self._onset_s: float | None = None
         self._eps: float | None = None  # the intelligent attacker's spacing-error estimate
-        self.offset_mps = 0.0  # of the newest predecessor beacon the target holds
+        self.offset_mps = 0.0  # speed falsification of the newest predecessor beacon held
+        self.malicious = False  # whether the target got an attacker's beacon this step
+        self._held_malicious = False  # whether its held predecessor beacon is one
         self.p_attack = 0.0  # the attacker's P(a) this step
-        self.air = Air(channel or ChannelConfig(), seed, v2v_links(n_vehicles), dt_s)
+        self.air = Air(channel or ChannelConfig(), seed, links, dt_s)
         self.in_flight = InFlight()
         # the ramp's growth per falsified beacon at this radio's rate (1.0 at 100 Hz)
-        self._gamma = attack.gamma * (self.air.cfg.beacon_interval_s / PAPER_BEACON_INTERVAL_S)
+        interval = self.air.cfg.beacon_interval_s
+        params = attack.resolved()
+        self.threat = make_threat(attack.threat, params, self.attacker.seed, interval,
+                                  float(params.get("gamma", 0.0))
+                                  * (interval / PAPER_BEACON_INTERVAL_S))
+        self._speed_ramp = attack.threat == "BoilingFrog" and params["field"] == "speed"
+        self._listens = self.threat.listens
+        self._attacked = frozenset(links[sender]) if attack.all_links else frozenset({target})
         self._links = list(self.air.links.items())
         # the newest beacon each follower holds from its predecessor and from the leader,
         # by vehicle id (index 0 and 1 unused)
@@ -134,78 +152,114 @@ class InProcessLink:
         self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
         self.fates: list[Fate] = []
 
+    @property
+    def attacked_steps(self) -> int:
+        """Beacons the attacker transformed so far."""
+        return self.threat.attacked
+
+    def _started(self, platoon: Platoon) -> bool:
+        if self.onset_step is None:
+            attack, k = self.attack, platoon.k
+            if platoon.driven_m(self.target) >= attack.onset_m or (
+                    attack.onset_s is not None and k * platoon.dt_s >= attack.onset_s):
+                self.onset_step = k
+                self._onset_s = k * platoon.dt_s
+        return self.onset_step is not None
+
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
         attack, target, air, k = self.attack, self.target, self.air, platoon.k
         for received in self._new:
             if received:
                 received.clear()
-        if self.onset_step is None and platoon.driven_m(target) >= attack.onset_m:
-            self.onset_step = k
-            self._onset_s = k * platoon.dt_s
-        attacking = self.onset_step is not None and attack.kind is not AttackKind.NONE
+        attacking = self._started(platoon) and attack.kind is not AttackKind.NONE
         p_attack = 0.0
         if attacking:
             raw_eps = platoon.world.cacc.desired_gap_m - platoon.gaps[target - 2]
             self._eps = filter_step(self._eps, raw_eps, platoon.dt_s, attack.spacing_tau_s)
             p_attack = attack_probability(attack, self._eps)
         self.p_attack = p_attack
+        self.malicious = False
+        if self._listens:
+            for b in beacons:
+                if b.sender_id != self.sender:
+                    self.threat.hear(b)
         if air.every_step:  # the ideal radio: every beacon to every receiver, now
             self._every_step(beacons, k, attacking, p_attack)
             return
         if self.in_flight:
-            for sender, receiver, (beacon, offset) in self.in_flight.due(k):
-                self._deliver(sender, receiver, beacon, offset)
+            for _sender, receiver, (beacon, bad, offset) in self.in_flight.due(k):
+                self._deliver(receiver, beacon, bad, offset)
         for sender in self.air.links:
             number = air.sending(sender, k)
             if number is None:
                 continue
             beacon = beacons[sender - 1]._replace(seq=number + 1)
-            falsified, offset = self._falsify(beacon, sender, number, attacking, p_attack)
+            emitted = self._emit(beacon, sender, number, attacking, p_attack)
             for fate in air.fates(sender, number, k, platoon.x):
                 if self.record_fates:
                     self.fates.append(fate)
                 if not fate.delivered:
                     continue
-                item = (falsified, offset) if fate.receiver == target else (beacon, 0.0)
+                items = emitted if emitted is not None and fate.receiver in self._attacked \
+                    else ((beacon, False, 0.0),)
                 due = air.due_step(fate.arrive_s)
-                if due <= k:
-                    self._deliver(sender, fate.receiver, *item)
-                else:
-                    self.in_flight.push(due, sender, fate.receiver, item)
+                for item in items:
+                    if due <= k:
+                        self._deliver(fate.receiver, *item)
+                    else:
+                        self.in_flight.push(due, sender, fate.receiver, item)
+        if self._held_malicious:
+            self.malicious = True
 
-    def _falsify(self, beacon: Beacon, sender: int, number: int, attacking: bool,
-                 p_attack: float) -> tuple[Beacon, float]:
-        """The beacon as the target receives it, and by how much its speed was falsified."""
-        if not (attacking and sender == self.target - 1
-                and attacks_this_step(self.attacker, p_attack, number)):
-            return beacon, 0.0
-        self.attacked_steps += 1
-        offset = boiling_frog_offset_mps(self.attacked_steps, self._gamma,
-                                         self.attack.vmax_mps)
-        return beacon._replace(speed_mps=beacon.speed_mps + offset), offset
+    def _emit(self, beacon: Beacon, sender: int, number: int, attacking: bool,
+              p_attack: float) -> list[tuple[Beacon, bool, float]] | None:
+        """What the attacked receivers get for this beacon (with whether each is the
+        attacker's and how far its speed was falsified), or None: the genuine beacon."""
+        if sender != self.sender:
+            return None
+        threat = self.threat
+        threat.observe(beacon)
+        if not (attacking and attacks_this_step(self.attacker, p_attack, number)):
+            return None
+        heard = threat.heard.get(self.target) if self._listens else None
+        out = threat.emit(beacon, number, None if heard is None else heard.position_m)
+        if self._speed_ramp:  # exactly the ramp's offset (the stochastic detector's truth)
+            return [(b, True, threat.offset) for b in out]
+        return [(b, b is not beacon, b.speed_mps - beacon.speed_mps
+                 if b.sender_id == sender else 0.0) for b in out]
 
     def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float
                     ) -> None:
-        target, pred, lead, new = self.target, self._pred, self._lead, self._new
+        pred, lead, new, attacked = self._pred, self._lead, self._new, self._attacked
         for sender, receivers in self._links:
             beacon = beacons[sender - 1]
+            emitted = self._emit(beacon, sender, k, attacking, p_attack) \
+                if sender == self.sender else None
             for r in receivers:
-                got = beacon
-                if r == target and sender == target - 1:
-                    got, self.offset_mps = self._falsify(beacon, sender, k, attacking, p_attack)
+                if emitted is not None and r in attacked:
+                    for item in emitted:
+                        self._deliver(r, *item)
+                    continue
                 if sender == r - 1:
-                    pred[r] = got
+                    pred[r] = beacon
+                    if r == self.target:
+                        self.offset_mps, self._held_malicious = 0.0, False
                 if sender == LEADER_ID:
-                    lead[r] = got
-                new[r].append(got)
+                    lead[r] = beacon
+                new[r].append(beacon)
+        if self._held_malicious:
+            self.malicious = True
 
-    def _deliver(self, sender: int, receiver: int, beacon: Beacon, offset: float) -> None:
+    def _deliver(self, receiver: int, beacon: Beacon, bad: bool, offset: float) -> None:
+        sender = beacon.sender_id
         if sender == receiver - 1:
             self._pred[receiver] = beacon
             if receiver == self.target:
-                self.offset_mps = offset
+                self.offset_mps, self._held_malicious = offset, bad
         if sender == LEADER_ID:
             self._lead[receiver] = beacon
+        if bad and receiver == self.target:
+            self.malicious = True
         self._new[receiver].append(beacon)
 
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
@@ -252,11 +306,15 @@ class CoreModes:
         self._cores = [(vid, cfg, self.scorers[vid],
                         isinstance(self.scorers[vid], StochasticDetector))
                        for vid, cfg in self.configs.items()]
+        self.confusion = [0, 0, 0, 0]  # the target's detector: tp, fp, fn, tn
 
     def modes(self, platoon: Platoon, link: InProcessLink) -> list[Mode]:
         t = platoon.t_s
         modes, states, outputs = self._modes, self.states, self.outputs
         v, a = platoon.v, platoon.a
+        # the in-process link knows which beacons were the attacker's; the live radio's
+        # injectors are processes of their own, so a live run counts no confusion
+        truth: bool | None = getattr(link, "malicious", None)
         for vid, cfg, scorer, needs_truth in self._cores:
             gap, rel = platoon.radar(vid)
             i = vid - 1
@@ -272,7 +330,20 @@ class CoreModes:
             states[vid], out = step(states[vid], inputs, cfg, scorer)
             outputs[vid] = out
             modes[i] = out.mode
+            if vid == self.target and out.features is not None and truth is not None:
+                report = out.detection.report
+                self.confusion[(0 if report else 2) + (0 if truth else 1)] += 1
         return modes
+
+    def detection_counts(self) -> dict[str, int]:
+        tp, fp, fn, tn = self.confusion
+        return {"tp": tp, "fp": fp, "fn": fn, "tn": tn}
+
+    def rejects(self) -> dict[str, int]:
+        state = self.states.get(self.target)
+        if state is None:
+            return {}
+        return {Reject(i).name.lower(): n for i, n in enumerate(state.rejects) if n}
 
     def reported(self) -> bool:
         out = self.outputs.get(self.target)
@@ -284,7 +355,7 @@ class CoreModes:
 
 
 def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
-              onset_time_s: float | None) -> RunResult:
+              onset_time_s: float | None, modes: CoreModes | None = None) -> RunResult:
     m: RunMetrics = platoon.metrics
     return RunResult(
         collided=outcome == "collided", collision_time_s=m.collision_time_s,
@@ -295,7 +366,9 @@ def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
         first_acc_after_onset_s=m.first_acc_after_onset_s,
         first_report_after_onset_s=m.first_report_after_onset_s,
         mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace,
-        string_stability=platoon.string.summary())
+        string_stability=platoon.string.summary(),
+        detection_counts={} if modes is None else modes.detection_counts(),
+        rejects={} if modes is None else modes.rejects())
 
 
 def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]:
@@ -326,4 +399,4 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
         raise SimulationError(f"run did not reach {world.distance_m} m in {world.max_time_s} s")
     onset = link.onset_s()
     trace = recorder.finish(onset) if recorder is not None else None
-    return result_of(platoon, outcome, trace, onset)
+    return result_of(platoon, outcome, trace, onset, modes)

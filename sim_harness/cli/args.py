@@ -17,8 +17,9 @@ from onboard.runtime.cliutil import (
 from sim_harness.attack import AttackKind
 from sim_harness.channel import ChannelConfig
 from sim_harness.controllers import AccLaw, Cooperative
-from sim_harness.platoon import WorldOverrides
+from sim_harness.platoon import WorldOverrides, v2v_links
 from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
+from sim_harness.threats import ThreatError, parse_params
 from sim_harness.traffic import TrafficLevel
 
 
@@ -47,6 +48,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--attacker", choices=[k.value for k in AttackKind if k is not AttackKind.NONE],
                    help="greedy or intelligent (default: the scenario's)")
     p.add_argument("--no-attack", action="store_true", help="run without the attacker")
+    add_threat_arguments(p)
     p.add_argument("--policy", choices=[r.value for r in DecisionRule], default="sample",
                    help="how the game's mixed strategy becomes a mode (default sample)")
     p.add_argument("--dwell-s", type=non_negative_float, default=0.0,
@@ -70,13 +72,47 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
             traffic=None if args.traffic is None else TrafficLevel(args.traffic),
             attacker=None if args.attacker is None else AttackKind(args.attacker),
-            no_attack=args.no_attack)
-    except ScenarioError as err:
+            no_attack=args.no_attack, threat=args.attack,
+            threat_params=parse_params(args.attack_param), onset_s=args.onset_s,
+            all_links=args.all_links, link=args.link)
+    except (ScenarioError, ThreatError) as err:
         raise UsageError(f"{err}") from err
     try:
-        return replace(sc, world=world_overrides_from_args(args).over(sc.world))
+        sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
     except ValueError as err:  # e.g. the world's step against the radio's interval
         raise UsageError(str(err)) from None
+    a = sc.attack
+    if a.receiver_id not in v2v_links(sc.world.n_vehicles).get(a.sender_id, ()):
+        raise UsageError(f"--link {a.sender_id}->{a.receiver_id}: not a V2V link of the "
+                         f"{sc.world.n_vehicles}-platoon (predecessor->follower or "
+                         "leader->follower)")
+    return sc
+
+
+def attack_link(text: str) -> tuple[int, int]:
+    sender, sep, receiver = text.partition("->")
+    try:
+        if not sep:
+            raise ValueError
+        return int(sender), int(receiver)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a link SENDER->RECEIVER: {text!r}") from None
+
+
+def add_threat_arguments(p: argparse.ArgumentParser) -> None:
+    """--attack NAME and its parameters: the catalog (platoon-sim attacks lists it)."""
+    p.add_argument("--attack", metavar="NAME",
+                   help="what the attacker does to the beacons: an attack of the catalog "
+                   "(platoon-sim attacks lists them; default: the scenario's BoilingFrog)")
+    p.add_argument("--attack-param", action="append", default=[], metavar="KEY=VALUE",
+                   help="a parameter of the attack (repeatable; its defaults otherwise)")
+    p.add_argument("--link", type=attack_link, metavar="S->R",
+                   help="the attacked link (default 2->3, the paper's)")
+    p.add_argument("--all-links", action="store_true",
+                   help="attack every receiver of the sender's beacons, not only the link's")
+    p.add_argument("--onset-s", type=non_negative_float,
+                   help="attack onset in seconds of the run (with --onset-m: whichever "
+                   "comes first)")
 
 
 def add_controller_arguments(p: argparse.ArgumentParser, fallback: bool = True) -> None:

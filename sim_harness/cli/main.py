@@ -12,6 +12,7 @@ from sim_harness.cli import (
     live_cmd,
     scenario_cmd,
     study_cmd,
+    threat_cmd,
     validate_cmd,
 )
 
@@ -19,8 +20,9 @@ from sim_harness.cli import (
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="platoon-sim",
-        description="Simulate a 4-vehicle platoon under a boiling-frog V2V attack, with the "
-        "security-game defender and its baselines, in virtual time.")
+        description="Simulate a 4-vehicle platoon under V2V attacks (the paper's boiling frog "
+        "and the field's catalog), with the security-game defender and its baselines, in "
+        "virtual time.")
     sub = parser.add_subparsers(dest="command", required=True)
     scenario_cmd.add_parsers(sub)
     game_cmd.add_parser(sub)
@@ -28,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     live_cmd.add_parsers(sub)
     study_cmd.add_parsers(sub)
     validate_cmd.add_parser(sub)
+    threat_cmd.add_parsers(sub)
     return parser
 
 

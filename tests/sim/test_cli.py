@@ -92,6 +92,17 @@ def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
     (["game", "--beta-s", "1e400"], "argument --beta-s: must be a finite number"),
     (["table1", "--seeds", "x"], "argument --seeds: not an integer"),
     (["compare", "S1", "--defend", "1,5"], "followers are vehicles 2, 3 and 4"),
+    (["run", "S1", "--attack", "Teleport"], "unknown attack 'Teleport'; the catalog"),
+    (["run", "S1", "--attack", "DoS", "--attack-param", "rate=9"],
+     "DoS takes no parameter 'rate'; its parameters: factor"),
+    (["run", "S1", "--attack", "DoS", "--attack-param", "factor=0"],
+     "DoS: factor must be in [2.0, 50.0], not 0"),
+    (["run", "S1", "--attack-param", "gamma"], "attack parameter 'gamma' is not KEY=VALUE"),
+    (["run", "S1", "--link", "4->3"], "--link 4->3: not a V2V link of the 4-platoon"),
+    (["run", "S1", "--link", "2-3"], "argument --link: not a link SENDER->RECEIVER: '2-3'"),
+    (["attacks", "Teleport"], "unknown attack 'Teleport'"),
+    (["matrix", "--attacks", "DoS,Teleport"], "unknown attack 'Teleport'"),
+    (["matrix", "--defenders", "none,ideal"], "--defenders 'none,ideal': known defenders"),
     (["detector", "train", "--kind", "residual", "--train", "x.npz", "--out", "m.onnx"],
      "invalid choice: 'residual' (choose from 'paper_dnn', 'residual_cusum')"),
 ])
@@ -205,3 +216,40 @@ def test_the_shipped_channel_example_loads_by_path_and_by_name(
     assert params == next(iter(by_name.values()))["parameters"]
     assert params["p_loss"] == 0.05 and params["path_loss_exponent"] == 2.5
     assert params["beacon_interval_s"] == 0.1  # plexe's, underneath
+
+
+def test_attacks_lists_the_catalog_with_parameters(capsys: pytest.CaptureFixture[str]
+                                                    ) -> None:
+    out = _json(capsys, ["attacks", "--json"])
+    assert len(out) == 23 and out["DoS"]["params"]["factor"]["default"] == 4.0
+    assert out["GridSybil"]["needs_keys"] is True
+    assert out["BoilingFrog"]["params"]["field"]["choices"] == ["speed", "position", "accel"]
+    assert main(["attacks", "eventual-stop"]) == 0
+    assert "stop_probability = 0.05" in capsys.readouterr().out
+
+
+def test_run_takes_an_attack_of_the_catalog(capsys: pytest.CaptureFixture[str]) -> None:
+    """Feigned braking on 2->3 with no defender: vehicle 3 brakes for a lie and 4 hits it."""
+    out = _json(capsys, ["run", "S1", "--defender", "none", "--attack", "FeignedBraking",
+                         "--json"])["none"]
+    assert out["collided"] and out["min_gap_by_pair_m"]["4:3"] <= 0.0
+    out = _json(capsys, ["run", "S1", "--defender", "none", "--attack", "FeignedBraking",
+                         "--attack-param", "decel_mps2=0.5", "--json"])["none"]
+    assert not out["collided"]
+
+
+def test_matrix_json_and_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, ["matrix", "--attacks", "ConstSpeedOffset,GridSybil", "--defenders",
+                         "none,rule", "--seeds", "1", "--workers", "1", "--json",
+                         "--out", str(tmp_path)])
+    assert list(out) == ["none", "ConstSpeedOffset", "GridSybil"]
+    assert set(out["none"]) == {"none", "rule"}
+    speed = out["ConstSpeedOffset"]
+    assert speed["none"]["collided"] == 1 and speed["rule"]["collided"] == 0
+    assert speed["rule"]["recall"] > 0.9 and speed["rule"]["precision"] == 1.0
+    # the ghosts are refused by the core as unknown senders, and nothing happens
+    sybil = out["GridSybil"]["rule"]
+    assert sybil["rejects"]["beacon_unknown_sender"] > 1000 and sybil["collided"] == 0
+    assert out["none"]["rule"]["fallback_no_attack"] == 0.0
+    for name in ("matrix.csv", "matrix.md", "matrix.png", "matrix.json"):
+        assert (tmp_path / name).stat().st_size > 100

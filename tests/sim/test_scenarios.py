@@ -174,7 +174,7 @@ def test_bad_scenario_parameters_are_refused_by_name() -> None:
         defence_for("magic")
     with pytest.raises(ValueError, match="attack link"):
         sc = scenario("S1")
-        run(sc.world, replace(sc.attack, sender_id=1), defence_for("none"), 0)
+        run(sc.world, replace(sc.attack, sender_id=4), defence_for("none"), 0)
     with pytest.raises(ValueError, match="unknown attack kind"):
         AttackConfig(kind="loud")  # type: ignore[arg-type]
     assert AttackKind("greedy") is AttackKind.GREEDY

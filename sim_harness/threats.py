@@ -1,0 +1,437 @@
+"""The threat catalog: every misbehaviour of the field as a pure, seeded transformation of
+the beacon stream one sender's receivers get.
+
+F2MD's attack types (its names, and its default parameters where it has them) on the
+platoon's one route coordinate, plus the attacks that hurt a CACC platoon most (falsified
+acceleration, feigned braking, the paper's boiling frog over any field). One
+:class:`Threat` per attack and run: the virtual world's link and the live injector
+(``platoon-attack``) both hand it each genuine beacon of the attacked sender and get back
+the beacons to deliver instead, so an attack is written once. Every draw is
+``uniform(seed, counter, STREAM_THREAT)``: the same beacons on every replay.
+
+What an attacker may use is what it can hear: the genuine beacons of every platoon member
+(``hear``), the newest of each; nothing of the ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+
+from onboard.core.messages import Beacon
+from onboard.core.rng import uniform
+
+STREAM_THREAT = 4  # the catalog's draws (the attacker's P(a) draws are STREAM_ATTACKER)
+GHOST_ID_BASE = 1000  # pseudonyms of injected vehicles: 1000 + 16 * sender + slot
+VEHICLE_LENGTH_M = 4.0  # of a ghost, as the platoon's vehicles (sim_harness.dynamics)
+
+
+class ThreatError(ValueError):
+    """An unknown attack, or a parameter it does not take or cannot have."""
+
+
+class Family(StrEnum):
+    F2MD = "f2md"  # F2MD's AttackTypes, its defaults where it has them
+    PLATOON = "platoon"  # the attacks on a CACC platoon's own fields
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    name: str
+    default: float | str
+    doc: str
+    lo: float | None = None  # inclusive bounds of a number
+    hi: float | None = None
+    choices: tuple[str, ...] = ()  # the values of a text parameter
+
+    def check(self, attack: str, value: object) -> float | str:
+        """``value`` as this parameter takes it, or a ThreatError naming what is wrong."""
+        if self.choices:
+            if value not in self.choices:
+                raise ThreatError(f"{attack}: {self.name} must be one of "
+                                  f"{', '.join(self.choices)}, not {value!r}")
+            return str(value)
+        try:
+            number = float(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise ThreatError(f"{attack}: {self.name} must be a number, not {value!r}") from None
+        if not math.isfinite(number):
+            raise ThreatError(f"{attack}: {self.name} must be a finite number, not {value!r}")
+        if (self.lo is not None and number < self.lo) or (self.hi is not None and number > self.hi):
+            raise ThreatError(f"{attack}: {self.name} must be in [{self.lo}, {self.hi}], "
+                              f"not {number:g}")
+        return number
+
+
+@dataclass(frozen=True, slots=True)
+class ThreatSpec:
+    name: str
+    family: Family
+    summary: str
+    params: tuple[Param, ...] = ()
+    # it injects beacons under pseudonyms of its own: under [auth] it has no key for them
+    needs_keys: bool = False
+
+    def resolve(self, given: Mapping[str, object]) -> dict[str, float | str]:
+        """Every parameter's value: the given ones checked, the others at their default."""
+        known = {p.name: p for p in self.params}
+        for name in given:
+            if name not in known:
+                valid = ", ".join(known) or "none"
+                raise ThreatError(f"{self.name} takes no parameter {name!r}; its parameters: "
+                                  f"{valid}")
+        return {p.name: p.check(self.name, given[p.name]) if p.name in given else p.default
+                for p in self.params}
+
+
+# F2MD's defaults (F2MDParameters.h): the position offset, the speed range and offset, the
+# stop probability, the stale buffer, the DoS factor, the replay sequence, the Sybils
+_POS_OFFSET = Param("offset_m", 70.0, "the offset's range (F2MD RandomPosOffset)", 0.0, 1e4)
+_SPEED_RANGE = Param("speed_max_mps", 40.0, "claimed speeds are drawn in [0, this] (F2MD "
+                     "RandomSpeed)", 0.0, 100.0)
+_SPEED_OFFSET = Param("offset_mps", 7.0, "the offset's range (F2MD RandomSpeedOffset)",
+                      0.0, 100.0)
+_AREA = Param("area_m", 5000.0, "claimed positions are drawn along [0, this] of the route "
+              "(F2MD draws in its playground)", 1.0, 1e6)
+_DOS = Param("factor", 4.0, "beacons sent per genuine interval (F2MD DosMultipleFreq)", 2.0,
+             50.0)
+_SYBILS = Param("sybils", 5.0, "ghost vehicles (F2MD SybilVehNumber)", 1.0, 15.0)
+_REPLAY_SEQ = Param("replay_sequence", 6.0, "beacons replayed under one pseudonym before the "
+                    "next (F2MD ReplaySeqNum)", 1.0, 1e4)
+_SYBIL_GAP = Param("sybil_gap_m", 2.0, "between the ghosts behind the first (F2MD "
+                   "SybilDistanceX)", 0.0, 100.0)
+
+
+def _spec(name: str, family: Family, summary: str, *params: Param, keys: bool = False
+          ) -> ThreatSpec:
+    return ThreatSpec(name, family, summary, params, keys)
+
+
+F, P = Family.F2MD, Family.PLATOON
+CATALOG: dict[str, ThreatSpec] = {s.name: s for s in (
+    _spec("ConstPos", F, "a fixed position, drawn once along the route", _AREA),
+    _spec("ConstPosOffset", F, "the true position plus a fixed offset drawn once in "
+          "[offset/5, offset]", _POS_OFFSET),
+    _spec("RandomPos", F, "a random position along the route, each beacon", _AREA),
+    _spec("RandomPosOffset", F, "the true position plus a random offset in "
+          "[-offset/2, offset/2], each beacon", _POS_OFFSET),
+    _spec("ConstSpeed", F, "a fixed speed, drawn once in [0, speed_max]", _SPEED_RANGE),
+    _spec("ConstSpeedOffset", F, "the true speed plus a fixed offset drawn once in "
+          "[offset/5, offset]", _SPEED_OFFSET),
+    _spec("RandomSpeed", F, "a random speed in [0, speed_max], each beacon", _SPEED_RANGE),
+    _spec("RandomSpeedOffset", F, "the true speed plus a random offset in "
+          "[-offset/2, offset/2], each beacon", _SPEED_OFFSET),
+    _spec("EventualStop", F, "with stop_probability a beacon, it claims to have stopped "
+          "where it is, and keeps claiming so",
+          Param("stop_probability", 0.05, "per beacon, until it stops (F2MD StopProb)",
+                0.0, 1.0)),
+    _spec("Disruptive", F, "each beacon, the newest heard beacon of a random other vehicle "
+          "as its own"),
+    _spec("DataReplay", F, "the newest heard beacon of one other vehicle (the one ahead, or "
+          "behind the leader) as its own",
+          Param("victim", 0.0, "the vehicle whose data it replays (0: the nearest one "
+                "ahead, or the one behind the leader)", 0.0, 1000.0)),
+    _spec("StaleMessages", F, "its own beacon of `buffer` beacons ago, under a fresh "
+          "header (delayed data)",
+          Param("buffer", 60.0, "beacons of delay (F2MD StaleMessages_Buffer)", 1.0, 1e5)),
+    _spec("DoS", F, "genuine beacons at `factor` times the rate", _DOS),
+    _spec("DoSRandom", F, "beacons of random position and speed at `factor` times the rate",
+          _DOS, _AREA, _SPEED_RANGE),
+    _spec("DoSDisruptive", F, "heard beacons of random other vehicles as its own, at "
+          "`factor` times the rate", _DOS),
+    _spec("GridSybil", F, "its genuine beacons plus `sybils` ghost vehicles: the first "
+          "between it and the vehicle behind, the others behind that",
+          _SYBILS, _SYBIL_GAP, keys=True),
+    _spec("DataReplaySybil", F, "its genuine beacons plus another vehicle's data replayed "
+          "under a pseudonym changed every replay_sequence beacons", _REPLAY_SEQ, keys=True),
+    _spec("DoSRandomSybil", F, "DoSRandom under a new pseudonym each beacon", _DOS, _AREA,
+          _SPEED_RANGE, keys=True),
+    _spec("DoSDisruptiveSybil", F, "DoSDisruptive under a new pseudonym each beacon", _DOS,
+          keys=True),
+    _spec("AccelOffset", P, "the true acceleration plus an offset",
+          Param("offset_mps2", 2.0, "added to the acceleration field", -20.0, 20.0)),
+    _spec("AccelMultiply", P, "the true acceleration times a factor (VeReMi NextGen's "
+          "acceleration multiplication)",
+          Param("factor", 3.0, "the acceleration field's multiplier", -20.0, 20.0)),
+    _spec("FeignedBraking", P, "claims hard braking it does not do: the acceleration field at "
+          "-decel and the speed falling with it, for duration_s, every period_s",
+          Param("decel_mps2", 8.0, "the claimed deceleration (Plexe's emergency braking)",
+                0.1, 20.0),
+          Param("duration_s", 2.0, "of each feigned brake", 0.01, 1e4),
+          Param("period_s", 0.0, "between the starts of feigned brakes (0: once)", 0.0,
+                1e5)),
+    _spec("BoilingFrog", P, "the paper's eq. 1: an offset growing by gamma * vmax each 10 ms "
+          "of falsified beacons, capped at vmax, on one field (greedy or intelligent)",
+          Param("field", "speed", "the falsified field", choices=("speed", "position",
+                                                                   "accel")),
+          Param("gamma", 0.001, "growth per 10 ms of falsified beacons (the paper's)",
+                1e-9, 1.0),
+          Param("vmax", 10.0 / 3.6, "the cap, in the field's unit: m/s, m or m/s^2 "
+                "(the paper's 10 km/h on speed)", 1e-6, 1e4)),
+)}
+del F, P
+
+DOS_ATTACKS = frozenset({"DoS", "DoSRandom", "DoSDisruptive", "DoSRandomSybil",
+                         "DoSDisruptiveSybil"})
+# the attacks that inject beacons under pseudonyms of their own (not the sender's identity)
+SYBIL_ATTACKS = frozenset(name for name, s in CATALOG.items() if s.needs_keys)
+
+
+# the attacks that use what they hear of the others (replays, and the ghost placed by the
+# receiver's position)
+_LISTENING = frozenset({"Disruptive", "DataReplay", "DoSDisruptive", "DoSDisruptiveSybil",
+                        "DataReplaySybil", "GridSybil"})
+
+
+def threat_spec(name: str) -> ThreatSpec:
+    spec = CATALOG.get(name)
+    if spec is None:
+        lowered = {n.lower(): s for n, s in CATALOG.items()}
+        spec = lowered.get(name.lower().replace("-", "").replace("_", ""))
+    if spec is None:
+        raise ThreatError(f"unknown attack {name!r}; the catalog (platoon-sim attacks): "
+                          f"{', '.join(CATALOG)}")
+    return spec
+
+
+def parse_params(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """``KEY=VALUE`` items (the CLI's ``--attack-param``) as a mapping, refusing the rest."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ThreatError(f"attack parameter {item!r} is not KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def boiling_frog_offset(steps_attacked: int, gamma: float, vmax: float) -> float:
+    """Eq. 1 with ``min``: the offset grows by gamma * vmax a step and is capped at vmax."""
+    return min(steps_attacked * gamma * vmax, vmax)
+
+
+# ------------------------------------------------------------------------ the transformation
+
+
+class Threat:
+    """One attack on one sender's beacons, for one run: ``emit`` gives what the attacked
+    receivers get in place of each genuine beacon (none, the genuine one, a falsified one,
+    several); ``hear`` takes in what the attacker hears of the other vehicles.
+
+    ``gamma_per_beacon``: the boiling frog's growth per falsified beacon at this radio's
+    rate (gamma * interval / 10 ms), so the ramp takes the paper's time at any rate.
+    """
+
+    def __init__(self, spec: ThreatSpec, params: Mapping[str, float | str], seed: int,
+                 interval_s: float, gamma_per_beacon: float | None = None) -> None:
+        self.spec, self.name = spec, spec.name
+        self.p = dict(params)
+        self.seed = seed
+        self.interval_s = interval_s
+        self.heard: dict[int, Beacon] = {}  # the newest genuine beacon of each other vehicle
+        self.attacked = 0  # beacons falsified so far (eq. 1's step count)
+        self.offset = 0.0  # the boiling frog's current offset
+        self.injected = 0  # beacons it sent that the sender would not have
+        self._own: deque[Beacon] = deque(maxlen=int(self.p.get("buffer", 0)) + 1)
+        self._stopped: Beacon | None = None
+        self._first_s: float | None = None  # the first attacked beacon's time
+        self._gamma = float(self.p.get("gamma", 0.0)) if gamma_per_beacon is None \
+            else gamma_per_beacon
+        self._victim: int | None = None
+        # the draws made once (F2MD's init): the constant position, speed and offsets
+        self._const = {
+            "ConstPos": self._draw(-1, 0) * float(self.p.get("area_m", 0.0)),
+            "ConstPosOffset": _fifth_to_full(self._draw(-1, 1), float(self.p.get("offset_m",
+                                                                                  0.0))),
+            "ConstSpeed": self._draw(-1, 2) * float(self.p.get("speed_max_mps", 0.0)),
+            "ConstSpeedOffset": _fifth_to_full(self._draw(-1, 3),
+                                               float(self.p.get("offset_mps", 0.0))),
+        }.get(spec.name, 0.0)
+
+    @property
+    def listens(self) -> bool:
+        """Whether it needs the other vehicles' beacons (``hear``)."""
+        return self.name in _LISTENING
+
+    def _draw(self, number: int, slot: int) -> float:
+        return uniform(self.seed, (number + 1) * 64 + slot, STREAM_THREAT)
+
+    def hear(self, beacon: Beacon) -> None:
+        """A genuine beacon of another vehicle, heard from the air."""
+        self.heard[beacon.sender_id] = beacon
+
+    def observe(self, own: Beacon) -> None:
+        """The sender's own genuine beacon, whether or not this one is attacked (the stale
+        buffer fills before the onset)."""
+        if self.name == "StaleMessages":
+            self._own.append(own)
+
+    def emit(self, genuine: Beacon, number: int, receiver_m: float | None = None
+             ) -> list[Beacon]:
+        """The beacons the attacked receivers get for the sender's beacon ``number`` (its
+        sequence number already set), from the onset on and when the strategy attacks it.
+        ``receiver_m``: where the attacked receiver says it is (its own beacon, heard), for
+        the ghost between the sender and it."""
+        name, p = self.name, self.p
+        if self._first_s is None:
+            self._first_s = genuine.sent_s
+        self.attacked += 1
+        if name in DOS_ATTACKS:
+            return self._dos(genuine, number)
+        if name in ("GridSybil", "DataReplaySybil"):
+            return [genuine, *self._sybils(genuine, number, receiver_m)]
+        if name == "StaleMessages":
+            old = self._own[0] if len(self._own) == self._own.maxlen else genuine
+            return [_content(genuine, old)]
+        if name == "Disruptive":
+            other = self._random_heard(genuine.sender_id, number, 0)
+            return [genuine if other is None else _content(genuine, other)]
+        if name == "DataReplay":
+            other = self.heard.get(self._victim_of(genuine))
+            return [genuine if other is None else _content(genuine, other)]
+        if name == "EventualStop":
+            if self._stopped is None and self._draw(number, 0) < float(p["stop_probability"]):
+                self._stopped = genuine._replace(speed_mps=0.0, accel_mps2=0.0)
+            if self._stopped is None:
+                return [genuine]
+            return [genuine._replace(position_m=self._stopped.position_m, speed_mps=0.0,
+                                     accel_mps2=0.0)]
+        return [self._falsify(genuine, number)]
+
+    def _falsify(self, b: Beacon, number: int) -> Beacon:
+        name, p = self.name, self.p
+        if name == "ConstPos":
+            return b._replace(position_m=self._const)
+        if name == "ConstPosOffset":
+            return b._replace(position_m=b.position_m + self._const)
+        if name == "RandomPos":
+            return b._replace(position_m=self._draw(number, 0) * float(p["area_m"]))
+        if name == "RandomPosOffset":
+            off = (self._draw(number, 0) - 0.5) * float(p["offset_m"])
+            return b._replace(position_m=b.position_m + off)
+        if name == "ConstSpeed":
+            return b._replace(speed_mps=self._const)
+        if name == "ConstSpeedOffset":
+            return b._replace(speed_mps=b.speed_mps + self._const)
+        if name == "RandomSpeed":
+            return b._replace(speed_mps=self._draw(number, 0) * float(p["speed_max_mps"]))
+        if name == "RandomSpeedOffset":
+            off = (self._draw(number, 0) - 0.5) * float(p["offset_mps"])
+            return b._replace(speed_mps=b.speed_mps + off)
+        if name == "AccelOffset":
+            return b._replace(accel_mps2=b.accel_mps2 + float(p["offset_mps2"]))
+        if name == "AccelMultiply":
+            return b._replace(accel_mps2=b.accel_mps2 * float(p["factor"]))
+        if name == "FeignedBraking":
+            return self._feigned_braking(b)
+        if name == "BoilingFrog":
+            self.offset = boiling_frog_offset(self.attacked, self._gamma, float(p["vmax"]))
+            field = p["field"]
+            if field == "speed":
+                return b._replace(speed_mps=b.speed_mps + self.offset)
+            if field == "position":
+                return b._replace(position_m=b.position_m + self.offset)
+            return b._replace(accel_mps2=b.accel_mps2 + self.offset)
+        raise ThreatError(f"attack {name!r} has no transformation")  # pragma: no cover
+
+    def _feigned_braking(self, b: Beacon) -> Beacon:
+        assert self._first_s is not None
+        p = self.p
+        since = b.sent_s - self._first_s
+        period = float(p["period_s"])
+        if period > 0.0:
+            since %= period
+        if since >= float(p["duration_s"]):
+            return b
+        decel = float(p["decel_mps2"])
+        return b._replace(speed_mps=max(0.0, b.speed_mps - decel * since), accel_mps2=-decel)
+
+    def _victim_of(self, genuine: Beacon) -> int:
+        if self._victim is None:
+            chosen = int(self.p.get("victim", 0.0))
+            sender = genuine.sender_id
+            self._victim = chosen if chosen else (sender - 1 if sender > 1 else sender + 1)
+        return self._victim
+
+    def _random_heard(self, sender: int, number: int, slot: int) -> Beacon | None:
+        others = sorted(vid for vid in self.heard if vid != sender)
+        if not others:
+            return None
+        return self.heard[others[int(self._draw(number, slot) * len(others))]]
+
+    def _dos(self, genuine: Beacon, number: int) -> list[Beacon]:
+        """``factor`` beacons in the sender's interval, the last at the genuine one's time;
+        sequence numbers ``seq * factor + j`` stay increasing across the onset."""
+        name, p = self.name, self.p
+        m = int(p["factor"])
+        out: list[Beacon] = []
+        for j in range(m):
+            t = genuine.sent_s - self.interval_s * (m - 1 - j) / m
+            b = genuine._replace(seq=genuine.seq * m + j, sent_s=t)
+            if name in ("DoSRandom", "DoSRandomSybil"):
+                b = b._replace(position_m=self._draw(number, 2 * j) * float(p["area_m"]),
+                               speed_mps=self._draw(number, 2 * j + 1)
+                               * float(p["speed_max_mps"]))
+            elif name in ("DoSDisruptive", "DoSDisruptiveSybil"):
+                other = self._random_heard(genuine.sender_id, number, j)
+                if other is not None:
+                    b = _content(b, other)
+            if name.endswith("Sybil"):  # a new pseudonym each beacon
+                b = b._replace(sender_id=self._pseudonym(genuine.sender_id,
+                                                         number * m + j),
+                               seq=number * m + j + 1)
+            out.append(b)
+        self.injected += m - 1 if not name.endswith("Sybil") else m
+        if name.endswith("Sybil"):
+            out.insert(0, genuine)  # its own identity keeps beaconing honestly
+        return out
+
+    def _pseudonym(self, sender: int, k: int) -> int:
+        return GHOST_ID_BASE + 16 * sender + k % 16
+
+    def _sybils(self, genuine: Beacon, number: int, receiver_m: float | None
+                ) -> list[Beacon]:
+        p = self.p
+        if self.name == "DataReplaySybil":
+            other = self.heard.get(self._victim_of(genuine))
+            if other is None:
+                return []
+            k = number // int(p["replay_sequence"])
+            self.injected += 1
+            return [_content(genuine, other)._replace(
+                sender_id=self._pseudonym(genuine.sender_id, k), seq=number + 1)]
+        n = int(p["sybils"])
+        length, spacing = VEHICLE_LENGTH_M, VEHICLE_LENGTH_M + float(p["sybil_gap_m"])
+        # the first ghost centred in the gap to the vehicle behind, as the attacker hears it
+        # (at a CACC gap of 2 m it overlaps both: a ghost need not be physical)
+        rear = genuine.position_m - length
+        behind = receiver_m if receiver_m is not None else rear - 2.0 * length
+        first = (rear + behind + length) / 2.0
+        ghosts = []
+        for j in range(n):
+            jitter = self._draw(number, j) - 0.5  # F2MD's +-0.5 m
+            ghosts.append(genuine._replace(sender_id=self._pseudonym(genuine.sender_id, j),
+                                           position_m=first - j * spacing + jitter))
+        self.injected += n
+        return ghosts
+
+
+def _fifth_to_full(u: float, full: float) -> float:
+    """F2MD's constant offsets: uniform in [full / 5, full]."""
+    return full / 5.0 + u * (full - full / 5.0)
+
+
+def _content(header: Beacon, data: Beacon) -> Beacon:
+    """``data``'s position, speed and acceleration under ``header``'s identity, sequence
+    number and time: what a replay with a fresh header claims."""
+    return header._replace(position_m=data.position_m, speed_mps=data.speed_mps,
+                           accel_mps2=data.accel_mps2)
+
+
+def make_threat(name: str, params: Mapping[str, object], seed: int, interval_s: float,
+                gamma_per_beacon: float | None = None) -> Threat:
+    spec = threat_spec(name)
+    return Threat(spec, spec.resolve(params), seed, interval_s, gamma_per_beacon)
