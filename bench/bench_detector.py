@@ -1,9 +1,11 @@
 """Detector inference: single-row latency through the scorer (IOBinding) and batch
-throughput, for both committed models, on one core.
+throughput, for both committed models, on one core; and the plausibility checks: their
+cost per beacon in the cycle, and the legacy and catch rules' rows a second.
 
     python bench/bench_detector.py [--json]
 
-Target (issue 3): batch throughput >= 5 M rows/s on one core at batch 1024.
+Target (issue 3): batch throughput >= 5 M rows/s on one core at batch 1024 (the ONNX
+models; the checks' statistics are features beside theirs and cost the models nothing).
 """
 
 from __future__ import annotations
@@ -50,6 +52,38 @@ def batch(scorer: OnnxScorer, batch_size: int = 1024, seconds: float = 2.0) -> f
     return done / (time.perf_counter() - t0)
 
 
+def checks() -> dict[str, float]:
+    """The checks' step per beacon (a track at 100 Hz) and each rule's rows a second."""
+    from onboard.core.checks import (
+        EMPTY_CHECKS,
+        CheckConfig,
+        ChecksScorer,
+        check_beacon_track,
+        radar_speed_z,
+    )
+    from onboard.core.messages import Beacon
+
+    cfg, n = CheckConfig(), 100_000
+    beacons = [Beacon(2, k + 1, k * 0.01, 25.0 * k * 0.01, 25.0, 0.0) for k in range(n)]
+    residuals = tuple(np.random.default_rng(2).normal(0, 0.3, 50).tolist())
+    state = EMPTY_CHECKS
+    t0 = time.perf_counter()
+    for b in beacons:
+        state = check_beacon_track(state, b, 0.01, cfg)
+        radar_speed_z(residuals, 50, cfg)
+    step_us = (time.perf_counter() - t0) / n * 1e6
+    rng = np.random.default_rng(3)
+    rows = [Features(*rng.normal(0, 0.5, len(FEATURE_NAMES)).tolist()) for _ in range(n)]
+    out: dict[str, float] = {"track_step_us": step_us}
+    for rule in ("legacy", "catch"):
+        scorer = ChecksScorer(rule)
+        t0 = time.perf_counter()
+        for i, f in enumerate(rows):
+            scorer.score(f, i)
+        out[f"{rule}_rows_per_s"] = n / (time.perf_counter() - t0)
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", action="store_true")
@@ -60,6 +94,7 @@ def main() -> int:
         scorer = OnnxScorer(model_path(name), CycleConfig().window)
         report[name] = {"single_row": single_row(scorer),
                         "batch_1024_rows_per_s": batch(scorer)}
+    report["checks"] = checks()
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -69,6 +104,11 @@ def main() -> int:
         s = r["single_row"]
         print(f"{name:15s} single row p50 {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us; "
               f"batch 1024: {r['batch_1024_rows_per_s'] / 1e6:.1f} M rows/s")
+    c = report["checks"]
+    assert isinstance(c, dict)
+    print(f"checks          {c['track_step_us']:.1f} us a beacon in the cycle (track + radar); "
+          f"legacy {c['legacy_rows_per_s'] / 1e6:.2f} M rows/s, catch "
+          f"{c['catch_rows_per_s'] / 1e6:.2f} M rows/s (pure Python, one row at a time)")
     return 0
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 from onboard.core.config import DetectorRates
@@ -96,8 +96,6 @@ def _is_number(text: str) -> bool:
 
 
 def _replace_checked(cfg: AttackConfig, **changes: object) -> AttackConfig:
-    from dataclasses import replace
-
     try:
         return replace(cfg, **changes)  # type: ignore[arg-type]
     except ThreatError:

@@ -182,7 +182,7 @@ SYBIL_ATTACKS = frozenset(name for name, s in CATALOG.items() if s.needs_keys)
 
 # the attacks that use what they hear of the others (replays, and the ghost placed by the
 # receiver's position)
-_LISTENING = frozenset({"Disruptive", "DataReplay", "DoSDisruptive", "DoSDisruptiveSybil",
+LISTENING = frozenset({"Disruptive", "DataReplay", "DoSDisruptive", "DoSDisruptiveSybil",
                         "DataReplaySybil", "GridSybil"})
 
 
@@ -238,7 +238,7 @@ class Threat:
         self._own: deque[Beacon] = deque(maxlen=int(self.p.get("buffer", 0)) + 1)
         self._stopped: Beacon | None = None
         self._first_s: float | None = None  # the first attacked beacon's time
-        self._gamma = float(self.p.get("gamma", 0.0)) if gamma_per_beacon is None \
+        self.gamma_per_beacon = float(self.p.get("gamma", 0.0)) if gamma_per_beacon is None \
             else gamma_per_beacon
         self._victim: int | None = None
         # the draws made once (F2MD's init): the constant position, speed and offsets
@@ -254,7 +254,7 @@ class Threat:
     @property
     def listens(self) -> bool:
         """Whether it needs the other vehicles' beacons (``hear``)."""
-        return self.name in _LISTENING
+        return self.name in LISTENING
 
     def _draw(self, number: int, slot: int) -> float:
         return uniform(self.seed, (number + 1) * 64 + slot, STREAM_THREAT)
@@ -328,7 +328,8 @@ class Threat:
         if name == "FeignedBraking":
             return self._feigned_braking(b)
         if name == "BoilingFrog":
-            self.offset = boiling_frog_offset(self.attacked, self._gamma, float(p["vmax"]))
+            self.offset = boiling_frog_offset(self.attacked, self.gamma_per_beacon,
+                                              float(p["vmax"]))
             field = p["field"]
             if field == "speed":
                 return b._replace(speed_mps=b.speed_mps + self.offset)

@@ -10,7 +10,9 @@ every follower's controller obeys its mode; the engines lag; a collision ends th
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
+from onboard.core.checks import CHECK_DETECTORS, CHECK_RATES, ChecksScorer
 from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
@@ -54,8 +56,9 @@ class DefenceConfig:
     defended: tuple[int, ...] = (3,)
     detector_centre_mps: float = 1.8  # the stochastic model of the paper's detector
     detector_width_mps: float = 0.1
-    # an ONNX detector (with its card) instead of the stochastic model; the game's chance
-    # node then takes the rates the card characterises
+    # an ONNX detector (with its card) or the plausibility checks ("legacy", "catch")
+    # instead of the stochastic model; the game's chance node then takes the rates the
+    # card characterises (onboard.core.checks.CHECK_RATES for the checks)
     detector_model: str | None = None
 
     def for_vehicle(self, vehicle_id: int) -> CycleConfig:
@@ -64,6 +67,9 @@ class DefenceConfig:
 
     def scorer_and_config(self, vehicle_id: int, seed: int) -> tuple[Scorer, CycleConfig]:
         cfg = self.for_vehicle(vehicle_id)
+        if self.detector_model in CHECK_DETECTORS:  # the plausibility checks, pure Python
+            rates = DetectorRates(*CHECK_RATES[self.detector_model])
+            return ChecksScorer(self.detector_model), replace(cfg, rates=rates)
         if self.detector_model is None:
             return StochasticDetector(StochasticDetectorModel(
                 self.detector_centre_mps, self.detector_width_mps, seed=seed * 31 + vehicle_id)
@@ -151,6 +157,9 @@ class InProcessLink:
         self._new: list[list[Beacon]] = [[] for _ in range(n_vehicles + 1)]
         self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
         self.fates: list[Fate] = []
+        # every message and reception, for a dataset (sim_harness.veremi.BeaconLog)
+        self.log: Any = None
+        self.log_code = 0  # the attack's code in the log's ground truth
 
     @property
     def attacked_steps(self) -> int:
@@ -183,11 +192,21 @@ class InProcessLink:
             for b in beacons:
                 if b.sender_id != self.sender:
                     self.threat.hear(b)
+        log = self.log
+        if log is not None:
+            for b in beacons:
+                log.own.append((platoon.t_s, b))
         if air.every_step:  # the ideal radio: every beacon to every receiver, now
-            self._every_step(beacons, k, attacking, p_attack)
+            if log is not None:
+                self._every_step_logged(beacons, k, attacking, p_attack, platoon.t_s)
+            else:
+                self._every_step(beacons, k, attacking, p_attack)
             return
         if self.in_flight:
-            for _sender, receiver, (beacon, bad, offset) in self.in_flight.due(k):
+            for sender, receiver, (beacon, bad, offset) in self.in_flight.due(k):
+                if log is not None:
+                    log.receive(platoon.t_s, receiver,
+                                log.ids[(sender, beacon.sender_id, beacon.seq, beacon.sent_s)])
                 self._deliver(receiver, beacon, bad, offset)
         for sender in self.air.links:
             number = air.sending(sender, k)
@@ -204,7 +223,11 @@ class InProcessLink:
                     else ((beacon, False, 0.0),)
                 due = air.due_step(fate.arrive_s)
                 for item in items:
+                    if log is not None:
+                        mid = log.sent(sender, item[0], beacon, self.log_code if item[1] else 0)
                     if due <= k:
+                        if log is not None:
+                            log.receive(platoon.t_s, fate.receiver, mid)
                         self._deliver(fate.receiver, *item)
                     else:
                         self.in_flight.push(due, sender, fate.receiver, item)
@@ -247,6 +270,24 @@ class InProcessLink:
                 if sender == LEADER_ID:
                     lead[r] = beacon
                 new[r].append(beacon)
+        if self._held_malicious:
+            self.malicious = True
+
+    def _every_step_logged(self, beacons: list[Beacon], k: int, attacking: bool,
+                           p_attack: float, t_s: float) -> None:
+        """The ideal radio as ``_every_step``, every message and reception logged."""
+        log = self.log
+        for sender, receivers in self._links:
+            beacon = beacons[sender - 1]
+            emitted = self._emit(beacon, sender, k, attacking, p_attack) \
+                if sender == self.sender else None
+            for r in receivers:
+                items = emitted if emitted is not None and r in self._attacked \
+                    else [(beacon, False, 0.0)]
+                for b, bad, offset in items:
+                    log.receive(t_s, r, log.sent(sender, b, beacon,
+                                                 self.log_code if bad else 0))
+                    self._deliver(r, b, bad, offset)
         if self._held_malicious:
             self.malicious = True
 
@@ -384,10 +425,15 @@ def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]
 
 
 def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: int,
-        record: bool = True) -> RunResult:
-    """One run; ``seed`` fixes radar noise, traffic, detector and decision draws."""
+        record: bool = True, log: Any = None) -> RunResult:
+    """One run; ``seed`` fixes radar noise, traffic, detector and decision draws; ``log``
+    (a :class:`sim_harness.veremi.BeaconLog`) takes every message and reception."""
     target = attack.receiver_id
     link = InProcessLink(attack, seed, world.n_vehicles, world.channel, world.dt_s)
+    if log is not None:
+        from sim_harness.veremi import ATTACK_CODES
+
+        link.log, link.log_code = log, ATTACK_CODES[attack.threat]
     modes = CoreModes(defence, seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s)
     platoon = Platoon(world, seed, target)

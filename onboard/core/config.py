@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from onboard.core.checks import CheckConfig
 from onboard.core.features import WindowConfig
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import ConfigError, require, spec, validate
@@ -120,6 +121,7 @@ class CycleConfig:
     validity: ValidityConfig = spec(factory=ValidityConfig)
     spacing: SpacingConfig = spec(factory=SpacingConfig)
     window: WindowConfig = spec(factory=WindowConfig)
+    checks: CheckConfig = spec(factory=CheckConfig)
 
     def __post_init__(self) -> None:
         validate(self)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+from onboard.core.checks import EMPTY_CHECKS, CheckState, check_beacon_track, radar_speed_z
 from onboard.core.config import CycleConfig, DefenderKind, Fallback, ValidityConfig
 from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
 from onboard.core.features import (
@@ -53,6 +54,7 @@ class CycleState(NamedTuple):
     rejects: tuple[int, ...]  # cumulative, indexed by Reject
     window: WindowState = EMPTY_WINDOW  # the detector's window over the radar cross-check
     eps_samples: int = 0  # radar samples the spacing filter has taken in
+    checks: CheckState = EMPTY_CHECKS  # the plausibility checks of the predecessor's track
 
 
 class CycleOutputs(NamedTuple):
@@ -83,8 +85,9 @@ def _count(rejects: tuple[int, ...], reasons: list[Reject]) -> tuple[int, ...]:
 
 
 def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
-                    rejected: list[Reject]) -> tuple[Beacon | None, Beacon | None]:
-    pred, leader = state.pred, state.leader
+                    rejected: list[Reject]
+                    ) -> tuple[Beacon | None, Beacon | None, CheckState]:
+    pred, leader, checks = state.pred, state.leader, state.checks
     for beacon in inputs.beacons:
         if beacon.sender_id == cfg.predecessor_id:
             last = pred
@@ -100,9 +103,11 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
             continue
         if beacon.sender_id == cfg.predecessor_id:
             pred = beacon
+            checks = check_beacon_track(checks, beacon, cfg.validity.beacon_interval_s,
+                                        cfg.checks)
         if beacon.sender_id == cfg.leader_id:  # a leader that is also the predecessor
             leader = beacon
-    return pred, leader
+    return pred, leader, checks
 
 
 # Stage marks for an optional probe (the daemon's timer): the core itself reads no clock.
@@ -190,7 +195,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     validity = cfg.validity
     rejected: list[Reject] = list(inputs.edge_rejects)
 
-    pred, leader = _accept_beacons(state, inputs, cfg, rejected)
+    pred, leader, checks = _accept_beacons(state, inputs, cfg, rejected)
     radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected)
     ego = _take_ego(state, inputs, cfg, rejected)
 
@@ -205,7 +210,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
         residual = speed_residual_mps(pred, radar, ego, now - pred.sent_s)
         window = update_window(window, residual, pred.seq, cfg.window)
-        features = make_features(pred, leader, residual, window)
+        zs = (*checks.z, radar_speed_z(window.residuals, cfg.window.samples, cfg.checks))
+        features = make_features(pred, leader, residual, window, zs)
         if probe is not None:
             probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)
@@ -235,7 +241,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     # tuple.__new__: the NamedTuples without their Python-level __new__ (every cycle)
     new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
                                         last_report_s, mode_state,
-                                        _count(state.rejects, rejected), window, eps_samples))
+                                        _count(state.rejects, rejected), window, eps_samples,
+                                        checks))
     mode = mode_state.mode
     if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
         mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC

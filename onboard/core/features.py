@@ -26,12 +26,21 @@ class Features(NamedTuple):
     residual_mean_mps: float  # mean of the residual over the window
     residual_cusum_up_mps: float  # one-sided CUSUM statistics of the residual
     residual_cusum_down_mps: float
+    # the plausibility checks of the predecessor's track (onboard.core.checks): each its
+    # deviation in units of its tolerance, > 1 failing
+    check_position_z: float = 0.0
+    check_speed_z: float = 0.0
+    check_position_speed_z: float = 0.0
+    check_accel_speed_z: float = 0.0
+    check_frequency_z: float = 0.0
+    check_speed_radar_z: float = 0.0
 
 
 FEATURE_NAMES: tuple[str, ...] = Features._fields
 PAPER_FEATURES = FEATURE_NAMES[:6]
 RESIDUAL_FEATURES = ("speed_residual_mps", "residual_mean_mps", "residual_cusum_up_mps",
                      "residual_cusum_down_mps")
+CHECK_FEATURES = FEATURE_NAMES[10:]
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,13 +88,13 @@ def update_window(window: WindowState, residual_mps: float, seq: int, cfg: Windo
     return WindowState((*kept, residual_mps), up, down, seq)
 
 
-def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState
-                  ) -> Features:
+def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState,
+                  checks_z: tuple[float, ...] = (0.0,) * 6) -> Features:
     residuals = window.residuals
     mean = sum(residuals) / len(residuals) if residuals else 0.0
     return _new(Features, (pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
                            leader.speed_mps, leader.accel_mps2, residual_mps, mean,
-                           window.cusum_up_mps, window.cusum_down_mps))
+                           window.cusum_up_mps, window.cusum_down_mps, *checks_z))
 
 
 _new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

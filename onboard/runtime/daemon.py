@@ -25,10 +25,10 @@ from onboard.runtime.can_edge import CanEdge, open_bus, open_can_log
 from onboard.runtime.daemon_config import DaemonConfig
 from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
 from onboard.runtime.monitor import Monitor
-from onboard.runtime.onnx_scorer import OnnxScorer
 from onboard.runtime.realtime import Realtime, apply_realtime
 from onboard.runtime.recorder import Recorder
 from onboard.runtime.scheduler import Clock, MonotonicClock, RateKeeper
+from onboard.runtime.scorers import open_scorer
 from onboard.runtime.tick import BusEdges, Cycle, LoopStats
 from onboard.runtime.v2v_edge import V2VEdge
 
@@ -89,8 +89,8 @@ class Daemon:
         # .exclusive); across machines the network claim below watches for another
         self._machine_claim = claim_on_this_machine(cfg.platoon_id, cfg.cycle.vehicle_id,
                                                     _network(cfg))
-        self.scorer = OnnxScorer(cfg.model, cfg.cycle.window)
-        card = self.scorer.card
+        self.scorer, card = open_scorer(cfg.model, cfg.cycle.window)
+        self.card = card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc or None)
         keys = load_keys(cfg.auth.beacon_keys) if cfg.auth.beacon_keys else None
@@ -116,6 +116,7 @@ class Daemon:
         self.stop = threading.Event()
         t0 = time.time()
         # the card's sha256 is the model's: OnnxScorer has checked them against each other
+        # (empty for the checks, which have no file)
         header = {"config": cfg.source, "model_path": cfg.model,
                   "model_sha256": card.model_sha256, "t0": t0}
         self.recorder = (Recorder(Path(cfg.recorder.path), header, cfg.recorder.max_cycles)
@@ -170,7 +171,7 @@ class Daemon:
         return stats
 
     def _say_what_it_does(self) -> None:
-        cfg, cyc, card, rt = self.cfg, self.cycle_cfg, self.scorer.card, self.realtime
+        cfg, cyc, card, rt = self.cfg, self.cycle_cfg, self.card, self.realtime
         z = cfg.zenoh
         log.info("vehicle %d (predecessor %d, leader %d, platoon %d), every %.0f ms; "
                  "defender %s", cyc.vehicle_id, cyc.predecessor_id, cyc.leader_id,

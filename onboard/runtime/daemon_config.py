@@ -27,6 +27,7 @@ import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from onboard.core.checks import CHECK_DETECTORS
 from onboard.core.config import CycleConfig
 from onboard.core.schema import ConfigError, from_table, require, spec, to_toml, validate
 from onboard.runtime.can_edge import CanConfig
@@ -99,7 +100,8 @@ class RecorderConfig:
 class DaemonConfig:
     cycle: CycleConfig = spec(factory=CycleConfig, flatten=True)
     platoon_id: int = spec(1, ge=0, le=0xFFFF)
-    model: str = spec(DEFAULT_MODEL_NAME, doc="a shipped detector (residual_cusum, paper_dnn) "
+    model: str = spec(DEFAULT_MODEL_NAME, doc="legacy or catch (the core's plausibility "
+                      "checks), a shipped detector (residual_cusum, paper_dnn) "
                       "or a path to an .onnx with its card")
     status_every: int = spec(10, ge=1, le=1000, doc="cycles between GUARD_STATUS frames")
     zenoh: V2VConfig = spec(factory=V2VConfig)
@@ -131,7 +133,8 @@ def _relative(value: str, base_dir: Path) -> str:
 def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
     """Paths relative to the config file's folder, the model found, the channel named."""
     try:
-        model = str(resolve_model(cfg.model, base_dir).resolve())
+        model = cfg.model if cfg.model in CHECK_DETECTORS else str(
+            resolve_model(cfg.model, base_dir).resolve())
     except ResourceError as err:
         raise ConfigError(f"model: {err}") from None
     return replace(

@@ -11,8 +11,10 @@ from pathlib import Path
 from typing import Any
 
 from onboard.core.config import CycleConfig, DetectorRates
+from onboard.core.detector import Scorer
 from onboard.runtime.onnx_scorer import OnnxScorer
 from onboard.runtime.recorder import RecordingError, decode_inputs, encode_outputs, read
+from onboard.runtime.scorers import is_checks, open_scorer
 from onboard.runtime.tick import Cycle, RecordedEdges
 
 
@@ -23,13 +25,17 @@ def add_parser(sub: Any) -> None:
 
 
 def load_recording(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], CycleConfig,
-                                         OnnxScorer]:
+                                         Scorer]:
     """Header, rows, and the cycle config and scorer the recording was made with."""
     from onboard.runtime import daemon_config
 
     header, rows = read(path)
     cfg = daemon_config.parse(header["config"])
-    model = Path(header.get("model_path", cfg.model))
+    name = header.get("model_path", cfg.model)
+    if is_checks(name):  # the core's plausibility checks: no model file
+        checks, info = open_scorer(name, cfg.cycle.window)
+        return header, rows, replace(cfg.cycle, rates=DetectorRates(info.tpr, info.fpr)), checks
+    model = Path(name)
     try:
         digest = hashlib.sha256(model.read_bytes()).hexdigest()
     except OSError as err:

@@ -6,6 +6,7 @@ import argparse
 import contextlib
 from dataclasses import replace
 
+from onboard.core.checks import CHECK_DETECTORS
 from onboard.core.config import DecisionRule, Fallback
 from onboard.runtime.cliutil import (
     UsageError,
@@ -148,8 +149,9 @@ def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> Non
         return
     p.add_argument("--detector", default="stochastic", metavar="MODEL",
                    help="stochastic (the calibrated model of the paper's detector, default), "
-                   "paper_dnn or residual_cusum (the ONNX models in models/), or a path to "
-                   "an .onnx with its card")
+                   "paper_dnn or residual_cusum (the ONNX models in models/), legacy or "
+                   "catch (the plausibility checks: any fails, or confidence-weighted), or "
+                   "a path to an .onnx with its card")
 
 
 def detector_model_from_args(args: argparse.Namespace) -> str | None:
@@ -157,6 +159,8 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
     name = args.detector
     if name == "stochastic":
         return None
+    if name in CHECK_DETECTORS:  # the plausibility checks
+        return name
     from onboard.runtime.model_card import ModelCardError, checked_model
     from onboard.runtime.resources import ResourceError
 

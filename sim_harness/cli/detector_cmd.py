@@ -67,7 +67,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.set_defaults(func=build_main)
 
     e = dsub.add_parser("eval", help="evaluate a model on freshly simulated runs")
-    e.add_argument("--model", type=Path, required=True, help="an .onnx with its card")
+    e.add_argument("--model", required=True, help="an .onnx with its card (or, with "
+                   "--veremi, legacy or catch: the plausibility checks)")
+    e.add_argument("--veremi", type=Path, metavar="DIR",
+                   help="evaluate on VeReMi-style logs (platoon-sim dataset export, or the "
+                   "field's) instead of freshly simulated runs")
     e.add_argument("--runs", type=positive_int, default=26, help="runs (default 26, as the paper)")
     e.add_argument("--seed", type=int_at_least(0), default=20_000,
                    help="first seed (default 20000)")
@@ -194,6 +198,9 @@ def _clean(value: Any) -> Any:
 
 
 def eval_main(args: argparse.Namespace) -> int:
+    if args.veremi is not None:
+        return _eval_veremi(args)
+    args.model = Path(args.model)
     specs = eval_specs(args)
     metrics, scores, columns = evaluate_model(args.model, specs, _progress(args))
     if args.plot:
@@ -229,3 +236,35 @@ def eval_main(args: argparse.Namespace) -> int:
         for path in written:
             print(f"wrote {path}")
     return 0
+
+
+def _eval_veremi(args: argparse.Namespace) -> int:
+    from onboard.runtime.model_card import ModelCardError
+    from onboard.runtime.resources import ResourceError
+    from sim_harness.veremi import VeremiError, evaluate
+
+    try:
+        result = evaluate(args.veremi, str(args.model))
+    except (VeremiError, ModelCardError, ResourceError) as err:
+        raise UsageError(str(err)) from None
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{args.model} on {args.veremi}: {result['messages']} predecessor beacons, "
+          f"{result['attacked']} the attacker's")
+    print(f"  {'attack':20s} {'messages':>9s} {'precision':>9s} {'recall':>7s} {'F1':>6s} "
+          f"{'MCC':>6s}")
+    rows = [("all", result), *result["by_attack"].items()]
+    for name, r in rows:
+        cells = [_fmt(r[k]) for k in ("precision", "recall", "f1", "mcc")]
+        print(f"  {name:20s} {r['attacked']:9d} {cells[0]:>9s} {cells[1]:>7s} {cells[2]:>6s} "
+              f"{cells[3]:>6s}")
+    refused = result["refused_unknown_sender"]
+    if refused["messages"]:
+        print(f"  and {refused['messages']} beacons under pseudonyms of no member, refused "
+              f"by the core before any detector ({refused['attacked']} the attacker's)")
+    return 0
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"

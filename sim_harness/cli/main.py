@@ -7,6 +7,7 @@ import sys
 
 from onboard.runtime.cliutil import ArgumentParser, UsageError
 from sim_harness.cli import (
+    dataset_cmd,
     detector_cmd,
     game_cmd,
     live_cmd,
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     study_cmd.add_parsers(sub)
     validate_cmd.add_parser(sub)
     threat_cmd.add_parsers(sub)
+    dataset_cmd.add_parsers(sub)
     return parser
 
 

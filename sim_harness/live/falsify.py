@@ -20,15 +20,18 @@ from onboard.core.rng import STREAM_ATTACKER, uniform
 from onboard.core.spacing import filter_step
 from sim_harness.attack import (
     KMH,
+    PAPER_BEACON_INTERVAL_S,
     AttackConfig,
     AttackKind,
     attack_probability,
     attacks_this_step,
     boiling_frog_offset_mps,
 )
+from sim_harness.threats import LISTENING, Threat, make_threat, threat_spec
 
 
 class Falsification(StrEnum):
+    CATALOG = "catalog"  # an attack of the threat catalog, by name (sim_harness.threats)
     BOILING_FROG = "boiling-frog"  # eq. 1 on the speed field, greedy or intelligent
     OFFSET = "offset"  # a constant speed offset
     ACCEL = "accel"  # a constant offset on the acceleration field
@@ -60,6 +63,8 @@ class FalsifierConfig:
     payoffs: PayoffConfig = field(default_factory=lambda: PayoffConfig(alpha_m=30.0))
     rates: DetectorRates = field(default_factory=DetectorRates)
     seed: int = 0
+    threat: str = ""  # the catalog's attack (kind CATALOG) and its parameters
+    threat_params: tuple[tuple[str, float | str], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("gamma", "vmax_mps", "speed_offset_mps", "accel_offset_mps2",
@@ -83,10 +88,20 @@ class FalsifierConfig:
             raise ValueError(f"replay delay must be > 0 s, got {self.replay_delay_s}")
         if self.onset_s is not None and self.onset_s < 0.0:
             raise ValueError(f"onset must be >= 0 s, got {self.onset_s}")
+        if self.kind is Falsification.CATALOG:
+            spec = threat_spec(self.threat)  # refuses an unknown name, listing the catalog
+            object.__setattr__(self, "threat", spec.name)
+            spec.resolve(dict(self.threat_params))  # and unknown or bad parameters
 
     @property
     def needs_receiver_position(self) -> bool:
-        return self.onset_m is not None or self.strategy is AttackKind.INTELLIGENT
+        return (self.onset_m is not None or self.strategy is AttackKind.INTELLIGENT
+                or self.needs_the_air)
+
+    @property
+    def needs_the_air(self) -> bool:
+        """Whether the attack uses what it hears of every vehicle (replays, ghosts)."""
+        return self.kind is Falsification.CATALOG and self.threat in LISTENING
 
 
 @dataclass(slots=True)
@@ -118,6 +133,20 @@ class Falsifier:
         self._attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
                                     payoffs=cfg.payoffs, rates=cfg.rates,
                                     seed=cfg.seed)
+        self._threat: Threat | None = None
+        if cfg.kind is Falsification.CATALOG:
+            params = dict(cfg.threat_params)
+            self._threat = make_threat(cfg.threat, params, cfg.seed, PAPER_BEACON_INTERVAL_S)
+            self._threat_gamma = float(self._threat.p.get("gamma", 0.0))
+
+    @property
+    def threat(self) -> Threat | None:
+        return self._threat
+
+    def hear(self, beacon: Beacon) -> None:
+        """Another vehicle's beacon, heard from the air (the catalog's replays and ghosts)."""
+        if self._threat is not None:
+            self._threat.hear(beacon)
 
     def observe_receiver(self, beacon: Beacon) -> None:
         """The attacked vehicle's own broadcast, heard from the air."""
@@ -159,6 +188,33 @@ class Falsifier:
         last, self._last_seq = self._last_seq, seq
         if last is not None and seq > last:
             self._spacings.append(seq - last)
+
+    def transform(self, genuine: Beacon, now_s: float) -> list[Beacon]:
+        """The beacons to deliver for one genuine beacon: none, one, or several (the
+        catalog's floods and ghosts)."""
+        if self._threat is None:
+            out = self.falsify(genuine, now_s)
+            return [] if out is None else [out]
+        cfg, status, threat = self.cfg, self.status, self._threat
+        status.seen += 1
+        self._observe_interval(genuine.seq)
+        if cfg.strategy is AttackKind.INTELLIGENT:
+            self._update_eps(genuine)
+        threat.observe(genuine)
+        if not self._started(now_s):
+            return [genuine]
+        p = attack_probability(self._attack, self._eps_m if self._eps_m is not None else 0.0)
+        status.p_attack = p
+        if not attacks_this_step(self._attack, p, status.seen):
+            return [genuine]
+        # the link's rate as observed: the flood's spacing and the ramp's growth per beacon
+        steps = self.interval_steps
+        threat.interval_s = steps * PAPER_BEACON_INTERVAL_S
+        threat.gamma_per_beacon = self._threat_gamma * steps
+        out = threat.emit(genuine, genuine.seq - 1, self._receiver_m)
+        status.falsified += 1
+        status.offset_mps = out[0].speed_mps - genuine.speed_mps if out else 0.0
+        return out
 
     def falsify(self, genuine: Beacon, now_s: float) -> Beacon | None:
         cfg, status = self.cfg, self.status

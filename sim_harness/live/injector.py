@@ -43,6 +43,7 @@ from onboard.runtime.zenoh_config import (
 from sim_harness.attack import KMH, AttackKind
 from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
 from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, tap_key
+from sim_harness.threats import CATALOG, parse_params
 
 SILENCE_REPORT_S = 3.0  # how often to say that no beacon of the link has come yet
 
@@ -123,10 +124,25 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--period-s", type=positive_float, default=3.0,
                    help="a burst every this long, s")
     onset(q)
+    for spec in CATALOG.values():  # the threat catalog, by its names (platoon-sim attacks)
+        q = sub.add_parser(spec.name, help=f"[{spec.family.value}] {spec.summary}")
+        q.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                       help="a parameter: " + (", ".join(
+                           f"{x.name} (default {x.default})" for x in spec.params) or
+                           "it takes none"))
+        q.add_argument("--strategy", choices=("greedy", "intelligent"), default="greedy",
+                       help="greedy attacks every beacon; intelligent with the game's P(a)")
+        onset(q)
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> FalsifierConfig:
+    if args.attack in CATALOG:
+        return FalsifierConfig(kind=Falsification.CATALOG, threat=args.attack,
+                               threat_params=tuple(sorted(parse_params(args.param).items())),
+                               strategy=AttackKind(args.strategy), onset_s=args.onset_s,
+                               onset_m=args.onset_m, seed=args.seed,
+                               vehicle_length_m=args.vehicle_length_m)
     cfg = FalsifierConfig(kind=Falsification(args.attack), onset_s=args.onset_s,
                           onset_m=args.onset_m, vehicle_length_m=args.vehicle_length_m,
                           seed=args.seed)
@@ -167,8 +183,11 @@ class Injector:
         self._out = session.declare_publisher(rx_key(platoon, self.receiver, self.sender))
         self._tap = session.declare_subscriber(tap_key(platoon, *link),
                                                zenoh.handlers.RingChannel(256))
-        self._air = (session.declare_subscriber(air_key(platoon, self.receiver),
-                                                zenoh.handlers.RingChannel(16))
+        # the receiver's own beacons (its position), or every vehicle's for the attacks
+        # that replay the others' or place ghosts by them
+        heard = f"platoon/{platoon}/air/*" if cfg.needs_the_air else air_key(platoon,
+                                                                             self.receiver)
+        self._air = (session.declare_subscriber(heard, zenoh.handlers.RingChannel(64))
                      if cfg.needs_receiver_position else None)
         # declared last: the medium diverts the link only once we can take its beacons
         self._token = session.liveliness().declare_token(injector_key(platoon, *link))
@@ -178,9 +197,14 @@ class Injector:
         if self._air is not None:
             while (sample := self._air.try_recv()) is not None:
                 try:
-                    self.falsifier.observe_receiver(decode_beacon(sample.payload.to_bytes()))
+                    heard = decode_beacon(sample.payload.to_bytes())
                 except BeaconFormatError:
                     self.malformed += 1
+                    continue
+                if heard.sender_id == self.receiver:
+                    self.falsifier.observe_receiver(heard)
+                if heard.sender_id != self.sender:
+                    self.falsifier.hear(heard)
         n = 0
         key = None if self.keys is None else self.keys.get(self.sender)
         while (sample := self._tap.try_recv()) is not None:
@@ -192,9 +216,10 @@ class Injector:
             was_started = self.falsifier.status.onset_wall_s is not None
             if not self.falsifier.status.seen and self.on_first_beacon is not None:
                 self.on_first_beacon()  # attached: the link's beacons come through us
-            out = self.falsifier.falsify(genuine, time.time())
-            if out is not None:
-                self._out.put(encode_beacon(out, key))
+            for out in self.falsifier.transform(genuine, time.time()):
+                # a pseudonym of its own has no key: under [auth] the daemon refuses it
+                self._out.put(encode_beacon(out, key if out.sender_id == self.sender
+                                            else None))
             if not was_started and self.falsifier.status.onset_wall_s is not None:
                 where = self.falsifier.status.onset_receiver_m
                 self.say(f"platoon-attack: onset on {self.sender}->{self.receiver}"
@@ -235,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         print(line, flush=True)
 
     injector = Injector(session, args.platoon, link, cfg, say, keys)
-    what = (f"{cfg.kind.value}"
+    what = (f"{cfg.threat or cfg.kind.value}"
             + (f", {cfg.strategy.value}" if cfg.kind is Falsification.BOILING_FROG else "")
             + (", signing as the sender" if keys else ""))
     started = time.monotonic()

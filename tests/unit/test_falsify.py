@@ -129,3 +129,31 @@ def test_rig_daemon_config_parses_with_its_key_and_timeouts(tmp_path) -> None:
         daemon_config.parse(bare.replace("[validity]\n", "[validity]\nradar_timeout = 1.0\n"))
     with pytest.raises(ConfigError, match="beacon key"):
         daemon_config.parse(text.replace(RX_TEMPLATE, "platoon/v2v"))
+
+
+def test_the_catalog_through_the_live_falsifier() -> None:
+    """platoon-attack's catalog path: the same Threat as the virtual link, beacon by beacon
+    at the link's observed rate, several beacons out for a flood, ghosts beside the genuine."""
+
+    def beacon(k: int) -> Beacon:
+        return Beacon(2, k + 1, 100.0 + k * 0.01, 50.0 + 0.25 * k, 25.0, 0.0)
+
+    dos = Falsifier(FalsifierConfig(kind=Falsification.CATALOG, threat="dos"), 100.0)
+    out = [dos.transform(beacon(k), 100.0 + k * 0.01) for k in range(5)]
+    assert dos.cfg.threat == "DoS" and [len(o) for o in out] == [4] * 5
+    assert [b.seq for b in out[1]] == [8, 9, 10, 11]
+    accel = Falsifier(FalsifierConfig(kind=Falsification.CATALOG, threat="AccelOffset",
+                                      threat_params=(("offset_mps2", -3.0),), onset_s=0.05),
+                      100.0)
+    got = [accel.transform(beacon(k), 100.0 + k * 0.01)[0].accel_mps2 for k in range(10)]
+    assert got[:5] == [0.0] * 5 and got[6:] == [-3.0] * 4
+    sybil = Falsifier(FalsifierConfig(kind=Falsification.CATALOG, threat="GridSybil"), 100.0)
+    assert sybil.cfg.needs_the_air and sybil.cfg.needs_receiver_position
+    sybil.observe_receiver(Beacon(3, 1, 100.0, 30.0, 25.0, 0.0))
+    sent = sybil.transform(beacon(0), 100.0)
+    assert sent[0] == beacon(0) and len(sent) == 6 and all(b.sender_id >= 1000
+                                                          for b in sent[1:])
+    with pytest.raises(ValueError, match="unknown attack 'Teleport'"):
+        FalsifierConfig(kind=Falsification.CATALOG, threat="Teleport")
+    with pytest.raises(ValueError, match="DoS takes no parameter 'rate'"):
+        FalsifierConfig(kind=Falsification.CATALOG, threat="DoS", threat_params=(("rate", 2),))

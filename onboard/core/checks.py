@@ -1,0 +1,186 @@
+"""Plausibility checks of the predecessor's beacon track (F2MD's consistency checks, on the
+platoon's route coordinate): pure, one step per fresh beacon, their state in the cycle state.
+
+Each check gives a statistic ``z``: the beacon's deviation from what physics allows, in units
+of its tolerance (``z > 1``: the check fails). F2MD's legacy rule reports when any fails;
+the confidence-weighted rule (CaTCh's idea) weighs how far each is past its tolerance.
+
+- position consistency: the jump between two beacons within max speed x interval;
+- speed consistency: the speed change between two beacons within max acceleration and
+  deceleration;
+- position-speed consistency: the distance the claimed positions travelled, over a window,
+  against the claimed speeds integrated over it;
+- acceleration-speed consistency: the claimed speed change over the window against the
+  claimed (commanded) accelerations through the engine lag, integrated;
+- beacon frequency: more beacons in a window than the beacon interval allows, by a margin
+  (a rate, not the spacing of two: a sender that catches up after a stall sends a burst at
+  its usual rate);
+- speed against the radar: the mean, over the detector's window, of the claimed speed
+  minus the radar's (ego speed + relative speed), once the window is half full.
+
+The windowed checks report the larger of the running window and the last full one, so a
+failure does not vanish when a window restarts, and judge from the second window on (the
+first starts the engine-lag estimate from a single beacon's command).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from onboard.core.detector import DetectorOutput
+from onboard.core.features import CHECK_FEATURES, FEATURE_NAMES, Features
+from onboard.core.messages import Beacon
+from onboard.core.schema import spec, validate
+
+
+@dataclass(frozen=True, slots=True)
+class CheckConfig:
+    max_speed_mps: float = spec(70.0, gt=0, doc="position consistency: the fastest a "
+                                "vehicle goes")
+    max_accel_mps2: float = spec(5.0, gt=0, doc="speed consistency: the hardest "
+                                 "acceleration")
+    max_decel_mps2: float = spec(10.0, gt=0, doc="speed consistency: the hardest braking")
+    position_tolerance_m: float = spec(1.0, gt=0, doc="position consistency's margin, and "
+                                       "position-speed consistency's over a window")
+    speed_tolerance_mps: float = spec(0.5, gt=0, doc="speed consistency's margin, and "
+                                      "acceleration-speed consistency's over a window")
+    window_s: float = spec(1.0, gt=0, le=60, doc="of the position-speed and "
+                           "acceleration-speed checks")
+    engine_lag_s: float = spec(0.5, ge=0, le=10, doc="the claimed acceleration is the "
+                               "command; the vehicle follows it through this lag")
+    max_rate_factor: float = spec(2.0, gt=1, le=100, doc="more beacons in a window than "
+                                  "this times the beacon rate fail the frequency check")
+    radar_speed_tolerance_mps: float = spec(0.3, gt=0, doc="of the window's mean speed "
+                                            "residual (radar sd 0.3 m/s: 7 sd of a 50-beacon "
+                                            "mean)")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+class CheckState(NamedTuple):
+    last: Beacon | None  # the predecessor's beacon the checks last took in
+    accel_lag_mps2: float  # the claimed commands through the engine lag
+    anchor: Beacon | None  # the window's first beacon
+    travelled_m: float  # the claimed speeds integrated since the anchor
+    gained_mps: float  # the lagged claimed accelerations integrated since the anchor
+    held_position_speed_z: float  # the last full window's statistics
+    held_accel_speed_z: float
+    z: tuple[float, float, float, float, float]  # the statistics of the last beacon
+    windows: int = 0  # full windows so far: the windowed checks judge from the first on
+    count: int = 0  # beacons since the anchor
+    held_frequency_z: float = 0.0
+
+
+CHECK_NAMES = ("position", "speed", "position_speed", "accel_speed", "frequency",
+               "speed_radar")
+N_CHECKS = len(CHECK_NAMES)
+NO_Z = (0.0,) * (N_CHECKS - 1)  # the track's checks (the radar's is the cycle's)
+EMPTY_CHECKS = CheckState(None, 0.0, None, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0)
+
+
+def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: CheckConfig
+                       ) -> CheckState:
+    """Take in one new beacon of the predecessor (once: a repeated sequence number changes
+    nothing) and judge it against the track."""
+    last = state.last
+    if last is None or b.seq == last.seq:
+        if last is None:
+            return _new(CheckState, (b, b.accel_mps2, b, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0))
+        return state
+    dt = b.sent_s - last.sent_s
+    count = state.count + 1
+    # the window's beacons against the most it may hold (1 at the bound)
+    z_count = count * interval_s / (cfg.max_rate_factor * cfg.window_s)
+    step = max(dt, 0.0)
+    jump = abs(b.position_m - last.position_m) - cfg.max_speed_mps * step
+    z_pos = max(0.0, jump) / cfg.position_tolerance_m
+    dv = b.speed_mps - last.speed_mps
+    excess = dv - cfg.max_accel_mps2 * step if dv > 0 else -dv - cfg.max_decel_mps2 * step
+    z_speed = max(0.0, excess) / cfg.speed_tolerance_mps
+    # the engine lag as the platoon model's: a_k = alpha u_k + (1 - alpha) a_(k-1)
+    alpha = step / (cfg.engine_lag_s + step) if cfg.engine_lag_s > 0 else 1.0
+    accel = alpha * b.accel_mps2 + (1.0 - alpha) * state.accel_lag_mps2
+    anchor = state.anchor if state.anchor is not None else last
+    travelled = state.travelled_m + 0.5 * (b.speed_mps + last.speed_mps) * step
+    gained = state.gained_mps + accel * step
+    z_ps = abs(b.position_m - anchor.position_m - travelled) / cfg.position_tolerance_m
+    z_as = abs(b.speed_mps - anchor.speed_mps - gained) / cfg.speed_tolerance_mps
+    held_ps, held_as, windows = (state.held_position_speed_z, state.held_accel_speed_z,
+                                 state.windows)
+    z_freq = max(z_count, state.held_frequency_z)
+    if windows:
+        z = (z_pos, z_speed, max(z_ps, held_ps), max(z_as, held_as), z_freq)
+    else:  # the first window: the lag estimate starts from one beacon's command
+        z = (z_pos, z_speed, 0.0, 0.0, z_freq)
+    if b.sent_s - anchor.sent_s >= cfg.window_s:  # a full window: hold it, start the next
+        if not windows:
+            z_ps = z_as = 0.0
+        return _new(CheckState, (b, accel, b, 0.0, 0.0, z_ps, z_as, z, windows + 1, 0,
+                                 z_count))
+    return _new(CheckState, (b, accel, anchor, travelled, gained, held_ps, held_as, z,
+                             windows, count, state.held_frequency_z))
+
+
+def radar_speed_z(residuals: tuple[float, ...], window_samples: int, cfg: CheckConfig
+                  ) -> float:
+    """The speed-against-radar check from the detector's window of residuals."""
+    n = len(residuals)
+    if 2 * n < window_samples or n == 0:
+        return 0.0
+    return abs(sum(residuals) / n) / cfg.radar_speed_tolerance_mps
+
+
+def legacy_report(z: tuple[float, ...]) -> bool:
+    """F2MD's legacy rule: any check fails."""
+    return max(z) > 1.0
+
+
+def confidence_score(z: tuple[float, ...]) -> float:
+    """How sure the checks are, in [0, 1]: each check's confidence grows from 0 at half its
+    tolerance through 0.5 at it to 1 at 1.5 times it, and they combine as independent
+    evidence (two checks each near their tolerance report together)."""
+    clear = 1.0
+    for value in z:
+        if value > 0.5:
+            clear *= 1.0 - min(1.0, value - 0.5)
+    return 1.0 - clear if math.isfinite(clear) else 1.0
+
+
+_new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every beacon)
+_FIRST_CHECK = FEATURE_NAMES.index(CHECK_FEATURES[0])
+_FIRED, _QUIET = DetectorOutput(1.0, True), DetectorOutput(0.0, False)
+
+
+CHECK_DETECTORS = ("legacy", "catch")
+# The chance node's rates (tpr, fpr) for the checks. The game's payoffs describe the paper's
+# attack (a falsified speed that opens a spacing error), so its chance node takes the rates
+# measured on that attack, not the minimum over the catalog (0: the Sybils' ghosts are
+# refused before any check, the replays pass them): `platoon-sim matrix --attacks
+# BoilingFrog --defenders rule --seeds 20 --detector legacy` gives recall 0.935 per scored
+# cycle after the onset, precision 1, and no report in the same runs without an attack
+# (nor in S3's heavy traffic on the plexe and lossy radios); catch gives the same.
+CHECK_RATES: dict[str, tuple[float, float]] = {"legacy": (0.93, 0.0), "catch": (0.93, 0.0)}
+
+
+class ChecksScorer:
+    """The checks as the cycle's detector (the seam of :mod:`onboard.core.detector`):
+    ``legacy`` reports when any check fails, its score 0 or 1; ``catch`` scores the
+    confidence-weighted evidence and reports from ``threshold``."""
+
+    def __init__(self, rule: str = "legacy", threshold: float = 0.5) -> None:
+        if rule not in CHECK_DETECTORS:
+            raise ValueError(f"unknown check rule {rule!r}; known: {', '.join(CHECK_DETECTORS)}")
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        self.rule, self.threshold = rule, threshold
+        self._legacy = rule == "legacy"
+
+    def score(self, features: Features, cycle: int) -> DetectorOutput:
+        z = features[_FIRST_CHECK:]
+        if self._legacy:
+            return _FIRED if legacy_report(z) else _QUIET
+        value = confidence_score(z)
+        return DetectorOutput(value, value >= self.threshold)

@@ -1,0 +1,105 @@
+"""VeReMi-style datasets: exported byte for byte reproducibly, and read back with the same
+messages, labels and detector verdicts."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from sim_harness.scenarios import defence_for, scenario
+from sim_harness.veremi import (
+    ATTACK_CODES,
+    BeaconLog,
+    ExportSpec,
+    VeremiError,
+    evaluate,
+    export,
+    manifest_digest,
+    read_receptions,
+)
+from sim_harness.world import run
+
+
+def short_s1() -> object:
+    sc = scenario("S1")
+    return replace(sc, world=replace(sc.world, distance_m=500.0),
+                   attack=replace(sc.attack, onset_m=250.0))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("veremi")
+    export(ExportSpec(short_s1(), ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4), out)
+    return out
+
+
+def test_the_layout_and_the_fields_are_veremis(dataset: Path) -> None:
+    folder = dataset / "ConstSpeedOffset"
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == ["traceGroundTruthJSON-0.json", "traceJSON-2-2-A6-0-0.json",
+                     "traceJSON-3-3-A0-0-0.json", "traceJSON-4-4-A0-0-0.json"]
+    lines = [json.loads(x) for x in (folder / "traceJSON-3-3-A0-0-0.json").read_text()
+             .splitlines()]
+    received = [x for x in lines if x["type"] == 3]
+    assert {x["type"] for x in lines} == {2, 3}
+    assert set(received[0]) == {"type", "rcvTime", "sendTime", "sender", "senderPseudo",
+                                "messageID", "pos", "pos_noise", "spd", "spd_noise", "acl",
+                                "acl_noise", "hed", "hed_noise"}
+    truth = [json.loads(x) for x in (folder / "traceGroundTruthJSON-0.json").read_text()
+             .splitlines()]
+    assert {t["attackType"] for t in truth} == {0, ATTACK_CODES["ConstSpeedOffset"]}
+    bad = [t for t in truth if t["attackType"]]
+    assert all(t["sender"] == 2 for t in bad)
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    assert manifest["runs"][0]["seed"] == 4 and manifest["runs"][0]["params"] == {
+        "offset_mps": 7.0}
+    assert manifest["code_version"] and manifest["attack_codes"]["GridSybil"] == 16
+
+
+def test_export_is_byte_for_byte_reproducible(dataset: Path, tmp_path: Path) -> None:
+    export(ExportSpec(short_s1(), ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4),
+           tmp_path)
+    assert manifest_digest(tmp_path) == manifest_digest(dataset)
+    assert (tmp_path / "manifest.json").read_bytes() == (dataset / "manifest.json").read_bytes()
+
+
+def test_the_round_trip_gives_back_every_reception_and_its_label(dataset: Path) -> None:
+    sc = short_s1()
+    attack = replace(sc.attack, threat="ConstSpeedOffset")
+    log = BeaconLog()
+    run(sc.world, attack, defence_for("none", seed=4), 4, record=False, log=log)
+    back = read_receptions(dataset / "ConstSpeedOffset")
+    assert len(back) == len(log.received)
+    assert sum(r.attack_type != 0 for r in back) == sum(
+        1 for _, _, mid in log.received if log.truth[mid]["attackType"])
+    for r in back:
+        if r.attack_type:  # the lie is 7 m/s at most over the truth (F2MD's range)
+            assert r.sender == 2 and r.receiver == 3
+
+
+def test_detectors_evaluate_on_the_logs(dataset: Path) -> None:
+    result = evaluate(dataset, "legacy")
+    speed = result["by_attack"]["ConstSpeedOffset"]
+    assert speed["recall"] > 0.9 and speed["precision"] == 1.0
+    # the ghosts' beacons are under pseudonyms: refused before any detector, all counted
+    refused = result["refused_unknown_sender"]
+    assert refused["messages"] == refused["attacked"] > 0
+    with pytest.raises(VeremiError, match="which VeReMi logs do not carry"):
+        evaluate(dataset, "residual_cusum")
+
+
+def test_a_broken_log_is_named(dataset: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "x"
+    folder.mkdir()
+    for p in (dataset / "GridSybil").iterdir():
+        (folder / p.name).write_bytes(p.read_bytes())
+    log = folder / "traceJSON-3-3-A0-0-0.json"
+    log.write_text(log.read_text() + "{not json\n")
+    with pytest.raises(VeremiError, match=r"traceJSON-3-3-A0-0-0.json:\d+: not JSON"):
+        read_receptions(folder)
+    (folder / "traceGroundTruthJSON-0.json").unlink()
+    with pytest.raises(VeremiError, match=r"no ground truth traceGroundTruthJSON-0\.json"):
+        read_receptions(folder)

@@ -1,0 +1,145 @@
+"""The plausibility checks: each fires on the attack it is for and stays quiet on honest
+heavy traffic."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from onboard.core.checks import (
+    CHECK_NAMES,
+    EMPTY_CHECKS,
+    CheckConfig,
+    ChecksScorer,
+    check_beacon_track,
+    confidence_score,
+    radar_speed_z,
+)
+from onboard.core.features import CHECK_FEATURES, FEATURE_NAMES, Features
+from onboard.core.messages import Beacon
+from sim_harness.attack import AttackConfig, AttackKind
+from sim_harness.channel import channel_config
+from sim_harness.scenarios import defence_for, scenario
+from sim_harness.threats import make_threat
+from sim_harness.world import run
+
+DT = 0.01
+CFG = CheckConfig()
+Z = {name: i for i, name in enumerate(CHECK_NAMES)}
+
+
+def cruising(k: int, v: float = 25.0, a: float = 0.0) -> Beacon:
+    """An honest predecessor at constant acceleration ``a`` from ``v`` (the platoon
+    model's lag settled: the command equals the acceleration)."""
+    t = k * DT
+    return Beacon(2, k + 1, t, 100.0 + v * t + 0.5 * a * t * t, v + a * t, a)
+
+
+def worst(name: str, steps: int = 300, **params: object) -> list[float]:
+    """The largest statistic of each check over a stream transformed by the attack from
+    beacon 100 on (after an honest warm-up)."""
+    threat = make_threat(name, params, 0, DT)
+    state, peak = EMPTY_CHECKS, [0.0] * 5
+    for k in range(steps):
+        b = cruising(k)
+        threat.hear(b._replace(sender_id=1, position_m=b.position_m + 6.0))
+        threat.hear(b._replace(sender_id=3, position_m=b.position_m - 6.0))
+        threat.observe(b)
+        for x in (threat.emit(b, k) if k >= 100 else [b]):
+            if x.sender_id != 2:
+                continue
+            state = check_beacon_track(state, x, DT, CFG)
+            peak = [max(p, z) for p, z in zip(peak, state.z, strict=True)]
+    return peak
+
+
+def test_honest_tracks_pass_every_check() -> None:
+    for a in (0.0, 2.0, -6.0):
+        state = EMPTY_CHECKS
+        for k in range(300):
+            state = check_beacon_track(state, cruising(k, a=a), DT, CFG)
+            assert max(state.z[:4]) < 0.2, (a, k, state.z)
+            assert state.z[Z["frequency"]] <= 0.51  # the nominal rate is half the bound
+
+
+@pytest.mark.parametrize("attack,check,params", [
+    ("RandomPos", "position", {}),
+    ("RandomPosOffset", "position", {}),
+    ("Disruptive", "position", {}),
+    ("RandomSpeedOffset", "speed", {}),
+    ("EventualStop", "speed", {"stop_probability": 1.0}),
+    ("ConstSpeedOffset", "position_speed", {}),
+    ("ConstPos", "position_speed", {}),
+    ("FeignedBraking", "position_speed", {}),
+    ("BoilingFrog", "position_speed", {"gamma": 0.01}),
+    ("AccelOffset", "accel_speed", {}),
+    ("BoilingFrog", "accel_speed", {"field": "accel", "gamma": 0.01}),
+    ("DoS", "frequency", {}),
+    ("DoSRandom", "frequency", {}),
+])
+def test_a_check_fires_on_the_attack_it_is_for(attack: str, check: str, params: dict
+                                               ) -> None:
+    peak = worst(attack, **params)
+    assert peak[Z[check]] > 1.0, dict(zip(CHECK_NAMES, peak, strict=False))
+
+
+def test_the_window_checks_hold_a_failure_past_the_windows_restart() -> None:
+    threat = make_threat("ConstSpeedOffset", {}, 0, DT)
+    state = EMPTY_CHECKS
+    fired = []
+    for k in range(400):
+        b = cruising(k)
+        state = check_beacon_track(state, threat.emit(b, k)[0] if k >= 100 else b, DT, CFG)
+        fired.append(state.z[Z["position_speed"]] > 1.0)
+    first = fired.index(True)
+    assert all(fired[first:])  # no gap at each 1 s restart
+
+
+def test_the_radar_check_is_the_windows_mean_residual() -> None:
+    assert radar_speed_z((0.0,) * 10, 50, CFG) == 0.0  # not half full: no verdict
+    assert radar_speed_z((0.6,) * 25, 50, CFG) == pytest.approx(2.0)
+    noise = tuple(np.random.default_rng(0).normal(0.0, 0.3, 50))
+    assert radar_speed_z(noise, 50, CFG) < 0.5
+
+
+def test_the_rules() -> None:
+    base = Features(*([0.0] * len(FEATURE_NAMES)))
+    at = FEATURE_NAMES.index(CHECK_FEATURES[0])
+    legacy, catch = ChecksScorer("legacy"), ChecksScorer("catch")
+
+    def with_z(*z: float) -> Features:
+        return base._replace(**dict(zip(CHECK_FEATURES, z, strict=False)))
+
+    assert at == 10 and len(CHECK_FEATURES) == len(CHECK_NAMES)
+    assert legacy.score(with_z(0.9, 0.9, 0.9), 0).report is False
+    assert legacy.score(with_z(0.0, 1.01), 0) == (1.0, True)
+    # two checks near their tolerance together: the confidence-weighted rule reports
+    assert catch.score(with_z(0.9, 0.9), 0).report is True
+    assert catch.score(with_z(0.9), 0).report is False
+    assert confidence_score((0.0,) * 6) == 0.0 and confidence_score((2.0,)) == 1.0
+    with pytest.raises(ValueError, match="unknown check rule 'strict'"):
+        ChecksScorer("strict")
+
+
+def test_bad_check_parameters_are_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="window_s"):
+        CheckConfig(window_s=0.0)
+
+
+@pytest.mark.parametrize("channel", ["ideal", "plexe"])
+def test_the_checks_stay_quiet_on_honest_heavy_traffic_over_20_seeds(channel: str) -> None:
+    """S3's merges, 800 m, no attack: no check fails on any follower-3 cycle, 20 seeds."""
+    sc = scenario("S3")
+    world = replace(sc.world, distance_m=800.0, channel=channel_config(channel))
+    defence = defence_for("rule", detector_model="legacy")
+    peak = np.zeros(len(CHECK_FEATURES))
+    for seed in range(20):
+        result = run(world, AttackConfig(kind=AttackKind.NONE), defence, seed)
+        assert result.trace is not None
+        f = result.trace.features[:, 10:]
+        scored = ~np.isnan(f[:, 0])
+        peak = np.maximum(peak, f[scored].max(axis=0))
+        assert result.detection_counts["fp"] == 0
+    assert (peak <= 1.0).all(), dict(zip(CHECK_NAMES, peak, strict=True))
