@@ -133,6 +133,15 @@ def radar_speed_z(residuals: tuple[float, ...], window_samples: int, cfg: CheckC
     return abs(sum(residuals) / n) / cfg.radar_speed_tolerance_mps
 
 
+def failed_checks(features: Features) -> int:
+    """Bit i set when check i (CHECK_NAMES) fails: the mode frame's ``checks`` signal."""
+    bits = 0
+    for i, z in enumerate(features[_FIRST_CHECK:]):
+        if z > 1.0:
+            bits |= 1 << i
+    return bits
+
+
 def legacy_report(z: tuple[float, ...]) -> bool:
     """F2MD's legacy rule: any check fails."""
     return max(z) > 1.0

@@ -12,7 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
-from onboard.core.checks import EMPTY_CHECKS, CheckState, check_beacon_track, radar_speed_z
+from onboard.core.checks import (
+    EMPTY_CHECKS,
+    CheckState,
+    check_beacon_track,
+    failed_checks,
+    radar_speed_z,
+)
 from onboard.core.config import CycleConfig, DefenderKind, Fallback, ValidityConfig
 from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
 from onboard.core.features import (
@@ -247,7 +253,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
         mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC
     command = guard(mode, reason, p_acc, detection.score,
-                    0.0 if profile is None else float(profile.p_attack))
+                    0.0 if profile is None else float(profile.p_attack),
+                    0 if features is None else failed_checks(features))
     outputs = _new_tuple(CycleOutputs, (command.mode, command.reason, p_acc, profile, bs,
                                         eps_filt, detection, tuple(rejected), features,
                                         command))

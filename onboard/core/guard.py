@@ -21,6 +21,7 @@ class ModeCommand(NamedTuple):
     p_acc: float  # in [0, 1]
     score: float  # in [0, 1]
     p_attack: float  # in [0, 1]; 0 when no game was solved
+    checks: int = 0  # bit i: plausibility check i (onboard.core.checks.CHECK_NAMES) failed
 
 
 def clamp_unit(value: float) -> tuple[float, bool]:
@@ -33,13 +34,13 @@ def clamp_unit(value: float) -> tuple[float, bool]:
 _new = tuple.__new__  # skips the NamedTuple's Python-level __new__: this runs every cycle
 
 
-def guard(mode: Mode, reason: Reason, p_acc: float, score: float, p_attack: float
-          ) -> ModeCommand:
+def guard(mode: Mode, reason: Reason, p_acc: float, score: float, p_attack: float,
+          checks: int = 0) -> ModeCommand:
     if 0.0 <= p_acc <= 1.0 and 0.0 <= score <= 1.0 and 0.0 <= p_attack <= 1.0:
-        return _new(ModeCommand, (mode, reason, p_acc, score, p_attack))  # NaN never here
+        return _new(ModeCommand, (mode, reason, p_acc, score, p_attack, checks))  # no NaN
     p_acc, ok_p = clamp_unit(p_acc)
     score, ok_s = clamp_unit(score)
     p_attack, ok_a = clamp_unit(p_attack)
     if not (ok_p and ok_s and ok_a):
         mode, reason = Mode.FAULT, reason | Reason.OUTPUT_GUARD
-    return ModeCommand(mode, reason, p_acc, score, p_attack)
+    return ModeCommand(mode, reason, p_acc, score, p_attack, checks)

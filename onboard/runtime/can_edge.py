@@ -86,7 +86,8 @@ def open_can_log(path: str) -> Any:
 def mode_values(command: ModeCommand) -> dict[str, float]:
     """GUARD_MODE's signals from the guarded command (one builder per outgoing frame)."""
     return {"mode": int(command.mode), "reason": int(command.reason) & 0xFF,
-            "p_acc": command.p_acc, "score": command.score, "p_attack": command.p_attack}
+            "p_acc": command.p_acc, "score": command.score, "p_attack": command.p_attack,
+            "checks": command.checks & 0xFF}
 
 
 class CanEdge:

@@ -143,3 +143,22 @@ def test_the_checks_stay_quiet_on_honest_heavy_traffic_over_20_seeds(channel: st
         peak = np.maximum(peak, f[scored].max(axis=0))
         assert result.detection_counts["fp"] == 0
     assert (peak <= 1.0).all(), dict(zip(CHECK_NAMES, peak, strict=True))
+
+
+def test_the_mode_frame_says_which_check_fired() -> None:
+    """GUARD_MODE's checks signal: bit i for check i, through the codec and the DBC."""
+    from onboard.core.checks import failed_checks
+    from onboard.core.guard import guard
+    from onboard.core.messages import Mode
+    from onboard.core.messages import Reason as R
+    from onboard.runtime.can_codec import CanCodec
+    from onboard.runtime.can_edge import mode_values
+
+    base = Features(*([0.0] * len(FEATURE_NAMES)))
+    f = base._replace(check_speed_z=3.0, check_frequency_z=1.5, check_position_z=0.9)
+    bits = failed_checks(f)
+    assert bits == (1 << Z["speed"]) | (1 << Z["frequency"])
+    codec = CanCodec()
+    data = codec.encode("GUARD_MODE", mode_values(guard(Mode.ACC, R.POLICY, 1.0, 1.0, 0.0,
+                                                        bits)), 0)
+    assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks"] == bits

@@ -42,7 +42,7 @@ def codec() -> CanCodec:
 SAMPLES = {
     RADAR: {"gap": 2.37, "rel_speed": -1.25, "status": 0},
     EGO: {"speed": 24.99, "accel": -3.142},
-    MODE: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52},
+    MODE: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52, "checks": 5},
     STATUS: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
                 "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450},
 }
@@ -167,7 +167,7 @@ def test_output_guard_never_lets_nan_reach_the_bus() -> None:
     assert values["p_acc"] == 1.0 and values["score"] == 1.0 and values["p_attack"] == 0.3
     CanCodec().strict_encode(MODE, values, 0)  # and it encodes strictly
     fine = guard(Mode.ACC, Reason.POLICY, 0.25, 1.2, -0.0)
-    assert fine == (Mode.ACC, Reason.POLICY, 0.25, 1.0, 0.0)  # clamped, not a fault
+    assert fine == (Mode.ACC, Reason.POLICY, 0.25, 1.0, 0.0, 0)  # clamped, not a fault
 
 
 def test_latency_histogram_quantiles() -> None:
