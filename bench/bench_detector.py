@@ -61,16 +61,18 @@ def checks() -> dict[str, float]:
         check_beacon_track,
         radar_speed_z,
     )
+    from onboard.core.features import WindowState, window_mean_mps
     from onboard.core.messages import Beacon
 
     cfg, n = CheckConfig(), 100_000
     beacons = [Beacon(2, k + 1, k * 0.01, 25.0 * k * 0.01, 25.0, 0.0) for k in range(n)]
     residuals = tuple(np.random.default_rng(2).normal(0, 0.3, 50).tolist())
+    window = WindowState(residuals, 0.0, 0.0, None)
     state = EMPTY_CHECKS
     t0 = time.perf_counter()
     for b in beacons:
         state = check_beacon_track(state, b, 0.01, cfg)
-        radar_speed_z(residuals, 50, cfg)
+        radar_speed_z(window_mean_mps(window), len(residuals), 50, cfg)
     step_us = (time.perf_counter() - t0) / n * 1e6
     rng = np.random.default_rng(3)
     rows = [Features(*rng.normal(0, 0.5, len(FEATURE_NAMES)).tolist()) for _ in range(n)]

@@ -104,9 +104,8 @@ def _replace_checked(cfg: AttackConfig, **changes: object) -> AttackConfig:
         raise ThreatError(str(err)) from err
 
 
-def boiling_frog_offset_mps(steps_attacked: int, gamma: float, vmax_mps: float) -> float:
-    """Eq. 1 with ``min``: the offset grows by gamma * Vmax a step and is capped at Vmax."""
-    return boiling_frog_offset(steps_attacked, gamma, vmax_mps)
+# eq. 1 on the speed field: the catalog's function (m/s when vmax is)
+boiling_frog_offset_mps = boiling_frog_offset
 
 
 def attack_probability(cfg: AttackConfig, eps_estimate_m: float) -> float:

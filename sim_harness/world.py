@@ -197,10 +197,7 @@ class InProcessLink:
             for b in beacons:
                 log.own.append((platoon.t_s, b))
         if air.every_step:  # the ideal radio: every beacon to every receiver, now
-            if log is not None:
-                self._every_step_logged(beacons, k, attacking, p_attack, platoon.t_s)
-            else:
-                self._every_step(beacons, k, attacking, p_attack)
+            self._every_step(beacons, k, attacking, p_attack, platoon.t_s)
             return
         if self.in_flight:
             for sender, receiver, (beacon, bad, offset) in self.in_flight.due(k):
@@ -251,9 +248,12 @@ class InProcessLink:
         return [(b, b is not beacon, b.speed_mps - beacon.speed_mps
                  if b.sender_id == sender else 0.0) for b in out]
 
-    def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float
-                    ) -> None:
-        pred, lead, new, attacked = self._pred, self._lead, self._new, self._attacked
+    def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float,
+                    t_s: float) -> None:
+        """The ideal radio: every beacon to every receiver in the step it is sent (logged
+        message by message when a dataset is taken)."""
+        pred, lead, new, attacked, log = self._pred, self._lead, self._new, self._attacked, \
+            self.log
         for sender, receivers in self._links:
             beacon = beacons[sender - 1]
             emitted = self._emit(beacon, sender, k, attacking, p_attack) \
@@ -261,8 +261,13 @@ class InProcessLink:
             for r in receivers:
                 if emitted is not None and r in attacked:
                     for item in emitted:
+                        if log is not None:
+                            log.receive(t_s, r, log.sent(sender, item[0], beacon,
+                                                         self.log_code if item[1] else 0))
                         self._deliver(r, *item)
                     continue
+                if log is not None:
+                    log.receive(t_s, r, log.sent(sender, beacon, beacon, 0))
                 if sender == r - 1:
                     pred[r] = beacon
                     if r == self.target:
@@ -270,24 +275,6 @@ class InProcessLink:
                 if sender == LEADER_ID:
                     lead[r] = beacon
                 new[r].append(beacon)
-        if self._held_malicious:
-            self.malicious = True
-
-    def _every_step_logged(self, beacons: list[Beacon], k: int, attacking: bool,
-                           p_attack: float, t_s: float) -> None:
-        """The ideal radio as ``_every_step``, every message and reception logged."""
-        log = self.log
-        for sender, receivers in self._links:
-            beacon = beacons[sender - 1]
-            emitted = self._emit(beacon, sender, k, attacking, p_attack) \
-                if sender == self.sender else None
-            for r in receivers:
-                items = emitted if emitted is not None and r in self._attacked \
-                    else [(beacon, False, 0.0)]
-                for b, bad, offset in items:
-                    log.receive(t_s, r, log.sent(sender, b, beacon,
-                                                 self.log_code if bad else 0))
-                    self._deliver(r, b, bad, offset)
         if self._held_malicious:
             self.malicious = True
 

@@ -124,13 +124,12 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
                              windows, count, state.held_frequency_z))
 
 
-def radar_speed_z(residuals: tuple[float, ...], window_samples: int, cfg: CheckConfig
-                  ) -> float:
-    """The speed-against-radar check from the detector's window of residuals."""
-    n = len(residuals)
+def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig) -> float:
+    """The speed-against-radar check from the detector's window: the mean of its ``n``
+    residuals (``window_samples`` when full)."""
     if 2 * n < window_samples or n == 0:
         return 0.0
-    return abs(sum(residuals) / n) / cfg.radar_speed_tolerance_mps
+    return abs(mean_mps) / cfg.radar_speed_tolerance_mps
 
 
 def failed_checks(features: Features) -> int:

@@ -28,6 +28,7 @@ from onboard.core.features import (
     make_features,
     speed_residual_mps,
     update_window,
+    window_mean_mps,
 )
 from onboard.core.game import Profile
 from onboard.core.guard import ModeCommand, guard
@@ -216,8 +217,10 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
         residual = speed_residual_mps(pred, radar, ego, now - pred.sent_s)
         window = update_window(window, residual, pred.seq, cfg.window)
-        zs = (*checks.z, radar_speed_z(window.residuals, cfg.window.samples, cfg.checks))
-        features = make_features(pred, leader, residual, window, zs)
+        mean = window_mean_mps(window)
+        zs = (*checks.z, radar_speed_z(mean, len(window.residuals), cfg.window.samples,
+                                       cfg.checks))
+        features = make_features(pred, leader, residual, window, mean, zs)
         if probe is not None:
             probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)

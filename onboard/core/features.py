@@ -88,12 +88,17 @@ def update_window(window: WindowState, residual_mps: float, seq: int, cfg: Windo
     return WindowState((*kept, residual_mps), up, down, seq)
 
 
-def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState,
-                  checks_z: tuple[float, ...] = (0.0,) * 6) -> Features:
+def window_mean_mps(window: WindowState) -> float:
+    """The mean residual over the window (0 while it is empty)."""
     residuals = window.residuals
-    mean = sum(residuals) / len(residuals) if residuals else 0.0
+    return sum(residuals) / len(residuals) if residuals else 0.0
+
+
+def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState,
+                  mean_mps: float, checks_z: tuple[float, ...]) -> Features:
+    """``mean_mps``: :func:`window_mean_mps` of ``window`` (the cycle needs it twice)."""
     return _new(Features, (pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
-                           leader.speed_mps, leader.accel_mps2, residual_mps, mean,
+                           leader.speed_mps, leader.accel_mps2, residual_mps, mean_mps,
                            window.cusum_up_mps, window.cusum_down_mps, *checks_z))
 
 

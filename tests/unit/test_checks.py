@@ -98,10 +98,10 @@ def test_the_window_checks_hold_a_failure_past_the_windows_restart() -> None:
 
 
 def test_the_radar_check_is_the_windows_mean_residual() -> None:
-    assert radar_speed_z((0.0,) * 10, 50, CFG) == 0.0  # not half full: no verdict
-    assert radar_speed_z((0.6,) * 25, 50, CFG) == pytest.approx(2.0)
-    noise = tuple(np.random.default_rng(0).normal(0.0, 0.3, 50))
-    assert radar_speed_z(noise, 50, CFG) < 0.5
+    assert radar_speed_z(0.0, 10, 50, CFG) == 0.0  # not half full: no verdict
+    assert radar_speed_z(0.6, 25, 50, CFG) == pytest.approx(2.0)
+    noise = np.random.default_rng(0).normal(0.0, 0.3, 50)
+    assert radar_speed_z(float(noise.mean()), 50, 50, CFG) < 0.5
 
 
 def test_the_rules() -> None:
