@@ -28,6 +28,7 @@ from onboard.runtime.beacon_wire import encode_beacon
 from onboard.runtime.can_codec import (
     EGO,
     MODE,
+    POSITION,
     RADAR,
     CanCodec,
     FrameError,
@@ -90,8 +91,12 @@ class VcanRig:
             radar = self.codec.encode(RADAR, {"gap": 2.0 + rng.gauss(0, 0.1),
                                               "rel_speed": rng.gauss(0, 0.1), "status": 0}, k)
             ego = self.codec.encode(EGO, {"speed": SPEED, "accel": 0.0}, k)
+            # the predecessor's front at 1000 + 0.2 k, 4 m long, 2 m ahead of us
+            here = self.codec.encode(POSITION, {"position": 1000.0 + 0.2 * k - 6.0}, k)
             ids = self.codec.ids
             self.bus.send(can.Message(arbitration_id=ids.radar, data=radar, is_extended_id=False))
+            self.bus.send(can.Message(arbitration_id=ids.position, data=here,
+                                      is_extended_id=False))
             self.bus.send(can.Message(arbitration_id=ids.ego, data=ego, is_extended_id=False))
             time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
 

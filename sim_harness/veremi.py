@@ -281,9 +281,9 @@ def features_of(receptions: list[Reception], interval_s: float,
                 continue
             last_seq = seq
             state = check_beacon_track(state, b._replace(seq=seq), interval_s, cfg)
-            values = [b.position_m, b.speed_mps, b.accel_mps2, leader.position_m,
-                      leader.speed_mps, leader.accel_mps2, 0.0, 0.0, 0.0, 0.0, *state.z, 0.0]
-            rows.append(Features(*values))
+            rows.append(Features(b.position_m, b.speed_mps, b.accel_mps2, leader.position_m,
+                                 leader.speed_mps, leader.accel_mps2, 0.0, 0.0, 0.0, 0.0,
+                                 0.0, 0.0, 0.0, 0.0, *state.z, 0.0, 0.0, state.kalman_z))
             labels.append(r.attack_type)
     assert all(len(f) == len(FEATURE_NAMES) for f in rows[:1])
     return rows, labels
@@ -292,7 +292,7 @@ def features_of(receptions: list[Reception], interval_s: float,
 # what a VeReMi log lets us compute: the paper's beacon features and the track checks
 AVAILABLE = frozenset(FEATURE_NAMES[:6]) | frozenset(
     ("check_position_z", "check_speed_z", "check_position_speed_z", "check_accel_speed_z",
-     "check_frequency_z"))
+     "check_frequency_z", "check_kalman_z"))
 
 
 def _scores(model: str, rows: list[Features]) -> list[bool]:

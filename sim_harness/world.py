@@ -339,7 +339,7 @@ class CoreModes:
     def modes(self, platoon: Platoon, link: InProcessLink) -> list[Mode]:
         t = platoon.t_s
         modes, states, outputs = self._modes, self.states, self.outputs
-        v, a = platoon.v, platoon.a
+        v, a, x = platoon.v, platoon.a, platoon.x
         # the in-process link knows which beacons were the attacker's; the live radio's
         # injectors are processes of their own, so a live run counts no confusion
         truth: bool | None = getattr(link, "malicious", None)
@@ -352,7 +352,7 @@ class CoreModes:
                 t, tuple(delivered) if delivered else (),
                 # no target beyond the radar's range: the status the daemon would get
                 _new(RadarSample, (max(gap, 0.0), rel, platoon.radar_sees(vid), t)),
-                _new(EgoSample, (v[i], a[i], t)), ()))
+                _new(EgoSample, (v[i], a[i], t, x[i])), ()))
             if needs_truth:
                 scorer.set_truth(link.truth_offset_mps(vid))  # type: ignore[attr-defined]
             states[vid], out = step(states[vid], inputs, cfg, scorer)

@@ -16,7 +16,14 @@ the confidence-weighted rule (CaTCh's idea) weighs how far each is past its tole
   (a rate, not the spacing of two: a sender that catches up after a stall sends a burst at
   its usual rate);
 - speed against the radar: the mean, over the detector's window, of the claimed speed
-  minus the radar's (ego speed + relative speed), once the window is half full.
+  minus the radar's (ego speed + relative speed), once the window is half full;
+- gap against the radar (F2MD's range and proximity plausibility, with the radar for the
+  range): the gap the beacon claims (its front position carried to now, minus its length,
+  minus the ego's position) against the radar's, each cycle; it needs the ego's position
+  (EGO_POSITION) and does not judge without it;
+- a Kalman filter of the track: claimed position and speed as measurements of a
+  constant-acceleration model driven by the claimed commands through the engine lag; the
+  normalised innovation (its chi-square statistic, two degrees of freedom) against a gate.
 
 The windowed checks report the larger of the running window and the last full one, so a
 failure does not vanish when a window restarts, and judge from the second window on (the
@@ -55,6 +62,18 @@ class CheckConfig:
     radar_speed_tolerance_mps: float = spec(0.3, gt=0, doc="of the window's mean speed "
                                             "residual (radar sd 0.3 m/s: 7 sd of a 50-beacon "
                                             "mean)")
+    vehicle_length_m: float = spec(4.0, gt=0, le=50, doc="the predecessor's, between its "
+                                   "beaconed front and the rear the radar sees (Plexe's "
+                                   "4 m car)")
+    radar_gap_tolerance_m: float = spec(2.0, gt=0, doc="of the claimed gap against the "
+                                        "radar's, each cycle (radar sd 0.3 m: 6.7 sd)")
+    kalman_position_sd_m: float = spec(0.5, gt=0, doc="the Kalman filter's measurement "
+                                       "noise of a claimed position")
+    kalman_speed_sd_mps: float = spec(0.2, gt=0, doc="of a claimed speed")
+    kalman_accel_sd_mps2: float = spec(1.0, gt=0, doc="its process noise: how far the "
+                                       "true acceleration strays from the lagged commands")
+    kalman_gate: float = spec(32.2, gt=0, doc="the innovation's chi-square (2 dof) at "
+                              "which the check fails (a Gaussian exceeds it once in 10^7)")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -72,13 +91,48 @@ class CheckState(NamedTuple):
     windows: int = 0  # full windows so far: the windowed checks judge from the first on
     count: int = 0  # beacons since the anchor
     held_frequency_z: float = 0.0
+    kalman: tuple[float, float, float, float, float] = (0.0,) * 5  # p, v, P00, P01, P11
+    kalman_z: float = 0.0
 
 
+# In the order of the mode frame's ``checks`` bits (and of the features)
 CHECK_NAMES = ("position", "speed", "position_speed", "accel_speed", "frequency",
-               "speed_radar")
+               "speed_radar", "gap_radar", "kalman")
 N_CHECKS = len(CHECK_NAMES)
-NO_Z = (0.0,) * (N_CHECKS - 1)  # the track's checks (the radar's is the cycle's)
-EMPTY_CHECKS = CheckState(None, 0.0, None, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0)
+NO_Z = (0.0,) * 5  # the track's windowless and windowed checks (state.z)
+EMPTY_CHECKS = CheckState(None, 0.0, None, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0, (0.0,) * 5,
+                          0.0)
+
+
+def _kalman_start(b: Beacon, cfg: CheckConfig) -> tuple[float, float, float, float, float]:
+    return (b.position_m, b.speed_mps, cfg.kalman_position_sd_m ** 2, 0.0,
+            cfg.kalman_speed_sd_mps ** 2)
+
+
+def kalman_step(track: tuple[float, float, float, float, float], b: Beacon, dt: float,
+                accel_mps2: float, cfg: CheckConfig
+                ) -> tuple[tuple[float, float, float, float, float], float]:
+    """One predict-update of the predecessor's (position, speed) on beacon ``b``, ``dt``
+    after the last, driven by ``accel_mps2`` (the lagged claimed commands); the new track
+    and the innovation's chi-square statistic."""
+    p, v, p00, p01, p11 = track
+    q = cfg.kalman_accel_sd_mps2 ** 2
+    dt2 = dt * dt
+    p = p + v * dt + 0.5 * accel_mps2 * dt2
+    v = v + accel_mps2 * dt
+    p00 = p00 + 2.0 * dt * p01 + dt2 * p11 + 0.25 * q * dt2 * dt2
+    p01 = p01 + dt * p11 + 0.5 * q * dt2 * dt
+    p11 = p11 + q * dt2
+    y0, y1 = b.position_m - p, b.speed_mps - v
+    s00, s01, s11 = p00 + cfg.kalman_position_sd_m ** 2, p01, p11 + cfg.kalman_speed_sd_mps ** 2
+    det = s00 * s11 - s01 * s01
+    nis = (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / det
+    k00, k01 = (p00 * s11 - p01 * s01) / det, (p01 * s00 - p00 * s01) / det
+    k10, k11 = (p01 * s11 - p11 * s01) / det, (p11 * s00 - p01 * s01) / det
+    new = (p + k00 * y0 + k01 * y1, v + k10 * y0 + k11 * y1,
+           p00 - (k00 * p00 + k01 * p01), p01 - (k00 * p01 + k01 * p11),
+           p11 - (k10 * p01 + k11 * p11))
+    return new, nis
 
 
 def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: CheckConfig
@@ -88,7 +142,8 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     last = state.last
     if last is None or b.seq == last.seq:
         if last is None:
-            return _new(CheckState, (b, b.accel_mps2, b, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0))
+            return _new(CheckState, (b, b.accel_mps2, b, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0,
+                                     _kalman_start(b, cfg), 0.0))
         return state
     dt = b.sent_s - last.sent_s
     count = state.count + 1
@@ -108,6 +163,9 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     gained = state.gained_mps + accel * step
     z_ps = abs(b.position_m - anchor.position_m - travelled) / cfg.position_tolerance_m
     z_as = abs(b.speed_mps - anchor.speed_mps - gained) / cfg.speed_tolerance_mps
+    # the filter is driven by the lagged commands over the interval (their mean at its ends)
+    track, nis = kalman_step(state.kalman, b, step, 0.5 * (state.accel_lag_mps2 + accel), cfg)
+    z_kalman = math.sqrt(max(nis, 0.0) / cfg.kalman_gate)
     held_ps, held_as, windows = (state.held_position_speed_z, state.held_accel_speed_z,
                                  state.windows)
     z_freq = max(z_count, state.held_frequency_z)
@@ -119,9 +177,9 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
         if not windows:
             z_ps = z_as = 0.0
         return _new(CheckState, (b, accel, b, 0.0, 0.0, z_ps, z_as, z, windows + 1, 0,
-                                 z_count))
+                                 z_count, track, z_kalman))
     return _new(CheckState, (b, accel, anchor, travelled, gained, held_ps, held_as, z,
-                             windows, count, state.held_frequency_z))
+                             windows, count, state.held_frequency_z, track, z_kalman))
 
 
 def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig) -> float:
@@ -130,6 +188,11 @@ def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig
     if 2 * n < window_samples or n == 0:
         return 0.0
     return abs(mean_mps) / cfg.radar_speed_tolerance_mps
+
+
+def radar_gap_z(gap_residual_m: float, cfg: CheckConfig) -> float:
+    """The gap-against-radar check from the cycle's gap residual (claimed minus radar)."""
+    return abs(gap_residual_m) / cfg.radar_gap_tolerance_m
 
 
 def failed_checks(features: Features) -> int:

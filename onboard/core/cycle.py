@@ -17,6 +17,7 @@ from onboard.core.checks import (
     CheckState,
     check_beacon_track,
     failed_checks,
+    radar_gap_z,
     radar_speed_z,
 )
 from onboard.core.config import CycleConfig, DefenderKind, Fallback, ValidityConfig
@@ -25,6 +26,7 @@ from onboard.core.features import (
     EMPTY_WINDOW,
     Features,
     WindowState,
+    claimed_gap_m,
     make_features,
     speed_residual_mps,
     update_window,
@@ -215,12 +217,21 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         assert pred is not None and leader is not None and radar is not None and ego is not None
         # the predecessor's claimed speed carried forward to now by its claimed
         # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
-        residual = speed_residual_mps(pred, radar, ego, now - pred.sent_s)
+        age = now - pred.sent_s
+        residual = speed_residual_mps(pred, radar, ego, age)
         window = update_window(window, residual, pred.seq, cfg.window)
         mean = window_mean_mps(window)
+        gap = claimed_gap_m(pred, ego, cfg.checks.vehicle_length_m, age)
+        if gap is None:  # no ego position: the gap terms are not known
+            gap_error = gap_residual = z_gap = 0.0
+        else:
+            gap_error = gap - cfg.spacing.desired_gap_m
+            gap_residual = gap - radar.gap_m
+            z_gap = radar_gap_z(gap_residual, cfg.checks)
         zs = (*checks.z, radar_speed_z(mean, len(window.residuals), cfg.window.samples,
-                                       cfg.checks))
-        features = make_features(pred, leader, residual, window, mean, zs)
+                                       cfg.checks), z_gap, checks.kalman_z)
+        features = make_features(pred, leader, ego, residual, window, mean, gap_error,
+                                 gap_residual, zs)
         if probe is not None:
             probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)

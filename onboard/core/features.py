@@ -26,6 +26,14 @@ class Features(NamedTuple):
     residual_mean_mps: float  # mean of the residual over the window
     residual_cusum_up_mps: float  # one-sided CUSUM statistics of the residual
     residual_cusum_down_mps: float
+    # the terms of the CACC law the paper's DNN is trained on (its supplementary materials):
+    # the speed errors to predecessor and leader (theirs minus ego's) and the spacing error
+    # the beacons claim (the predecessor's front carried to now, minus its length and the
+    # ego's position, minus the desired gap); the gap terms are 0 without an ego position
+    pred_speed_error_mps: float = 0.0
+    leader_speed_error_mps: float = 0.0
+    gap_error_m: float = 0.0
+    gap_residual_m: float = 0.0  # the claimed gap minus the radar's
     # the plausibility checks of the predecessor's track (onboard.core.checks): each its
     # deviation in units of its tolerance, > 1 failing
     check_position_z: float = 0.0
@@ -34,13 +42,18 @@ class Features(NamedTuple):
     check_accel_speed_z: float = 0.0
     check_frequency_z: float = 0.0
     check_speed_radar_z: float = 0.0
+    check_gap_radar_z: float = 0.0
+    check_kalman_z: float = 0.0
 
 
 FEATURE_NAMES: tuple[str, ...] = Features._fields
 PAPER_FEATURES = FEATURE_NAMES[:6]
 RESIDUAL_FEATURES = ("speed_residual_mps", "residual_mean_mps", "residual_cusum_up_mps",
                      "residual_cusum_down_mps")
-CHECK_FEATURES = FEATURE_NAMES[10:]
+# the five terms of the CACC law (the paper's DNN inputs, per its supplementary materials)
+CACC_FEATURES = ("pred_accel_mps2", "leader_accel_mps2", "pred_speed_error_mps",
+                 "leader_speed_error_mps", "gap_error_m")
+CHECK_FEATURES = FEATURE_NAMES[FEATURE_NAMES.index("check_position_z"):]
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,12 +107,26 @@ def window_mean_mps(window: WindowState) -> float:
     return sum(residuals) / len(residuals) if residuals else 0.0
 
 
-def make_features(pred: Beacon, leader: Beacon, residual_mps: float, window: WindowState,
-                  mean_mps: float, checks_z: tuple[float, ...]) -> Features:
+def claimed_gap_m(pred: Beacon, ego: EgoSample, length_m: float, age_s: float) -> float | None:
+    """The gap the predecessor's beacon claims: its front carried ``age_s`` forward by its
+    speed and acceleration, minus its length and the ego's position (None without one)."""
+    if ego.position_m is None:
+        return None
+    front = pred.position_m
+    if age_s > 0.0:
+        front += (pred.speed_mps + 0.5 * pred.accel_mps2 * age_s) * age_s
+    return front - length_m - ego.position_m
+
+
+def make_features(pred: Beacon, leader: Beacon, ego: EgoSample, residual_mps: float,
+                  window: WindowState, mean_mps: float, gap_error_m: float,
+                  gap_residual_m: float, checks_z: tuple[float, ...]) -> Features:
     """``mean_mps``: :func:`window_mean_mps` of ``window`` (the cycle needs it twice)."""
+    v = ego.speed_mps
     return _new(Features, (pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
                            leader.speed_mps, leader.accel_mps2, residual_mps, mean_mps,
-                           window.cusum_up_mps, window.cusum_down_mps, *checks_z))
+                           window.cusum_up_mps, window.cusum_down_mps, pred.speed_mps - v,
+                           leader.speed_mps - v, gap_error_m, gap_residual_m, *checks_z))
 
 
 _new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

@@ -28,6 +28,9 @@ class EgoSample(NamedTuple):
     speed_mps: float
     accel_mps2: float
     t_s: float
+    # along the route, in the beacons' coordinate (EGO_POSITION); None where the vehicle
+    # has no such frame: the checks of the claimed gap then do not judge
+    position_m: float | None = None
 
 
 class CycleInputs(NamedTuple):

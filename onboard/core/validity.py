@@ -43,10 +43,12 @@ def check_radar(radar: RadarSample, cfg: ValidityConfig) -> Reject | None:
 
 
 def check_ego(ego: EgoSample, cfg: ValidityConfig) -> Reject | None:
+    position = 0.0 if ego.position_m is None else ego.position_m
     if not (math.isfinite(ego.speed_mps) and math.isfinite(ego.accel_mps2)
-            and math.isfinite(ego.t_s)):
+            and math.isfinite(ego.t_s) and math.isfinite(position)):
         return Reject.EGO_NOT_FINITE
     if not (0.0 <= ego.speed_mps <= cfg.max_speed_mps
-            and abs(ego.accel_mps2) <= cfg.max_abs_accel_mps2):
+            and abs(ego.accel_mps2) <= cfg.max_abs_accel_mps2
+            and abs(position) <= cfg.max_abs_position_m):
         return Reject.EGO_OUT_OF_RANGE
     return None

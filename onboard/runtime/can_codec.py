@@ -15,6 +15,8 @@ from onboard.runtime.resources import dbc_path as dbc_path_default
 
 # The messages the daemon reads and writes, by their DBC names
 RADAR, EGO, MODE, STATUS = "RADAR_TRACK", "EGO_STATE", "GUARD_MODE", "GUARD_STATUS"
+POSITION = "EGO_POSITION"  # optional: a DBC without it leaves the gap checks off
+NO_FRAME = -1
 COUNTER_MODULO = 16
 
 
@@ -68,6 +70,7 @@ class FrameIds(NamedTuple):
     ego: int
     mode: int
     status: int
+    position: int = NO_FRAME  # EGO_POSITION's, where the DBC has it
 
 
 class _Field(NamedTuple):
@@ -144,7 +147,8 @@ class CanCodec:
         missing = [n for n in (RADAR, EGO, MODE, STATUS) if n not in names]
         if missing:
             raise CanCodecError(f"{dbc_path}: no message {', '.join(missing)}")
-        self.ids = FrameIds(*(names[n].frame_id for n in (RADAR, EGO, MODE, STATUS)))
+        self.ids = FrameIds(*(names[n].frame_id for n in (RADAR, EGO, MODE, STATUS)),
+                            names[POSITION].frame_id if POSITION in names else NO_FRAME)
         self._by_name = {n: m.frame_id for n, m in names.items()}
         try:
             self._compiled = {i: CompiledMessage(m) for i, m in self._messages.items()}

@@ -24,6 +24,11 @@ from onboard.runtime.ratelog import RateLimitedLog
 log = logging.getLogger(__name__)
 
 
+# An ego sample carries the newest EGO_POSITION this long (a GNSS fix at 10 Hz or faster);
+# after that the position is unknown and the checks that need it do not judge.
+POSITION_HOLD_S = 0.1
+
+
 class CanEdgeError(RuntimeError):
     pass
 
@@ -105,6 +110,11 @@ class CanEdge:
         self._radar_ok = codec.radar_ok
         self.radar_stream: StreamState = NEW_STREAM
         self.ego_stream: StreamState = NEW_STREAM
+        self.position_stream: StreamState = NEW_STREAM
+        # the newest valid EGO_POSITION (m, when read): each ego sample carries it while it
+        # is at most POSITION_HOLD_S old
+        self._position: tuple[float, float] | None = None
+        self._said_no_position = False
         self._mode_counter = 0
         self._status_counter = 0
         self._log = RateLimitedLog(log)
@@ -123,7 +133,7 @@ class CanEdge:
         radar: RadarSample | None = None
         ego: EgoSample | None = None
         rejects: list[Reject] = []
-        radar_id, ego_id = self.ids.radar, self.ids.ego
+        radar_id, ego_id, position_id = self.ids.radar, self.ids.ego, self.ids.position
         for _ in range(self.cfg.max_frames_per_cycle):
             msg = self.bus.recv(timeout=0.0)
             if msg is None:
@@ -155,13 +165,33 @@ class CanEdge:
                 self.last_frames[ego_id] = data
                 self.ego_stream, reason = stream_update(self.ego_stream, decoded.counter)
                 if reason is None and self.ego_stream.valid:
-                    ego = EgoSample(decoded.values["speed"], decoded.values["accel"], now_s)
+                    ego = EgoSample(decoded.values["speed"], decoded.values["accel"], now_s,
+                                    self._held_position(now_s))
+                    if ego.position_m is None and not self._said_no_position:
+                        self._said_no_position = True  # once, until a position comes back
+                        log.warning("no EGO_POSITION (0x%X) within %.1f s of EGO_STATE: the "
+                                    "checks of the gap the beacons claim do not judge",
+                                    position_id, POSITION_HOLD_S)
+            elif decoded.frame_id == position_id:
+                self.last_frames[position_id] = data
+                self.position_stream, reason = stream_update(self.position_stream,
+                                                             decoded.counter)
+                if reason is None and self.position_stream.valid:
+                    self._position = (decoded.values["position"], now_s)
+                    self._said_no_position = False
+                    if ego is not None:  # the ego frame came first this cycle
+                        ego = ego._replace(position_m=self._position[0])
             else:
                 continue
             if reason is not None:
                 rejects.append(reason)
                 self._log.warning(reason.name, "CAN stream %s: %s", decoded.name, reason.name)
         return radar, ego, rejects
+
+    def _held_position(self, now_s: float) -> float | None:
+        if self._position is None or now_s - self._position[1] > POSITION_HOLD_S:
+            return None
+        return self._position[0]
 
     def send_mode(self, command: ModeCommand) -> None:
         self._send(self.ids.mode, mode_values(command), self._mode_counter)

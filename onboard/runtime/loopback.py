@@ -10,7 +10,7 @@ import time
 
 from onboard.core.messages import Beacon
 from onboard.runtime.beacon_wire import encode_beacon
-from onboard.runtime.can_codec import EGO, RADAR, CanCodec
+from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec
 from onboard.runtime.signals import stop_on_signals
 from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, open_session
@@ -54,7 +54,12 @@ def main(argv: list[str] | None = None) -> int:
             radar = codec.encode(RADAR, {"gap": GAP_M + rng.gauss(0, 0.3),
                                             "rel_speed": rng.gauss(0, 0.3), "status": 0}, k)
             ego = codec.encode(EGO, {"speed": SPEED_MPS, "accel": 0.0}, k)
+            # behind the predecessor (4 m long, front at +6 m) by the radar's gap
+            here = codec.encode(POSITION, {"position": 1000.0 + SPEED_MPS * k * 0.01
+                                           + 6.0 - 4.0 - GAP_M}, k)
             bus.send(can.Message(arbitration_id=codec.ids.radar, data=radar, is_extended_id=False))
+            bus.send(can.Message(arbitration_id=codec.ids.position, data=here,
+                                 is_extended_id=False))
             bus.send(can.Message(arbitration_id=codec.ids.ego, data=ego, is_extended_id=False))
             k += 1
     finally:

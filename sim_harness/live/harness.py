@@ -25,7 +25,7 @@ import numpy as np
 
 from onboard.core.messages import Beacon, Mode, Reason
 from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
-from onboard.runtime.can_codec import EGO, RADAR, CanCodec, FrameError
+from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec, FrameError
 from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.live.radio import RadioMedium, listens_to, rx_key
 from sim_harness.platoon import (
@@ -349,8 +349,8 @@ class DaemonModes:
 
     def send_sensors(self, platoon: Platoon, still_noise: tuple[list[float], list[float]] | None
                      ) -> None:
-        """Each defended follower's RADAR_TRACK and EGO_STATE of this step (standing still:
-        with ``still_noise``, the radar noise drawn for the wait)."""
+        """Each defended follower's RADAR_TRACK, EGO_POSITION and EGO_STATE of this step
+        (standing still: with ``still_noise``, the radar noise drawn for the wait)."""
         t_s, v, a = platoon.t_s, platoon.v, platoon.a
         for vid, veh in self.vehicles.items():
             flood = self.can_flood_per_step.get(vid, 0)
@@ -370,8 +370,11 @@ class DaemonModes:
                                               "rel_speed": rel, "status": status},
                                       veh.counter)
             ego = self.codec.encode(EGO, {"speed": v[i], "accel": a[i]}, veh.counter)
+            position = self.codec.encode(POSITION, {"position": platoon.x[i]}, veh.counter)
             veh.counter = (veh.counter + 1) % 16
             veh.bus.send(can.Message(arbitration_id=self.ids.radar, data=radar,
+                                     is_extended_id=False))
+            veh.bus.send(can.Message(arbitration_id=self.ids.position, data=position,
                                      is_extended_id=False))
             veh.bus.send(can.Message(arbitration_id=self.ids.ego, data=ego,
                                      is_extended_id=False))

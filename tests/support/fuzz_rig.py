@@ -154,7 +154,7 @@ class FuzzRig:
             return [Frame(fid, good[:n], Reject.CAN_BAD_LENGTH)]
         if kind == "unknown_id":
             other = rng.choice([i for i in range(0x100, 0x140)
-                                if i not in (ids.radar, ids.ego)])
+                                if i not in (ids.radar, ids.ego, ids.position)])
             return [Frame(other, good, Reject.CAN_UNKNOWN_ID)]
         if kind == "own_id":
             return [Frame(rng.choice((ids.mode, ids.status)), good, Reject.CAN_FOREIGN_OWN_ID)]
@@ -175,7 +175,7 @@ class FuzzRig:
         ids = self.ids
         if fid in (ids.mode, ids.status):
             return Frame(fid, data, Reject.CAN_FOREIGN_OWN_ID)
-        if fid not in (ids.radar, ids.ego):
+        if fid not in (ids.radar, ids.ego, ids.position):
             return Frame(fid, data, Reject.CAN_UNKNOWN_ID)
         if len(data) != 8:
             return Frame(fid, data, Reject.CAN_BAD_LENGTH)

@@ -13,6 +13,7 @@ from onboard.core.checks import (
     EMPTY_CHECKS,
     CheckConfig,
     ChecksScorer,
+    CheckState,
     check_beacon_track,
     confidence_score,
     radar_speed_z,
@@ -41,7 +42,7 @@ def worst(name: str, steps: int = 300, **params: object) -> list[float]:
     """The largest statistic of each check over a stream transformed by the attack from
     beacon 100 on (after an honest warm-up)."""
     threat = make_threat(name, params, 0, DT)
-    state, peak = EMPTY_CHECKS, [0.0] * 5
+    state, peak = EMPTY_CHECKS, [0.0] * 6
     for k in range(steps):
         b = cruising(k)
         threat.hear(b._replace(sender_id=1, position_m=b.position_m + 6.0))
@@ -51,8 +52,15 @@ def worst(name: str, steps: int = 300, **params: object) -> list[float]:
             if x.sender_id != 2:
                 continue
             state = check_beacon_track(state, x, DT, CFG)
-            peak = [max(p, z) for p, z in zip(peak, state.z, strict=True)]
-    return peak
+            peak = [max(p, z) for p, z in zip(peak, track_z(state), strict=True)]
+    return dict(zip(TRACK_CHECKS, peak, strict=True))
+
+
+TRACK_CHECKS = (*CHECK_NAMES[:5], "kalman")  # the checks of the beacons alone
+
+
+def track_z(state: CheckState) -> tuple[float, ...]:
+    return (*state.z, state.kalman_z)
 
 
 def test_honest_tracks_pass_every_check() -> None:
@@ -61,6 +69,7 @@ def test_honest_tracks_pass_every_check() -> None:
         for k in range(300):
             state = check_beacon_track(state, cruising(k, a=a), DT, CFG)
             assert max(state.z[:4]) < 0.2, (a, k, state.z)
+            assert state.kalman_z < 0.2, (a, k, state.kalman_z)
             assert state.z[Z["frequency"]] <= 0.51  # the nominal rate is half the bound
 
 
@@ -78,11 +87,23 @@ def test_honest_tracks_pass_every_check() -> None:
     ("BoilingFrog", "accel_speed", {"field": "accel", "gamma": 0.01}),
     ("DoS", "frequency", {}),
     ("DoSRandom", "frequency", {}),
+    ("ConstPosOffset", "kalman", {}),
+    ("ConstSpeed", "kalman", {}),
+    ("RandomSpeedOffset", "kalman", {}),
+    ("DataReplay", "kalman", {}),
+    ("StaleMessages", "kalman", {}),
 ])
 def test_a_check_fires_on_the_attack_it_is_for(attack: str, check: str, params: dict
                                                ) -> None:
     peak = worst(attack, **params)
-    assert peak[Z[check]] > 1.0, dict(zip(CHECK_NAMES, peak, strict=False))
+    assert peak[check] > 1.0, peak
+
+
+def test_the_kalman_check_finds_a_slow_speed_drift() -> None:
+    """The paper's boiling frog (gamma 0.001 a beacon) passes the windowless checks; the
+    filter's innovation grows past its gate within 9 s of the onset."""
+    peak = worst("BoilingFrog", steps=1000)
+    assert peak["kalman"] > 1.0 and peak["speed"] == 0.0, peak
 
 
 def test_the_window_checks_hold_a_failure_past_the_windows_restart() -> None:
@@ -112,7 +133,7 @@ def test_the_rules() -> None:
     def with_z(*z: float) -> Features:
         return base._replace(**dict(zip(CHECK_FEATURES, z, strict=False)))
 
-    assert at == 10 and len(CHECK_FEATURES) == len(CHECK_NAMES)
+    assert at == 14 and len(CHECK_FEATURES) == len(CHECK_NAMES)
     assert legacy.score(with_z(0.9, 0.9, 0.9), 0).report is False
     assert legacy.score(with_z(0.0, 1.01), 0) == (1.0, True)
     # two checks near their tolerance together: the confidence-weighted rule reports
@@ -138,7 +159,7 @@ def test_the_checks_stay_quiet_on_honest_heavy_traffic_over_20_seeds(channel: st
     for seed in range(20):
         result = run(world, AttackConfig(kind=AttackKind.NONE), defence, seed)
         assert result.trace is not None
-        f = result.trace.features[:, 10:]
+        f = result.trace.features[:, FEATURE_NAMES.index(CHECK_FEATURES[0]):]
         scored = ~np.isnan(f[:, 0])
         peak = np.maximum(peak, f[scored].max(axis=0))
         assert result.detection_counts["fp"] == 0
@@ -162,3 +183,60 @@ def test_the_mode_frame_says_which_check_fired() -> None:
     data = codec.encode("GUARD_MODE", mode_values(guard(Mode.ACC, R.POLICY, 1.0, 1.0, 0.0,
                                                         bits)), 0)
     assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks"] == bits
+
+
+def _cycle(offset_m: float, with_position: bool, cycles: int = 150) -> list:
+    """The cycle core on an honest cruise 2 m behind the predecessor (radar noise-free),
+    the predecessor's claimed position moved by ``offset_m`` from cycle 100."""
+    from onboard.core.config import CycleConfig
+    from onboard.core.cycle import initial_state, step
+    from onboard.core.messages import CycleInputs, EgoSample, RadarSample
+
+    cfg, scorer = CycleConfig(), ChecksScorer("legacy")
+    state, outs = initial_state(0.0), []
+    for k in range(cycles):
+        t = k * DT
+        pred = cruising(k)
+        if k >= 100:
+            pred = pred._replace(position_m=pred.position_m + offset_m)
+        leader = pred._replace(sender_id=1, position_m=pred.position_m + 6.0)
+        ego_x = cruising(k).position_m - 4.0 - 2.0
+        ego = EgoSample(25.0, 0.0, t, ego_x if with_position else None)
+        state, out = step(state, CycleInputs(t, (leader, pred), RadarSample(2.0, 0.0, True, t),
+                                             ego), cfg, scorer)
+        outs.append(out)
+    return outs
+
+
+def test_the_gap_check_compares_the_claimed_gap_with_the_radar() -> None:
+    honest = _cycle(0.0, True)
+    assert all(o.features.check_gap_radar_z < 0.01 for o in honest[5:])
+    assert all(abs(o.features.gap_error_m) < 0.01 for o in honest[5:])  # at the 2 m gap
+    moved = _cycle(3.0, True)
+    f = moved[100].features
+    assert f.gap_residual_m == pytest.approx(3.0) and f.check_gap_radar_z == pytest.approx(1.5)
+    assert moved[100].command.checks & (1 << Z["gap_radar"])
+    assert moved[100].detection.report
+    # without the ego's position the gap terms are unknown: 0, and the check does not judge
+    blind = _cycle(3.0, False)
+    assert blind[100].features.check_gap_radar_z == 0.0
+    assert blind[100].features.gap_error_m == 0.0
+    assert not blind[100].command.checks & (1 << Z["gap_radar"])
+
+
+def test_a_position_attack_fails_the_gap_check_in_the_platoon() -> None:
+    """ConstPosOffset (F2MD's, 70 m at most) on S1: the consistency checks see only its
+    onset; the gap against the radar fails on every scored cycle after it."""
+    sc = scenario("S1")
+    world = replace(sc.world, distance_m=600.0)
+    attack = AttackConfig(threat="ConstPosOffset", onset_m=300.0)
+    result = run(world, attack, defence_for("rule", detector_model="legacy"), 0)
+    assert result.trace is not None
+    col = FEATURE_NAMES.index("check_gap_radar_z")
+    z = result.trace.features[:, col]
+    onset = result.onset_time_s
+    assert onset is not None
+    after = (result.trace.t_s > onset + 0.05) & ~np.isnan(z)
+    before = (result.trace.t_s < onset) & ~np.isnan(z)
+    assert after.any() and (z[after] > 1.0).mean() > 0.99
+    assert (z[before] < 1.0).all()

@@ -22,6 +22,7 @@ from onboard.runtime.can_codec import (
     EGO,
     MODE,
     NEW_STREAM,
+    POSITION,
     RADAR,
     STATUS,
     CanCodec,
@@ -42,6 +43,7 @@ def codec() -> CanCodec:
 SAMPLES = {
     RADAR: {"gap": 2.37, "rel_speed": -1.25, "status": 0},
     EGO: {"speed": 24.99, "accel": -3.142},
+    POSITION: {"position": -1234567.89},
     MODE: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52, "checks": 5},
     STATUS: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
                 "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450},
@@ -73,7 +75,7 @@ def test_dbc_documents_cycle_times_and_senders(codec: CanCodec) -> None:
 
 def test_ids_and_enum_values_come_from_the_dbc(codec: CanCodec, tmp_path) -> None:
     """Frame ids and value tables are read from the DBC; the modes must be the core's."""
-    assert codec.ids == (0x120, 0x121, 0x200, 0x201)
+    assert codec.ids == (0x120, 0x121, 0x200, 0x201, 0x122)
     assert codec.radar_ok == 0
     assert codec.states == {"STARTING": 0, "RUNNING": 1, "DEGRADED": 2, "STOPPING": 3}
     assert codec.choices(MODE, "mode") == {m.name: int(m) for m in Mode}
@@ -247,4 +249,42 @@ def test_own_id_from_another_node_is_counted_and_said(caplog: pytest.LogCaptureF
         assert any("own id from another node" in r.getMessage() for r in caplog.records)
     finally:
         other.shutdown()
+        mine.shutdown()
+
+
+def test_the_ego_sample_carries_the_newest_position(caplog: pytest.LogCaptureFixture) -> None:
+    """EGO_POSITION rides on the ego samples while it is at most 0.1 s old, in either order
+    of the two frames; without it the sample has none, and the log says so once."""
+    import logging
+
+    from onboard.runtime.can_edge import CanConfig, CanEdge
+
+    codec = CanCodec()
+    rig = can.Bus(interface="virtual", channel="position-test")
+    mine = can.Bus(interface="virtual", channel="position-test")
+
+    def send(name: str, values: dict, counter: int) -> None:
+        rig.send(can.Message(arbitration_id=codec.frame_id(name), is_extended_id=False,
+                             data=codec.encode(name, values, counter)))
+
+    try:
+        edge = CanEdge(mine, codec, CanConfig(interface="virtual"))
+        with caplog.at_level(logging.WARNING):
+            for k in range(3):  # valid from the second frame in sequence (the hysteresis)
+                send(EGO, SAMPLES[EGO], k)
+                _, ego, _ = edge.drain(0.01 * k)
+            assert ego is not None and ego.position_m is None
+        said = [r for r in caplog.records if "EGO_POSITION" in r.getMessage()]
+        assert len(said) == 1  # once, not every cycle
+        for k in range(3, 5):
+            send(EGO, SAMPLES[EGO], k)
+            send(POSITION, {"position": 812.25}, k)  # the position after the ego frame
+            _, ego, rejects = edge.drain(0.01 * k)
+        assert rejects == [] and ego.position_m == pytest.approx(812.25)
+        send(EGO, SAMPLES[EGO], 5)
+        assert edge.drain(0.12)[1].position_m == pytest.approx(812.25)  # held 0.08 s
+        send(EGO, SAMPLES[EGO], 6)
+        assert edge.drain(0.15)[1].position_m is None  # 0.11 s old: unknown
+    finally:
+        rig.shutdown()
         mine.shutdown()
