@@ -1,5 +1,5 @@
 """Detector inference: single-row latency through the scorer (IOBinding) and batch
-throughput, for both committed models, on one core; and the plausibility checks: their
+throughput, for every shipped model, on one core; and the plausibility checks: their
 cost per beacon in the cycle, and the legacy and catch rules' rows a second.
 
     python bench/bench_detector.py [--json]
@@ -20,7 +20,7 @@ import numpy as np
 from onboard.core.config import CycleConfig
 from onboard.core.features import FEATURE_NAMES, Features
 from onboard.runtime.onnx_scorer import OnnxScorer
-from onboard.runtime.resources import model_path
+from onboard.runtime.resources import model_names, model_path
 
 
 def single_row(scorer: OnnxScorer, n: int = 20_000) -> dict[str, float]:
@@ -59,20 +59,28 @@ def checks() -> dict[str, float]:
         CheckConfig,
         ChecksScorer,
         check_beacon_track,
+        radar_accel_residual,
+        radar_accel_step,
+        radar_accel_z,
+        radar_gap_z,
         radar_speed_z,
     )
     from onboard.core.features import WindowState, window_mean_mps
-    from onboard.core.messages import Beacon
+    from onboard.core.messages import Beacon, RadarSample
 
     cfg, n = CheckConfig(), 100_000
     beacons = [Beacon(2, k + 1, k * 0.01, 25.0 * k * 0.01, 25.0, 0.0) for k in range(n)]
     residuals = tuple(np.random.default_rng(2).normal(0, 0.3, 50).tolist())
     window = WindowState(residuals, 0.0, 0.0, None)
-    state = EMPTY_CHECKS
+    radars = [RadarSample(2.0, 0.0, True, k * 0.01) for k in range(n)]
+    state, accel = EMPTY_CHECKS, None
     t0 = time.perf_counter()
-    for b in beacons:
+    for b, r in zip(beacons, radars, strict=True):  # every check: the track's and the radar's
         state = check_beacon_track(state, b, 0.01, cfg)
         radar_speed_z(window_mean_mps(window), len(residuals), 50, cfg)
+        radar_gap_z(0.1, cfg)
+        accel = radar_accel_step(accel, r, 0.0, b.accel_mps2, cfg)
+        radar_accel_z(radar_accel_residual(accel, cfg, 0.01), cfg)
     step_us = (time.perf_counter() - t0) / n * 1e6
     rng = np.random.default_rng(3)
     rows = [Features(*rng.normal(0, 0.5, len(FEATURE_NAMES)).tolist()) for _ in range(n)]
@@ -92,7 +100,7 @@ def main() -> int:
     args = parser.parse_args()
     report: dict[str, object] = {"machine": f"{platform.machine()}, Python "
                                  f"{platform.python_version()}, intra-op threads 1"}
-    for name in ("paper_dnn", "residual_cusum"):
+    for name in model_names():
         scorer = OnnxScorer(model_path(name), CycleConfig().window)
         report[name] = {"single_row": single_row(scorer),
                         "batch_1024_rows_per_s": batch(scorer)}
@@ -101,10 +109,10 @@ def main() -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"machine: {report['machine']}")
-    for name in ("paper_dnn", "residual_cusum"):
+    for name in model_names():
         r = report[name]
         s = r["single_row"]
-        print(f"{name:15s} single row p50 {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us; "
+        print(f"{name:18s} single row p50 {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us; "
               f"batch 1024: {r['batch_1024_rows_per_s'] / 1e6:.1f} M rows/s")
     c = report["checks"]
     assert isinstance(c, dict)

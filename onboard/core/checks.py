@@ -21,6 +21,10 @@ the confidence-weighted rule (CaTCh's idea) weighs how far each is past its tole
   range): the gap the beacon claims (its front position carried to now, minus its length,
   minus the ego's position) against the radar's, each cycle; it needs the ego's position
   (EGO_POSITION) and does not judge without it;
+- acceleration against the radar: the claimed commands through the engine lag against the
+  predecessor's acceleration the radar gives (ego acceleration + the derivative of the
+  relative speed), their difference through two low-passes (the radar's noise,
+  differentiated, needs both), each radar sample;
 - a Kalman filter of the track: claimed position and speed as measurements of a
   constant-acceleration model driven by the claimed commands through the engine lag; the
   normalised innovation (its chi-square statistic, two degrees of freedom) against a gate.
@@ -38,7 +42,7 @@ from typing import NamedTuple
 
 from onboard.core.detector import DetectorOutput
 from onboard.core.features import CHECK_FEATURES, FEATURE_NAMES, Features
-from onboard.core.messages import Beacon
+from onboard.core.messages import Beacon, RadarSample
 from onboard.core.schema import spec, validate
 
 
@@ -67,6 +71,12 @@ class CheckConfig:
                                    "4 m car)")
     radar_gap_tolerance_m: float = spec(2.0, gt=0, doc="of the claimed gap against the "
                                         "radar's, each cycle (radar sd 0.3 m: 6.7 sd)")
+    radar_accel_tolerance_mps2: float = spec(1.0, gt=0, doc="of the claimed acceleration "
+                                             "against the radar's, filtered (its noise sd "
+                                             "there: 0.08 m/s^2)")
+    radar_accel_tau1_s: float = spec(0.2, gt=0, le=10, doc="the first low-pass of the "
+                                     "acceleration residual")
+    radar_accel_tau2_s: float = spec(0.5, gt=0, le=10, doc="the second")
     kalman_position_sd_m: float = spec(0.5, gt=0, doc="the Kalman filter's measurement "
                                        "noise of a claimed position")
     kalman_speed_sd_mps: float = spec(0.2, gt=0, doc="of a claimed speed")
@@ -97,7 +107,7 @@ class CheckState(NamedTuple):
 
 # In the order of the mode frame's ``checks`` bits (and of the features)
 CHECK_NAMES = ("position", "speed", "position_speed", "accel_speed", "frequency",
-               "speed_radar", "gap_radar", "kalman")
+               "speed_radar", "gap_radar", "kalman", "accel_radar")
 N_CHECKS = len(CHECK_NAMES)
 NO_Z = (0.0,) * 5  # the track's windowless and windowed checks (state.z)
 EMPTY_CHECKS = CheckState(None, 0.0, None, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0, (0.0,) * 5,
@@ -188,6 +198,53 @@ def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig
     if 2 * n < window_samples or n == 0:
         return 0.0
     return abs(mean_mps) / cfg.radar_speed_tolerance_mps
+
+
+class RadarAccel(NamedTuple):
+    """The acceleration-against-radar check's state, one step per radar sample."""
+
+    rel_speed_mps: float  # the last sample's
+    t_s: float
+    claimed_mps2: float  # the claimed commands through the engine lag
+    low1_mps2: float  # the residual through the first low-pass, and the second
+    low2_mps2: float
+    samples: int  # since the start: the check judges once the filters have settled
+
+
+def radar_accel_step(state: RadarAccel | None, radar: RadarSample, ego_accel_mps2: float,
+                     command_mps2: float, cfg: CheckConfig) -> RadarAccel:
+    """Take in a new radar sample (a repeated one changes nothing): the residual of the
+    claimed acceleration (``command_mps2``, the predecessor's newest beacon) against ego
+    acceleration + d(relative speed)/dt, filtered. A gap in the radar starts it afresh."""
+    t = radar.t_s
+    if state is None or not 0.0 < t - state.t_s <= 0.1:
+        if state is not None and t == state.t_s:
+            return state
+        return RadarAccel(radar.rel_speed_mps, t, command_mps2, 0.0, 0.0, 0)
+    dt = t - state.t_s
+    lag = cfg.engine_lag_s
+    alpha = dt / (lag + dt) if lag > 0 else 1.0
+    claimed = alpha * command_mps2 + (1.0 - alpha) * state.claimed_mps2
+    x = (radar.rel_speed_mps - state.rel_speed_mps) / dt + ego_accel_mps2 - claimed
+    tau1, tau2 = cfg.radar_accel_tau1_s, cfg.radar_accel_tau2_s
+    low1 = state.low1_mps2 + dt / (tau1 + dt) * (x - state.low1_mps2)
+    low2 = state.low2_mps2 + dt / (tau2 + dt) * (low1 - state.low2_mps2)
+    return RadarAccel(radar.rel_speed_mps, t, claimed, low1, low2, state.samples + 1)
+
+
+def radar_accel_residual(state: RadarAccel | None, cfg: CheckConfig, period_s: float
+                         ) -> float | None:
+    """The filtered acceleration residual, or None until the filters have had three of
+    their time constants."""
+    settle_s = 3.0 * (cfg.radar_accel_tau1_s + cfg.radar_accel_tau2_s)
+    if state is None or state.samples * period_s < settle_s:
+        return None
+    return state.low2_mps2
+
+
+def radar_accel_z(residual_mps2: float | None, cfg: CheckConfig) -> float:
+    """The acceleration-against-radar check's statistic (0 while the residual is unknown)."""
+    return 0.0 if residual_mps2 is None else abs(residual_mps2) / cfg.radar_accel_tolerance_mps2
 
 
 def radar_gap_z(gap_residual_m: float, cfg: CheckConfig) -> float:

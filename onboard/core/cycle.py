@@ -15,8 +15,12 @@ from typing import NamedTuple
 from onboard.core.checks import (
     EMPTY_CHECKS,
     CheckState,
+    RadarAccel,
     check_beacon_track,
     failed_checks,
+    radar_accel_residual,
+    radar_accel_step,
+    radar_accel_z,
     radar_gap_z,
     radar_speed_z,
 )
@@ -64,6 +68,7 @@ class CycleState(NamedTuple):
     window: WindowState = EMPTY_WINDOW  # the detector's window over the radar cross-check
     eps_samples: int = 0  # radar samples the spacing filter has taken in
     checks: CheckState = EMPTY_CHECKS  # the plausibility checks of the predecessor's track
+    radar_accel: RadarAccel | None = None  # the acceleration-against-radar check
 
 
 class CycleOutputs(NamedTuple):
@@ -209,6 +214,11 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     ego = _take_ego(state, inputs, cfg, rejected)
 
     radar_ok, ego_ok, beacons_fresh = _health(pred, leader, radar, ego, now, validity)
+    radar_accel = state.radar_accel
+    if radar_ok and ego_ok and pred is not None and radar is inputs.radar:
+        assert radar is not None and ego is not None  # a new valid radar sample
+        radar_accel = radar_accel_step(radar_accel, radar, ego.accel_mps2, pred.accel_mps2,
+                                       cfg.checks)
 
     detection = NO_REPORT
     features: Features | None = None
@@ -219,19 +229,25 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
         age = now - pred.sent_s
         residual = speed_residual_mps(pred, radar, ego, age)
-        window = update_window(window, residual, pred.seq, cfg.window)
-        mean = window_mean_mps(window)
         gap = claimed_gap_m(pred, ego, cfg.checks.vehicle_length_m, age)
+        accel_residual = radar_accel_residual(radar_accel, cfg.checks, cfg.period_s)
+        z_accel = radar_accel_z(accel_residual, cfg.checks)
         if gap is None:  # no ego position: the gap terms are not known
             gap_error = gap_residual = z_gap = 0.0
+            window = update_window(window, residual, pred.seq, cfg.window, None,
+                                   accel_residual)
         else:
             gap_error = gap - cfg.spacing.desired_gap_m
             gap_residual = gap - radar.gap_m
             z_gap = radar_gap_z(gap_residual, cfg.checks)
+            window = update_window(window, residual, pred.seq, cfg.window, gap_residual,
+                                   accel_residual)
+        mean = window_mean_mps(window)
         zs = (*checks.z, radar_speed_z(mean, len(window.residuals), cfg.window.samples,
-                                       cfg.checks), z_gap, checks.kalman_z)
+                                       cfg.checks), z_gap, checks.kalman_z, z_accel)
         features = make_features(pred, leader, ego, residual, window, mean, gap_error,
-                                 gap_residual, zs)
+                                 gap_residual, 0.0 if accel_residual is None
+                                 else accel_residual, zs)
         if probe is not None:
             probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)
@@ -262,7 +278,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
                                         last_report_s, mode_state,
                                         _count(state.rejects, rejected), window, eps_samples,
-                                        checks))
+                                        checks, radar_accel))
     mode = mode_state.mode
     if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
         mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC

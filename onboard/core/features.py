@@ -34,6 +34,13 @@ class Features(NamedTuple):
     leader_speed_error_mps: float = 0.0
     gap_error_m: float = 0.0
     gap_residual_m: float = 0.0  # the claimed gap minus the radar's
+    gap_cusum_up_m: float = 0.0  # one-sided CUSUM statistics of the gap residual
+    gap_cusum_down_m: float = 0.0
+    # the claimed acceleration (through the engine lag) minus the radar's (ego acceleration
+    # + d relative speed / dt), through two low-passes (onboard.core.checks), and its CUSUMs
+    accel_residual_mps2: float = 0.0
+    accel_cusum_up_mps2: float = 0.0
+    accel_cusum_down_mps2: float = 0.0
     # the plausibility checks of the predecessor's track (onboard.core.checks): each its
     # deviation in units of its tolerance, > 1 failing
     check_position_z: float = 0.0
@@ -44,6 +51,7 @@ class Features(NamedTuple):
     check_speed_radar_z: float = 0.0
     check_gap_radar_z: float = 0.0
     check_kalman_z: float = 0.0
+    check_accel_radar_z: float = 0.0
 
 
 FEATURE_NAMES: tuple[str, ...] = Features._fields
@@ -66,6 +74,11 @@ class WindowConfig:
                                   "(radar sd 0.3 m/s)")
     cusum_cap_mps: float = spec(1000.0, gt=0, doc="keeps the statistic bounded through a "
                                 "long attack")
+    gap_cusum_drift_m: float = spec(0.3, ge=0, doc="of the gap residual's CUSUM, per beacon "
+                                    "(radar sd 0.3 m); its cap is cusum_cap_mps's number")
+    accel_cusum_drift_mps2: float = spec(0.5, ge=0, doc="of the filtered acceleration "
+                                         "residual's CUSUM, per beacon (half the check's "
+                                         "tolerance; honest residuals stay under 0.35 m/s^2)")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -76,9 +89,13 @@ class WindowState(NamedTuple):
     cusum_up_mps: float
     cusum_down_mps: float
     last_seq: int | None  # the predecessor beacon the window last took in
+    gap_up_m: float = 0.0  # the gap residual's CUSUM (0 while the gap is not known)
+    gap_down_m: float = 0.0
+    accel_up_mps2: float = 0.0  # the acceleration residual's
+    accel_down_mps2: float = 0.0
 
 
-EMPTY_WINDOW = WindowState((), 0.0, 0.0, None)
+EMPTY_WINDOW = WindowState((), 0.0, 0.0, None, 0.0, 0.0, 0.0, 0.0)
 
 
 def speed_residual_mps(pred: Beacon, radar: RadarSample, ego: EgoSample, age_s: float = 0.0
@@ -89,16 +106,30 @@ def speed_residual_mps(pred: Beacon, radar: RadarSample, ego: EgoSample, age_s: 
     return claimed - (ego.speed_mps + radar.rel_speed_mps)
 
 
-def update_window(window: WindowState, residual_mps: float, seq: int, cfg: WindowConfig
-                  ) -> WindowState:
-    """Take in one beacon's residual (once per beacon: a repeated ``seq`` changes nothing)."""
+def update_window(window: WindowState, residual_mps: float, seq: int, cfg: WindowConfig,
+                  gap_residual_m: float | None = None,
+                  accel_residual_mps2: float | None = None) -> WindowState:
+    """Take in one beacon's residuals (once per beacon: a repeated ``seq`` changes nothing);
+    a residual not known (None: no ego position, filters not settled) leaves its CUSUMs
+    where they were."""
     if seq == window.last_seq:
         return window
     kept = window.residuals if len(window.residuals) < cfg.samples else window.residuals[1:]
     cap = cfg.cusum_cap_mps
     up = min(cap, max(0.0, window.cusum_up_mps + residual_mps - cfg.cusum_drift_mps))
     down = min(cap, max(0.0, window.cusum_down_mps - residual_mps - cfg.cusum_drift_mps))
-    return WindowState((*kept, residual_mps), up, down, seq)
+    gap_up, gap_down = window.gap_up_m, window.gap_down_m
+    if gap_residual_m is not None:
+        drift = cfg.gap_cusum_drift_m
+        gap_up = min(cap, max(0.0, gap_up + gap_residual_m - drift))
+        gap_down = min(cap, max(0.0, gap_down - gap_residual_m - drift))
+    acc_up, acc_down = window.accel_up_mps2, window.accel_down_mps2
+    if accel_residual_mps2 is not None:
+        drift = cfg.accel_cusum_drift_mps2
+        acc_up = min(cap, max(0.0, acc_up + accel_residual_mps2 - drift))
+        acc_down = min(cap, max(0.0, acc_down - accel_residual_mps2 - drift))
+    return _new(WindowState, ((*kept, residual_mps), up, down, seq, gap_up, gap_down, acc_up,
+                              acc_down))
 
 
 def window_mean_mps(window: WindowState) -> float:
@@ -120,13 +151,16 @@ def claimed_gap_m(pred: Beacon, ego: EgoSample, length_m: float, age_s: float) -
 
 def make_features(pred: Beacon, leader: Beacon, ego: EgoSample, residual_mps: float,
                   window: WindowState, mean_mps: float, gap_error_m: float,
-                  gap_residual_m: float, checks_z: tuple[float, ...]) -> Features:
+                  gap_residual_m: float, accel_residual_mps2: float,
+                  checks_z: tuple[float, ...]) -> Features:
     """``mean_mps``: :func:`window_mean_mps` of ``window`` (the cycle needs it twice)."""
     v = ego.speed_mps
     return _new(Features, (pred.position_m, pred.speed_mps, pred.accel_mps2, leader.position_m,
                            leader.speed_mps, leader.accel_mps2, residual_mps, mean_mps,
                            window.cusum_up_mps, window.cusum_down_mps, pred.speed_mps - v,
-                           leader.speed_mps - v, gap_error_m, gap_residual_m, *checks_z))
+                           leader.speed_mps - v, gap_error_m, gap_residual_m, window.gap_up_m,
+                           window.gap_down_m, accel_residual_mps2, window.accel_up_mps2,
+                           window.accel_down_mps2, *checks_z))
 
 
 _new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

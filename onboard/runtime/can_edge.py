@@ -92,7 +92,7 @@ def mode_values(command: ModeCommand) -> dict[str, float]:
     """GUARD_MODE's signals from the guarded command (one builder per outgoing frame)."""
     return {"mode": int(command.mode), "reason": int(command.reason) & 0xFF,
             "p_acc": command.p_acc, "score": command.score, "p_attack": command.p_attack,
-            "checks": command.checks & 0xFF}
+            "checks": command.checks & 0xFF, "checks_ext": (command.checks >> 8) & 0x3F}
 
 
 class CanEdge:

@@ -82,8 +82,11 @@ def _parse(raw: dict[str, Any]) -> ModelCard:
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"threshold {threshold} outside [0, 1]")
     w = raw["window"]
-    window = None if w is None else WindowConfig(int(w["samples"]), float(w["cusum_drift_mps"]),
-                                                 float(w["cusum_cap_mps"]))
+    window = None if w is None else WindowConfig(
+        int(w["samples"]), float(w["cusum_drift_mps"]), float(w["cusum_cap_mps"]),
+        # cards from before the gap's and acceleration's CUSUMs name no drift for them
+        float(w.get("gap_cusum_drift_m", WindowConfig().gap_cusum_drift_m)),
+        float(w.get("accel_cusum_drift_mps2", WindowConfig().accel_cusum_drift_mps2)))
     rates = raw["rates"]
     return ModelCard(raw["name"], inp["name"], raw["output"]["name"], features, threshold,
                      window, raw["model_sha256"], float(rates["tpr"]), float(rates["fpr"]), raw)

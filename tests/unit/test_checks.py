@@ -133,7 +133,7 @@ def test_the_rules() -> None:
     def with_z(*z: float) -> Features:
         return base._replace(**dict(zip(CHECK_FEATURES, z, strict=False)))
 
-    assert at == 14 and len(CHECK_FEATURES) == len(CHECK_NAMES)
+    assert at == 19 and len(CHECK_FEATURES) == len(CHECK_NAMES)
     assert legacy.score(with_z(0.9, 0.9, 0.9), 0).report is False
     assert legacy.score(with_z(0.0, 1.01), 0) == (1.0, True)
     # two checks near their tolerance together: the confidence-weighted rule reports
@@ -185,7 +185,8 @@ def test_the_mode_frame_says_which_check_fired() -> None:
     assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks"] == bits
 
 
-def _cycle(offset_m: float, with_position: bool, cycles: int = 150) -> list:
+def _cycle(offset_m: float, with_position: bool, cycles: int = 150, accel_offset: float = 0.0,
+           onset: int = 100) -> list:
     """The cycle core on an honest cruise 2 m behind the predecessor (radar noise-free),
     the predecessor's claimed position moved by ``offset_m`` from cycle 100."""
     from onboard.core.config import CycleConfig
@@ -197,8 +198,9 @@ def _cycle(offset_m: float, with_position: bool, cycles: int = 150) -> list:
     for k in range(cycles):
         t = k * DT
         pred = cruising(k)
-        if k >= 100:
-            pred = pred._replace(position_m=pred.position_m + offset_m)
+        if k >= onset:
+            pred = pred._replace(position_m=pred.position_m + offset_m,
+                                 accel_mps2=pred.accel_mps2 + accel_offset)
         leader = pred._replace(sender_id=1, position_m=pred.position_m + 6.0)
         ego_x = cruising(k).position_m - 4.0 - 2.0
         ego = EgoSample(25.0, 0.0, t, ego_x if with_position else None)
@@ -240,3 +242,44 @@ def test_a_position_attack_fails_the_gap_check_in_the_platoon() -> None:
     before = (result.trace.t_s < onset) & ~np.isnan(z)
     assert after.any() and (z[after] > 1.0).mean() > 0.99
     assert (z[before] < 1.0).all()
+
+
+def test_the_gap_residual_has_its_cusum_beside_the_speeds() -> None:
+    """Per beacon, once: a 1 m gap residual grows the upper statistic by 1 - 0.3 m; a gap
+    not known (no ego position) leaves both where they were."""
+    from onboard.core.features import EMPTY_WINDOW, WindowConfig, update_window
+
+    cfg = WindowConfig()
+    w = EMPTY_WINDOW
+    for seq in range(1, 11):
+        w = update_window(w, 0.0, seq, cfg, 1.0)
+        w = update_window(w, 0.0, seq, cfg, 1.0)  # the same beacon again: nothing
+    assert w.gap_up_m == pytest.approx(7.0) and w.gap_down_m == 0.0
+    assert update_window(w, 0.0, 11, cfg).gap_up_m == pytest.approx(7.0)
+    w = update_window(w, 0.0, 12, cfg, -20.0)
+    assert w.gap_up_m == 0.0 and w.gap_down_m == pytest.approx(19.7)
+
+
+def test_the_acceleration_check_compares_the_claim_with_the_radar() -> None:
+    """A claimed +2 m/s^2 the radar does not see (its relative speed stays 0): through the
+    engine lag and the two filters the residual passes the 1 m/s^2 tolerance 1.05 s after
+    the onset; honest, it stays at 0. It judges once its filters have settled (2.1 s), and
+    says so in the mode frame's checks_ext."""
+    from onboard.runtime.can_codec import CanCodec
+    from onboard.runtime.can_edge import mode_values
+
+    honest = _cycle(0.0, True, cycles=400)
+    assert all(o.features.check_accel_radar_z < 0.01 for o in honest[5:])
+    early = _cycle(0.0, True, cycles=210, accel_offset=2.0, onset=0)
+    assert max(o.features.check_accel_radar_z for o in early[:209]) == 0.0  # not settled
+    late = _cycle(0.0, True, cycles=450, accel_offset=2.0, onset=300)
+    assert max(o.features.check_accel_radar_z for o in late[:300]) < 0.01
+    fired = next(i for i, o in enumerate(late) if o.features.check_accel_radar_z > 1.0)
+    assert 380 < fired <= 410, fired
+    bit = 1 << Z["accel_radar"]
+    assert late[fired].command.checks & bit
+    values = mode_values(late[fired].command)
+    assert values["checks_ext"] & 1 and values["checks"] == late[fired].command.checks & 0xFF
+    codec = CanCodec()
+    data = codec.encode("GUARD_MODE", values, 0)
+    assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks_ext"] & 1

@@ -320,5 +320,6 @@ def test_fallback_dcacc_says_dcacc_where_acc_would_be_and_the_frame_carries_it()
     assert lost[-1].mode is Mode.DCACC and lost[-1].reason & Reason.BEACON_LOSS
     codec = CanCodec()
     frame = codec.encode(MODE, {"mode": int(Mode.DCACC), "reason": int(Reason.POLICY),
-                                "p_acc": 1.0, "score": 1.0, "p_attack": 0.0, "checks": 0}, 0)
+                                "p_acc": 1.0, "score": 1.0, "p_attack": 0.0, "checks": 0,
+                                "checks_ext": 0}, 0)
     assert codec.decode(codec.ids.mode, frame).values["mode"] == int(Mode.DCACC)
