@@ -1,4 +1,4 @@
-"""Both committed detectors on freshly simulated held-out runs, with the training attack
+"""The committed ONNX detectors on freshly simulated held-out runs, with the training attack
 and with attack parameters they were not trained on.
 
     python bench/detector_generalisation.py [--runs 26] [--json]
@@ -33,7 +33,8 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     scorers = {name: OnnxScorer(model_path(name), CycleConfig().window)
-               for name in ("paper_dnn", "residual_cusum")}
+               for name in ("paper_dnn", "paper_dnn_cacc", "residual_cusum",
+                            "residual_cusum_all")}
     rows = []
     for label, overrides in SETTINGS:
         specs = [RunSpec(args.seed + i, TrafficLevel.LIGHT if i % 2 else TrafficLevel.HEAVY,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import math
 import statistics
+import textwrap
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -199,7 +200,9 @@ def heatmap(matrix: dict[str, dict[str, dict[str, Any]]], defenders: tuple[str, 
     names = list(matrix)
     grid = np.array([[matrix[n][d]["min_gap_m"] for d in defenders] for n in names],
                     dtype=float)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(defenders), 0.9 + 0.32 * len(names)))
+    # wide enough for the colour bar's label and the title (wrapped) with two defenders
+    fig, ax = plt.subplots(figsize=(max(5.5, 1.6 + 1.5 * len(defenders)),
+                                    1.2 + 0.32 * len(names)))
     image = ax.imshow(np.clip(grid, 0.0, None), cmap="RdYlGn", aspect="auto", vmin=0.0,
                       vmax=max(2.0, float(np.nanmax(grid))))
     for i, n in enumerate(names):
@@ -212,7 +215,7 @@ def heatmap(matrix: dict[str, dict[str, dict[str, Any]]], defenders: tuple[str, 
     ax.set_xticks(range(len(defenders)), defenders)
     ax.set_yticks(range(len(names)), [n + (" *" if n in SYBIL_ATTACKS else "")
                                       for n in names], fontsize=8)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 70), fontsize=9)
     fig.colorbar(image, ax=ax, label="least gap of any follower pair, m")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from onboard.core.checks import EMPTY_CHECKS, CheckConfig, check_beacon_track
-from onboard.core.features import FEATURE_NAMES, Features
-from onboard.core.messages import Beacon
+from onboard.core.config import CycleConfig
+from onboard.core.features import FEATURE_NAMES, Features, claimed_gap_m
+from onboard.core.messages import Beacon, EgoSample
 from sim_harness.scenarios import Scenario, defence_for
 from sim_harness.threats import CATALOG
 
@@ -194,6 +195,7 @@ class Reception:
     sender: int  # the true sender
     attack_type: int  # of the message, from the ground truth (0: genuine)
     stream: str = ""  # the log it came from (one receiver's run)
+    own: Beacon | None = None  # the receiver's newest own state (type 2) before it
 
 
 def _read_lines(path: Path) -> Iterator[dict[str, Any]]:
@@ -216,6 +218,13 @@ def _x(obj: dict[str, Any], key: str, where: str) -> float:
         raise VeremiError(f"{where}: no {key} vector") from None
 
 
+def _time(obj: dict[str, Any], where: str) -> float:
+    try:
+        return float(obj["rcvTime"])
+    except (KeyError, TypeError, ValueError):
+        raise VeremiError(f"{where}: no rcvTime") from None
+
+
 def read_receptions(directory: Path) -> list[Reception]:
     """Every type-3 record of the logs in ``directory`` (and its subdirectories), labelled
     from the ground-truth file of its run."""
@@ -234,10 +243,14 @@ def read_receptions(directory: Path) -> list[Reception]:
                 raise VeremiError(f"{log_path}: no ground truth {truth_path.name} beside it")
             truth = {int(t["messageID"]): int(t.get("attackType", 0))
                      for t in _read_lines(truth_path) if t["type"] == 4}
+            own: Beacon | None = None
             for n, rec in enumerate(_read_lines(log_path), 1):
+                where = f"{log_path}:{n}"
+                if rec["type"] == 2:
+                    own = Beacon(receiver, n, _time(rec, where), _x(rec, "pos", where),
+                                 _x(rec, "spd", where), _x(rec, "acl", where))
                 if rec["type"] != 3:
                     continue
-                where = f"{log_path}:{n}"
                 try:
                     mid = int(rec["messageID"])
                     beacon = Beacon(int(rec["senderPseudo"]), mid, float(rec["sendTime"]),
@@ -250,17 +263,21 @@ def read_receptions(directory: Path) -> list[Reception]:
                 if mid not in truth:
                     raise VeremiError(f"{where}: message {mid} is not in {truth_path.name}")
                 out.append(Reception(receiver, rcv, beacon, sender, truth[mid],
-                                     str(log_path)))
+                                     str(log_path), own))
     return out
 
 
 def features_of(receptions: list[Reception], interval_s: float,
-                cfg: CheckConfig | None = None) -> tuple[list[Features], list[int]]:
+                cfg: CheckConfig | None = None, desired_gap_m: float | None = None
+                ) -> tuple[list[Features], list[int]]:
     """Per reception of a follower's predecessor (by claimed id, receiver - 1, in arrival
-    order): the paper's features and the track checks, and the attack type of the
-    message. The logs carry no radar, so the radar features are 0 (and a model that needs
-    them is refused by the caller)."""
+    order): the paper's features, the CACC law's terms against the receiver's own state
+    (its type-2 records), the track checks, and the attack type of the message. The logs
+    carry no radar, so the radar features are 0 (and a model that needs them is refused by
+    the caller)."""
     cfg = cfg or CheckConfig()
+    if desired_gap_m is None:
+        desired_gap_m = CycleConfig().spacing.desired_gap_m
     rows: list[Features] = []
     labels: list[int] = []
     by_receiver: dict[tuple[int, str], list[Reception]] = {}
@@ -281,18 +298,31 @@ def features_of(receptions: list[Reception], interval_s: float,
                 continue
             last_seq = seq
             state = check_beacon_track(state, b._replace(seq=seq), interval_s, cfg)
-            rows.append(Features(b.position_m, b.speed_mps, b.accel_mps2, leader.position_m,
-                                 leader.speed_mps, leader.accel_mps2, 0.0, 0.0, 0.0, 0.0,
-                                 0.0, 0.0, 0.0, 0.0, *state.z, 0.0, 0.0, state.kalman_z))
+            z = state.z
+            speed_errors, gap_error = (0.0, 0.0), 0.0
+            if r.own is not None:  # the receiver's own state: the CACC law's terms
+                v = r.own.speed_mps
+                ego = EgoSample(v, r.own.accel_mps2, r.own.sent_s, r.own.position_m)
+                gap = claimed_gap_m(b, ego, cfg.vehicle_length_m, r.own.sent_s - b.sent_s)
+                assert gap is not None
+                speed_errors = b.speed_mps - v, leader.speed_mps - v
+                gap_error = gap - desired_gap_m
+            rows.append(Features(  # what the logs lack (the radar) stays 0
+                b.position_m, b.speed_mps, b.accel_mps2, leader.position_m, leader.speed_mps,
+                leader.accel_mps2, 0.0, 0.0, 0.0, 0.0, *speed_errors, gap_error,
+                check_position_z=z[0], check_speed_z=z[1], check_position_speed_z=z[2],
+                check_accel_speed_z=z[3], check_frequency_z=z[4], check_kalman_z=state.kalman_z))
             labels.append(r.attack_type)
     assert all(len(f) == len(FEATURE_NAMES) for f in rows[:1])
     return rows, labels
 
 
-# what a VeReMi log lets us compute: the paper's beacon features and the track checks
+# what a VeReMi log lets us compute: the paper's beacon features, the CACC law's terms
+# (from the receiver's own state) and the track checks
 AVAILABLE = frozenset(FEATURE_NAMES[:6]) | frozenset(
     ("check_position_z", "check_speed_z", "check_position_speed_z", "check_accel_speed_z",
-     "check_frequency_z", "check_kalman_z"))
+     "check_frequency_z", "check_kalman_z", "pred_speed_error_mps", "leader_speed_error_mps",
+     "gap_error_m"))
 
 
 def _scores(model: str, rows: list[Features]) -> list[bool]:

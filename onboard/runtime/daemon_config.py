@@ -101,7 +101,8 @@ class DaemonConfig:
     cycle: CycleConfig = spec(factory=CycleConfig, flatten=True)
     platoon_id: int = spec(1, ge=0, le=0xFFFF)
     model: str = spec(DEFAULT_MODEL_NAME, doc="legacy or catch (the core's plausibility "
-                      "checks), a shipped detector (residual_cusum, paper_dnn) "
+                      "checks), a shipped detector (residual_cusum, residual_cusum_all, "
+                      "paper_dnn, paper_dnn_cacc) "
                       "or a path to an .onnx with its card")
     status_every: int = spec(10, ge=1, le=1000, doc="cycles between GUARD_STATUS frames")
     zenoh: V2VConfig = spec(factory=V2VConfig)

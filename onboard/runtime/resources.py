@@ -40,7 +40,7 @@ def model_names() -> tuple[str, ...]:
 
 
 def model_path(name: str = DEFAULT_MODEL_NAME) -> Path:
-    """A shipped detector by name (``residual_cusum``, ``paper_dnn``)."""
+    """A shipped detector by name (``residual_cusum``, ``paper_dnn``, ...: model_names())."""
     if name not in model_names():
         raise ResourceError(f"no shipped detector {name!r}; shipped: "
                             f"{', '.join(model_names())}")

@@ -144,12 +144,13 @@ def world_overrides_from_args(args: argparse.Namespace) -> WorldOverrides:
 def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:
     if live:  # a daemon runs an ONNX model; the stochastic stand-in cannot run live
         p.add_argument("--detector", default="residual_cusum", metavar="MODEL",
-                       help="paper_dnn or residual_cusum (the ONNX models in models/), or a "
-                       "path to an .onnx with its card")
+                       help="residual_cusum, residual_cusum_all, paper_dnn or paper_dnn_cacc "
+                       "(the ONNX models in models/), or a path to an .onnx with its card")
         return
     p.add_argument("--detector", default="stochastic", metavar="MODEL",
                    help="stochastic (the calibrated model of the paper's detector, default), "
-                   "paper_dnn or residual_cusum (the ONNX models in models/), legacy or "
+                   "residual_cusum, residual_cusum_all, paper_dnn or paper_dnn_cacc (the "
+                   "ONNX models in models/), legacy or "
                    "catch (the plausibility checks: any fails, or confidence-weighted), or "
                    "a path to an .onnx with its card")
 

@@ -28,7 +28,8 @@ from sim_harness.detectors.datagen import (
 )
 from sim_harness.traffic import TrafficLevel
 
-KINDS = ("paper_dnn", "residual_cusum")  # the models' own names
+# the models' own names
+KINDS = ("paper_dnn", "paper_dnn_cacc", "residual_cusum", "residual_cusum_all")
 EVAL_KEYS = ("attack_recall", "benign_false_alarm_rate", "precision", "median_delay_s",
              "detected_runs", "attacked_runs")
 
@@ -47,14 +48,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     t = dsub.add_parser("train", help="train one detector and write it as ONNX + card")
     t.add_argument("--kind", choices=KINDS, required=True,
-                   help="paper_dnn (the paper's DNN; needs the train extra) or residual_cusum")
+                   help="paper_dnn (the paper's DNN on the beacon fields; needs the train "
+                   "extra), paper_dnn_cacc (the same on the CACC law's terms), "
+                   "residual_cusum or residual_cusum_all (the same on speed, gap and "
+                   "acceleration)")
     t.add_argument("--train", type=Path, required=True, help="training .npz")
     t.add_argument("--test", type=Path, help="test .npz (metrics on the card)")
     t.add_argument("--out", type=Path, required=True, help="the .onnx to write (+ .json)")
     t.add_argument("--epochs", type=positive_int, default=40, help="paper DNN epochs (default 40)")
     t.set_defaults(func=train_main)
 
-    b = dsub.add_parser("build", help="datagen + train both detectors, as committed")
+    b = dsub.add_parser("build", help="datagen + train the detectors, as committed")
     b.add_argument("--data-dir", type=Path, default=Path("out/data"),
                    help="where the generated datasets go")
     b.add_argument("--out-dir", type=Path, default=Path("models"),
@@ -104,6 +108,7 @@ def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epoch
         PaperDnnConfig,
         TrainingError,
         train_paper_dnn,
+        train_residual_all_test,
         train_residual_test,
         write_model,
     )
@@ -115,10 +120,13 @@ def _train(kind: str, train_path: Path, test_path: Path | None, out: Path, epoch
         raise UsageError(f"detector: cannot read the data: {err}") from err
     digest = manifest_sha256(manifest)
     try:
-        if kind == "paper_dnn":
+        if kind.startswith("paper_dnn"):
             model, card, diff = train_paper_dnn(train, digest, test, PaperDnnConfig(epochs=epochs),
-                                                log=lambda m: print(m, file=sys.stderr))
+                                                log=lambda m: print(m, file=sys.stderr),
+                                                name=kind)
             print(f"ONNX vs PyTorch, largest difference: {diff:.2e}")
+        elif kind == "residual_cusum_all":
+            model, card = train_residual_all_test(train, digest, test)
         else:
             model, card = train_residual_test(train, digest, test)
     except TrainingError as err:
@@ -151,8 +159,8 @@ def build_main(args: argparse.Namespace) -> int:
         write_dataset(paper_protocol(split), path, split, stderr_progress)
     _train("residual_cusum", paths["train"], paths["test"], args.out_dir / "residual_cusum.onnx",
            args.epochs)
-    _train("paper_dnn", paths["train"], paths["test"], args.out_dir / "paper_dnn.onnx",
-           args.epochs)
+    for kind in ("residual_cusum_all", "paper_dnn", "paper_dnn_cacc"):
+        _train(kind, paths["train"], paths["test"], args.out_dir / f"{kind}.onnx", args.epochs)
     return 0
 
 

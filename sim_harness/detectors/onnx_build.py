@@ -66,3 +66,18 @@ def cusum_test_model(threshold_mps: float, scale_mps: float, name: str) -> bytes
              helper.make_node("Sigmoid", ["z"], [OUTPUT_NAME])]
     inits = [_tensor("h", np.array([threshold_mps])), _tensor("s", np.array([scale_mps]))]
     return _finish(nodes, inits, 2, name)
+
+
+def cusum_ratio_model(thresholds: list[float], name: str) -> bytes:
+    """CUSUM statistics each against its own threshold: sigmoid(8 (max_i x_i / h_i - 1)),
+    0.5 where the largest reaches its threshold (``cusum_test_model``'s form, per column),
+    computed as sigmoid(max_i (x_i 8 / h_i) - 8): one multiply a column, no division."""
+    from onnx import helper
+
+    gain = 8.0 / np.asarray(thresholds, dtype=np.float64)
+    nodes = [helper.make_node("Mul", [INPUT_NAME, "gain"], ["scaled"]),
+             helper.make_node("ReduceMax", ["scaled"], ["largest"], axes=[1], keepdims=1),
+             helper.make_node("Sub", ["largest", "eight"], ["z"]),
+             helper.make_node("Sigmoid", ["z"], [OUTPUT_NAME])]
+    inits = [_tensor("gain", gain.reshape(1, -1)), _tensor("eight", np.array([8.0]))]
+    return _finish(nodes, inits, len(thresholds), name)

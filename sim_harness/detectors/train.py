@@ -3,9 +3,13 @@
 * ``paper``: the paper's DNN (section 2.3) on the beacon fields of predecessor and leader:
   3 hidden ReLU layers, dropout 0.3 after the 2nd and 3rd, sigmoid; Adam lr 0.01, binary
   cross-entropy with class weights inverse to the class counts, batch 2048, 20% validation,
-  threshold 0.9. Needs PyTorch (the ``train`` extra).
+  threshold 0.9. Needs PyTorch (the ``train`` extra). The same network and protocol on the
+  five terms of the CACC law (what its supplementary materials say it was trained on) is
+  ``paper_dnn_cacc``.
 * ``residual``: a two-sided CUSUM test on the radar cross-check of the beacon's speed,
   its threshold tuned on benign training data (heavy traffic included). Numpy only.
+  ``residual_cusum_all`` adds the same test on the gap the beacons claim and on their
+  acceleration, each against the radar's, each statistic against its own threshold.
 """
 
 from __future__ import annotations
@@ -18,17 +22,27 @@ from typing import Any
 
 import numpy as np
 
-from onboard.core.features import PAPER_FEATURES, WindowConfig
+from onboard.core.features import CACC_FEATURES, PAPER_FEATURES, WindowConfig
 from onboard.runtime.model_card import CARD_FORMAT
 from sim_harness.detectors.evaluate import evaluate
 from sim_harness.detectors.onnx_build import (
     INPUT_NAME,
     OUTPUT_NAME,
+    cusum_ratio_model,
     cusum_test_model,
     mlp_model,
 )
 
 CUSUM_FEATURES = ("residual_cusum_up_mps", "residual_cusum_down_mps")
+GAP_CUSUM_FEATURES = ("gap_cusum_up_m", "gap_cusum_down_m")
+ACCEL_CUSUM_FEATURES = ("accel_cusum_up_mps2", "accel_cusum_down_mps2")
+# the paper's DNN by its inputs: the beacon fields as received (section 2.3), or the terms of
+# the CACC law (its supplementary materials)
+DNN_FEATURES: dict[str, tuple[tuple[str, ...], str]] = {
+    "paper_dnn": (PAPER_FEATURES, "the paper's DNN, section 2.3"),
+    "paper_dnn_cacc": (CACC_FEATURES, "the paper's DNN, section 2.3, on the five terms of "
+                       "the CACC law (its supplementary materials)"),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +60,10 @@ class PaperDnnConfig:
 @dataclass(frozen=True, slots=True)
 class ResidualTestConfig:
     margin: float = 1.25  # threshold = margin x the largest benign CUSUM in training
+    # residual_cusum_all: the least threshold of the gap's and the acceleration's CUSUMs,
+    # whose drifts honest residuals rarely pass (none did in training for the acceleration)
+    gap_floor_m: float = 1.0
+    accel_floor_mps2: float = 1.0
     window: WindowConfig = field(default_factory=WindowConfig)
 
 
@@ -71,7 +89,9 @@ def _card(name: str, features: tuple[str, ...], threshold: float, window: Window
         "threshold": threshold,
         "window": None if window is None else {
             "samples": window.samples, "cusum_drift_mps": window.cusum_drift_mps,
-            "cusum_cap_mps": window.cusum_cap_mps},
+            "cusum_cap_mps": window.cusum_cap_mps,
+            "gap_cusum_drift_m": window.gap_cusum_drift_m,
+            "accel_cusum_drift_mps2": window.accel_cusum_drift_mps2},
         "rates": {"tpr": round(float(test["attack_recall"]), 6),
                   "fpr": round(float(test["benign_false_alarm_rate"]), 8),
                   "source": "per-sample rates on the test split: the game's chance node"},
@@ -110,6 +130,51 @@ def train_residual_test(train: dict[str, np.ndarray], train_manifest_sha256: str
     return model, card
 
 
+def train_residual_all_test(train: dict[str, np.ndarray], train_manifest_sha256: str,
+                            test: dict[str, np.ndarray] | None = None,
+                            cfg: ResidualTestConfig = ResidualTestConfig()
+                            ) -> tuple[bytes, dict[str, Any]]:
+    """The residual test on the speed, gap and acceleration residuals: each side's
+    threshold ``margin`` x the largest benign statistic of its residual in training."""
+    features = CUSUM_FEATURES + GAP_CUSUM_FEATURES + ACCEL_CUSUM_FEATURES
+    missing = [f for f in features if f not in train]
+    if missing:
+        raise TrainingError(f"the training data has no column {', '.join(missing)} (made by "
+                            "older code: run detector datagen again)")
+    benign = train["label"] == 0
+    largest: dict[str, float] = {}
+    thresholds: list[float] = []
+    for residual, pair, floor in (("speed_mps", CUSUM_FEATURES, 0.0),
+                                  ("gap_m", GAP_CUSUM_FEATURES, cfg.gap_floor_m),
+                                  ("accel_mps2", ACCEL_CUSUM_FEATURES, cfg.accel_floor_mps2)):
+        largest[residual] = float(np.max(np.maximum(train[pair[0]][benign],
+                                                    train[pair[1]][benign])))
+        threshold = max(cfg.margin * largest[residual], floor)
+        if threshold <= 0:
+            raise TrainingError(f"no benign {residual} CUSUM excursion in the training data")
+        thresholds += [threshold] * 2
+    model = cusum_ratio_model(thresholds, "residual_cusum_all")
+
+    def scores(columns: dict[str, np.ndarray]) -> np.ndarray:
+        ratio = (matrix(columns, features) / np.asarray(thresholds, np.float32)).max(axis=1)
+        return 1.0 / (1.0 + np.exp(-8.0 * (ratio - 1.0)))
+
+    metrics = {"train": _summary(evaluate(scores(train), 0.5, train))}
+    if test is not None:
+        metrics["test"] = _summary(evaluate(scores(test), 0.5, test))
+    training = {"manifest_sha256": train_manifest_sha256, "rows": len(train["t_s"]),
+                "method": "two-sided CUSUMs of the radar cross-checks of speed, gap and "
+                          f"acceleration; each threshold = {cfg.margin} x the largest benign "
+                          "statistic of its residual in training, at least "
+                          f"{cfg.gap_floor_m} m for the gap and {cfg.accel_floor_mps2} m/s^2 "
+                          "for the acceleration",
+                "largest_benign_cusum": largest,
+                "thresholds": dict(zip(features, thresholds, strict=True)),
+                "cusum_threshold_mps": thresholds[0]}
+    card = _card("residual_cusum_all", features, 0.5, cfg.window, model, training, metrics)
+    return model, card
+
+
 def cusum_scores(columns: dict[str, np.ndarray], threshold_mps: float) -> np.ndarray:
     """The residual test's score computed with numpy (the ONNX model must agree)."""
     largest = np.maximum(columns[CUSUM_FEATURES[0]], columns[CUSUM_FEATURES[1]])
@@ -122,17 +187,26 @@ def cusum_scores(columns: dict[str, np.ndarray], threshold_mps: float) -> np.nda
 def train_paper_dnn(train: dict[str, np.ndarray], train_manifest_sha256: str,
                     test: dict[str, np.ndarray] | None = None,
                     cfg: PaperDnnConfig = PaperDnnConfig(),
-                    log: Any = None) -> tuple[bytes, dict[str, Any], float]:
-    """(ONNX bytes, card, largest |ONNX - PyTorch| on the evaluation rows)."""
+                    log: Any = None, name: str = "paper_dnn"
+                    ) -> tuple[bytes, dict[str, Any], float]:
+    """(ONNX bytes, card, largest |ONNX - PyTorch| on the evaluation rows); ``name`` picks
+    the inputs (DNN_FEATURES)."""
     try:
         import torch
     except ImportError as err:
         raise TrainingError("the paper's DNN needs PyTorch: pip install -e '.[train]'") from err
 
+    if name not in DNN_FEATURES:
+        raise TrainingError(f"no DNN {name!r}; known: {', '.join(DNN_FEATURES)}")
+    features, method = DNN_FEATURES[name]
+    missing = [f for f in features if f not in train]
+    if missing:
+        raise TrainingError(f"the training data has no column {', '.join(missing)} (made by "
+                            "older code: run detector datagen again)")
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     rng = np.random.default_rng(cfg.seed)
-    x_all = matrix(train, PAPER_FEATURES)
+    x_all = matrix(train, features)
     y_all = train["label"].astype(np.float32)
     order = rng.permutation(len(y_all))
     n_val = round(cfg.validation_fraction * len(y_all))
@@ -152,7 +226,7 @@ def train_paper_dnn(train: dict[str, np.ndarray], train_manifest_sha256: str,
 
     h1, h2, h3 = cfg.hidden
     net = torch.nn.Sequential(
-        torch.nn.Linear(len(PAPER_FEATURES), h1), torch.nn.ReLU(),
+        torch.nn.Linear(len(features), h1), torch.nn.ReLU(),
         torch.nn.Linear(h1, h2), torch.nn.ReLU(), torch.nn.Dropout(cfg.dropout),
         torch.nn.Linear(h2, h3), torch.nn.ReLU(), torch.nn.Dropout(cfg.dropout),
         torch.nn.Linear(h3, 1))
@@ -185,21 +259,21 @@ def train_paper_dnn(train: dict[str, np.ndarray], train_manifest_sha256: str,
     linears = [m for m in net if isinstance(m, torch.nn.Linear)]
     layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
               for m in linears]
-    model = mlp_model(layers, mean, std, "paper_dnn")
+    model = mlp_model(layers, mean, std, name)
 
     def torch_scores(columns: dict[str, np.ndarray]) -> np.ndarray:
         with torch.no_grad():
-            return torch.sigmoid(net(normalised(matrix(columns, PAPER_FEATURES)))).numpy()[:, 0]
+            return torch.sigmoid(net(normalised(matrix(columns, features)))).numpy()[:, 0]
 
     check_rows = test if test is not None else train
-    onnx_out = onnx_scores(model, matrix(check_rows, PAPER_FEATURES))
+    onnx_out = onnx_scores(model, matrix(check_rows, features))
     max_diff = float(np.max(np.abs(onnx_out - torch_scores(check_rows))))
     metrics = {"train": _summary(evaluate(torch_scores(train), cfg.threshold, train))}
     if test is not None:
         metrics["test"] = _summary(evaluate(onnx_out, cfg.threshold, test))
     training = {
         "manifest_sha256": train_manifest_sha256, "rows": len(y_all),
-        "method": "the paper's DNN, section 2.3",
+        "method": method,
         "hyperparameters": {"hidden": list(cfg.hidden), "dropout": cfg.dropout,
                             "optimiser": "Adam", "learning_rate": cfg.learning_rate,
                             "batch_size": cfg.batch_size, "epochs": cfg.epochs,
@@ -211,7 +285,7 @@ def train_paper_dnn(train: dict[str, np.ndarray], train_manifest_sha256: str,
         "normalisation": {"mean": mean.tolist(), "std": std.tolist(),
                           "applied": "inside the model: (x - mean) / std"},
     }
-    card = _card("paper_dnn", PAPER_FEATURES, cfg.threshold, None, model, training, metrics)
+    card = _card(name, features, cfg.threshold, None, model, training, metrics)
     return model, card, max_diff
 
 

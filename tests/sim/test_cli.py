@@ -104,7 +104,8 @@ def test_run_and_table1(capsys: pytest.CaptureFixture[str]) -> None:
     (["matrix", "--attacks", "DoS,Teleport"], "unknown attack 'Teleport'"),
     (["matrix", "--defenders", "none,ideal"], "--defenders 'none,ideal': known defenders"),
     (["detector", "train", "--kind", "residual", "--train", "x.npz", "--out", "m.onnx"],
-     "invalid choice: 'residual' (choose from 'paper_dnn', 'residual_cusum')"),
+     "invalid choice: 'residual' (choose from 'paper_dnn', 'paper_dnn_cacc', "
+     "'residual_cusum', 'residual_cusum_all')"),
 ])
 def test_clear_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
                       ) -> None:

@@ -12,7 +12,7 @@ import pytest
 
 from onboard.core.config import CycleConfig, DefenderKind, PolicyConfig
 from onboard.core.cycle import initial_state, step
-from onboard.core.features import FEATURE_NAMES, WindowConfig
+from onboard.core.features import CACC_FEATURES, FEATURE_NAMES, WindowConfig
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, RadarSample
 from onboard.runtime.model_card import ModelCardError, load_card
 from onboard.runtime.onnx_scorer import OnnxScorer
@@ -31,6 +31,7 @@ from sim_harness.detectors.train import (
     cusum_scores,
     matrix,
     train_paper_dnn,
+    train_residual_all_test,
     train_residual_test,
     write_model,
 )
@@ -39,6 +40,8 @@ from sim_harness.traffic import TrafficLevel
 MODELS = Path(__file__).resolve().parents[2] / "models"
 RESIDUAL = MODELS / "residual_cusum.onnx"
 PAPER = MODELS / "paper_dnn.onnx"
+PAPER_CACC = MODELS / "paper_dnn_cacc.onnx"
+RESIDUAL_ALL = MODELS / "residual_cusum_all.onnx"
 SHORT = {"distance_m": 1500.0, "onset_m": 1400.0}  # small runs for fast tests
 
 
@@ -60,7 +63,7 @@ def _edit_card(path: Path, **changes: object) -> None:
 
 
 def test_committed_cards_load_and_describe_their_models() -> None:
-    for path in (RESIDUAL, PAPER):
+    for path in (RESIDUAL, PAPER, PAPER_CACC, RESIDUAL_ALL):
         card, model = load_card(path, CycleConfig().window)
         assert card.model_sha256 == hashlib.sha256(model).hexdigest()
         assert set(card.features) <= set(FEATURE_NAMES)
@@ -205,6 +208,20 @@ def test_training_pipeline_from_scratch(tmp_path: Path, small_data: dict,
     assert scorer.card.threshold == 0.9
     assert card["training"]["hyperparameters"]["batch_size"] == 2048
 
+    model, card, diff = train_paper_dnn(small_data, "test-manifest", small_data,
+                                        PaperDnnConfig(epochs=2), name="paper_dnn_cacc")
+    assert diff < 1e-5 and card["features"] == list(CACC_FEATURES)
+
+    model, card = train_residual_all_test(small_data, "test-manifest", small_data)
+    write_model(model, card, tmp_path / "all.onnx")
+    scorer = OnnxScorer(tmp_path / "all.onnx", CycleConfig().window)
+    rows = matrix(small_data, scorer.card.features)
+    h = np.asarray(list(card["training"]["thresholds"].values()))
+    assert len(h) == 6 and (h > 0).all()
+    ratio = (rows / h).max(axis=1)
+    assert scorer.score_batch(rows) == pytest.approx(1 / (1 + np.exp(-8 * (ratio - 1))),
+                                                     abs=1e-5)
+
     model, card = train_residual_test(small_data, "test-manifest", small_data)
     write_model(model, card, tmp_path / "residual.onnx")
     scorer = OnnxScorer(tmp_path / "residual.onnx", CycleConfig().window)
@@ -246,8 +263,10 @@ def test_committed_residual_detector_meets_its_card_on_fresh_runs(fresh_test_run
     assert metrics["median_delay_s"] <= 1.1
 
 
-def test_committed_paper_dnn_meets_its_card_on_fresh_runs(fresh_test_runs: dict) -> None:
-    scorer = OnnxScorer(PAPER, CycleConfig().window)
+@pytest.mark.parametrize("model", [PAPER, PAPER_CACC, RESIDUAL_ALL], ids=lambda p: p.stem)
+def test_committed_models_meet_their_cards_on_fresh_runs(fresh_test_runs: dict, model: Path
+                                                         ) -> None:
+    scorer = OnnxScorer(model, CycleConfig().window)
     metrics = evaluate(scorer.score_batch(matrix(fresh_test_runs, scorer.card.features)),
                        scorer.threshold, fresh_test_runs)
     card = scorer.card.raw["metrics"]["test"]

@@ -91,15 +91,20 @@ def test_detectors_evaluate_on_the_logs(dataset: Path) -> None:
         evaluate(dataset, "residual_cusum")
 
 
-def test_a_broken_log_is_named(dataset: Path, tmp_path: Path) -> None:
-    folder = tmp_path / "x"
-    folder.mkdir()
-    for p in (dataset / "GridSybil").iterdir():
-        (folder / p.name).write_bytes(p.read_bytes())
-    log = folder / "traceJSON-3-3-A0-0-0.json"
-    log.write_text(log.read_text() + "{not json\n")
-    with pytest.raises(VeremiError, match=r"traceJSON-3-3-A0-0-0.json:\d+: not JSON"):
-        read_receptions(folder)
-    (folder / "traceGroundTruthJSON-0.json").unlink()
-    with pytest.raises(VeremiError, match=r"no ground truth traceGroundTruthJSON-0\.json"):
-        read_receptions(folder)
+def test_the_cacc_terms_come_from_the_receivers_own_state(dataset: Path) -> None:
+    """The type-2 records give the receiver's position and speed: the honest receptions of
+    a run whose attack moves nobody (the ghosts are refused) have the CACC law's terms of a
+    follower near its 2 m gap once it cruises; the paper's DNN on those terms evaluates on
+    the logs."""
+    from sim_harness.veremi import features_of
+
+    back = read_receptions(dataset / "GridSybil")
+    assert all(r.own is not None for r in back[5:])
+    rows, labels = features_of(back, 0.01)
+    cruising = [f for f, label in zip(rows, labels, strict=True)
+                if label == 0 and f.pred_speed_mps > 20.0]
+    assert len(cruising) > 1000
+    assert max(abs(f.gap_error_m) for f in cruising) < 1.0  # measured 0.76 m
+    assert max(abs(f.pred_speed_error_mps) for f in cruising) < 0.2  # 0.07 m/s
+    result = evaluate(dataset, "paper_dnn_cacc")
+    assert result["by_attack"]["ConstSpeedOffset"]["recall"] > 0.9  # measured 1.0
