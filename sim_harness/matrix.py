@@ -85,7 +85,8 @@ def detection_metrics(counts: Iterable[dict[str, int]]) -> dict[str, float | Non
     den = math.sqrt(float(tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
     mcc = (tp * tn - fp * fn) / den if den else None
     return {"precision": precision, "recall": recall, "f1": f1, "mcc": mcc,
-            "positives": tp + fn, "scored": tp + fp + fn + tn}
+            "fpr": _ratio(fp, fp + tn), "positives": tp + fn, "scored": tp + fp + fn + tn,
+            "counts": {"tp": tp, "fp": fp, "fn": fn, "tn": tn}}
 
 
 def _median(values: list[float | None]) -> float | None:
@@ -110,6 +111,8 @@ def cell(results: list[RunResult]) -> dict[str, Any]:
         "first_safe_s": _r(_median([r.first_acc_after_onset_s for r in results]), 2),
         "precision": _r(det["precision"]), "recall": _r(det["recall"]),
         "f1": _r(det["f1"]), "mcc": _r(det["mcc"]),
+        # the detector's rates in this cell, what a card's per-attack rates are made from
+        "fpr": _r(det["fpr"], 6), "detection_counts": det["counts"],
         "median_delay_s": _r(_median([r.first_report_after_onset_s for r in results]), 2),
         "fallback_fraction_pre_onset": _r(statistics.fmean(
             r.acc_fraction_pre_onset for r in results), 6),

@@ -248,6 +248,11 @@ def test_matrix_json_and_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     speed = out["ConstSpeedOffset"]
     assert speed["none"]["collided"] == 1 and speed["rule"]["collided"] == 0
     assert speed["rule"]["recall"] > 0.9 and speed["rule"]["precision"] == 1.0
+    counts = speed["rule"]["detection_counts"]
+    assert counts["tp"] / (counts["tp"] + counts["fn"]) == pytest.approx(
+        speed["rule"]["recall"], abs=1e-4)
+    assert speed["rule"]["fpr"] == pytest.approx(counts["fp"] / (counts["fp"] + counts["tn"]),
+                                                 abs=1e-6)
     # the ghosts are refused by the core as unknown senders, and nothing happens
     sybil = out["GridSybil"]["rule"]
     assert sybil["rejects"]["beacon_unknown_sender"] > 1000 and sybil["collided"] == 0
