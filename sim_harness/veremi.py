@@ -195,7 +195,7 @@ class Reception:
     sender: int  # the true sender
     attack_type: int  # of the message, from the ground truth (0: genuine)
     stream: str = ""  # the log it came from (one receiver's run)
-    own: Beacon | None = None  # the receiver's newest own state (type 2) before it
+    own: EgoSample | None = None  # the receiver's newest own state (type 2) before it
 
 
 def _read_lines(path: Path) -> Iterator[dict[str, Any]]:
@@ -243,12 +243,12 @@ def read_receptions(directory: Path) -> list[Reception]:
                 raise VeremiError(f"{log_path}: no ground truth {truth_path.name} beside it")
             truth = {int(t["messageID"]): int(t.get("attackType", 0))
                      for t in _read_lines(truth_path) if t["type"] == 4}
-            own: Beacon | None = None
+            own: EgoSample | None = None
             for n, rec in enumerate(_read_lines(log_path), 1):
                 where = f"{log_path}:{n}"
                 if rec["type"] == 2:
-                    own = Beacon(receiver, n, _time(rec, where), _x(rec, "pos", where),
-                                 _x(rec, "spd", where), _x(rec, "acl", where))
+                    own = EgoSample(_x(rec, "spd", where), _x(rec, "acl", where),
+                                    _time(rec, where), _x(rec, "pos", where))
                 if rec["type"] != 3:
                     continue
                 try:
@@ -302,8 +302,7 @@ def features_of(receptions: list[Reception], interval_s: float,
             speed_errors, gap_error = (0.0, 0.0), 0.0
             if r.own is not None:  # the receiver's own state: the CACC law's terms
                 v = r.own.speed_mps
-                ego = EgoSample(v, r.own.accel_mps2, r.own.sent_s, r.own.position_m)
-                gap = claimed_gap_m(b, ego, cfg.vehicle_length_m, r.own.sent_s - b.sent_s)
+                gap = claimed_gap_m(b, r.own, cfg.vehicle_length_m, r.own.t_s - b.sent_s)
                 assert gap is not None
                 speed_errors = b.speed_mps - v, leader.speed_mps - v
                 gap_error = gap - desired_gap_m

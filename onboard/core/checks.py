@@ -114,6 +114,13 @@ EMPTY_CHECKS = CheckState(None, 0.0, None, 0.0, 0.0, 0.0, 0.0, NO_Z, 0, 0, 0.0, 
                           0.0)
 
 
+def lagged(accel_mps2: float, command_mps2: float, dt: float, lag_s: float) -> float:
+    """One step of the engine lag, as the platoon model's: a_k = alpha u_k + (1 - alpha)
+    a_(k-1), alpha = dt / (lag + dt)."""
+    alpha = dt / (lag_s + dt) if lag_s > 0 else 1.0
+    return alpha * command_mps2 + (1.0 - alpha) * accel_mps2
+
+
 def _kalman_start(b: Beacon, cfg: CheckConfig) -> tuple[float, float, float, float, float]:
     return (b.position_m, b.speed_mps, cfg.kalman_position_sd_m ** 2, 0.0,
             cfg.kalman_speed_sd_mps ** 2)
@@ -165,9 +172,7 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     dv = b.speed_mps - last.speed_mps
     excess = dv - cfg.max_accel_mps2 * step if dv > 0 else -dv - cfg.max_decel_mps2 * step
     z_speed = max(0.0, excess) / cfg.speed_tolerance_mps
-    # the engine lag as the platoon model's: a_k = alpha u_k + (1 - alpha) a_(k-1)
-    alpha = step / (cfg.engine_lag_s + step) if cfg.engine_lag_s > 0 else 1.0
-    accel = alpha * b.accel_mps2 + (1.0 - alpha) * state.accel_lag_mps2
+    accel = lagged(state.accel_lag_mps2, b.accel_mps2, step, cfg.engine_lag_s)
     anchor = state.anchor if state.anchor is not None else last
     travelled = state.travelled_m + 0.5 * (b.speed_mps + last.speed_mps) * step
     gained = state.gained_mps + accel * step
@@ -200,6 +205,10 @@ def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig
     return abs(mean_mps) / cfg.radar_speed_tolerance_mps
 
 
+# A longer gap between radar samples starts the acceleration-against-radar check afresh
+RADAR_ACCEL_GAP_S = 0.1
+
+
 class RadarAccel(NamedTuple):
     """The acceleration-against-radar check's state, one step per radar sample."""
 
@@ -217,14 +226,12 @@ def radar_accel_step(state: RadarAccel | None, radar: RadarSample, ego_accel_mps
     claimed acceleration (``command_mps2``, the predecessor's newest beacon) against ego
     acceleration + d(relative speed)/dt, filtered. A gap in the radar starts it afresh."""
     t = radar.t_s
-    if state is None or not 0.0 < t - state.t_s <= 0.1:
-        if state is not None and t == state.t_s:
-            return state
+    if state is not None and t == state.t_s:
+        return state
+    if state is None or not 0.0 < t - state.t_s <= RADAR_ACCEL_GAP_S:
         return RadarAccel(radar.rel_speed_mps, t, command_mps2, 0.0, 0.0, 0)
     dt = t - state.t_s
-    lag = cfg.engine_lag_s
-    alpha = dt / (lag + dt) if lag > 0 else 1.0
-    claimed = alpha * command_mps2 + (1.0 - alpha) * state.claimed_mps2
+    claimed = lagged(state.claimed_mps2, command_mps2, dt, cfg.engine_lag_s)
     x = (radar.rel_speed_mps - state.rel_speed_mps) / dt + ego_accel_mps2 - claimed
     tau1, tau2 = cfg.radar_accel_tau1_s, cfg.radar_accel_tau2_s
     low1 = state.low1_mps2 + dt / (tau1 + dt) * (x - state.low1_mps2)

@@ -232,22 +232,20 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         gap = claimed_gap_m(pred, ego, cfg.checks.vehicle_length_m, age)
         accel_residual = radar_accel_residual(radar_accel, cfg.checks, cfg.period_s)
         z_accel = radar_accel_z(accel_residual, cfg.checks)
-        if gap is None:  # no ego position: the gap terms are not known
-            gap_error = gap_residual = z_gap = 0.0
-            window = update_window(window, residual, pred.seq, cfg.window, None,
-                                   accel_residual)
-        else:
-            gap_error = gap - cfg.spacing.desired_gap_m
-            gap_residual = gap - radar.gap_m
-            z_gap = radar_gap_z(gap_residual, cfg.checks)
-            window = update_window(window, residual, pred.seq, cfg.window, gap_residual,
-                                   accel_residual)
+        # no ego position: the gap terms are not known (0 as features, its CUSUM held)
+        gap_residual = None if gap is None else gap - radar.gap_m
+        window = update_window(window, residual, pred.seq, cfg.window, gap_residual,
+                               accel_residual)
         mean = window_mean_mps(window)
         zs = (*checks.z, radar_speed_z(mean, len(window.residuals), cfg.window.samples,
-                                       cfg.checks), z_gap, checks.kalman_z, z_accel)
-        features = make_features(pred, leader, ego, residual, window, mean, gap_error,
-                                 gap_residual, 0.0 if accel_residual is None
-                                 else accel_residual, zs)
+                                       cfg.checks),
+              0.0 if gap_residual is None else radar_gap_z(gap_residual, cfg.checks),
+              checks.kalman_z, z_accel)
+        features = make_features(
+            pred, leader, ego, residual, window, mean,
+            0.0 if gap is None else gap - cfg.spacing.desired_gap_m,
+            0.0 if gap_residual is None else gap_residual,
+            0.0 if accel_residual is None else accel_residual, zs)
         if probe is not None:
             probe(STAGE_FEATURES)
         detection = scorer.score(features, state.cycle)

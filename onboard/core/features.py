@@ -116,20 +116,22 @@ def update_window(window: WindowState, residual_mps: float, seq: int, cfg: Windo
         return window
     kept = window.residuals if len(window.residuals) < cfg.samples else window.residuals[1:]
     cap = cfg.cusum_cap_mps
-    up = min(cap, max(0.0, window.cusum_up_mps + residual_mps - cfg.cusum_drift_mps))
-    down = min(cap, max(0.0, window.cusum_down_mps - residual_mps - cfg.cusum_drift_mps))
+    up, down = _cusum(window.cusum_up_mps, window.cusum_down_mps, residual_mps,
+                      cfg.cusum_drift_mps, cap)
     gap_up, gap_down = window.gap_up_m, window.gap_down_m
     if gap_residual_m is not None:
-        drift = cfg.gap_cusum_drift_m
-        gap_up = min(cap, max(0.0, gap_up + gap_residual_m - drift))
-        gap_down = min(cap, max(0.0, gap_down - gap_residual_m - drift))
+        gap_up, gap_down = _cusum(gap_up, gap_down, gap_residual_m, cfg.gap_cusum_drift_m, cap)
     acc_up, acc_down = window.accel_up_mps2, window.accel_down_mps2
     if accel_residual_mps2 is not None:
-        drift = cfg.accel_cusum_drift_mps2
-        acc_up = min(cap, max(0.0, acc_up + accel_residual_mps2 - drift))
-        acc_down = min(cap, max(0.0, acc_down - accel_residual_mps2 - drift))
+        acc_up, acc_down = _cusum(acc_up, acc_down, accel_residual_mps2,
+                                  cfg.accel_cusum_drift_mps2, cap)
     return _new(WindowState, ((*kept, residual_mps), up, down, seq, gap_up, gap_down, acc_up,
                               acc_down))
+
+
+def _cusum(up: float, down: float, x: float, drift: float, cap: float) -> tuple[float, float]:
+    """One step of a two-sided CUSUM, each side kept in [0, cap]."""
+    return (min(cap, max(0.0, up + x - drift)), min(cap, max(0.0, down - x - drift)))
 
 
 def window_mean_mps(window: WindowState) -> float:

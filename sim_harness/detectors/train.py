@@ -108,13 +108,18 @@ def _summary(metrics: dict[str, Any]) -> dict[str, Any]:
 # ------------------------------------------------------------------ the residual test
 
 
+def _largest_benign(train: dict[str, np.ndarray], pair: tuple[str, str]) -> float:
+    """The largest statistic of a two-sided CUSUM (its ``pair`` of columns) over the benign
+    rows."""
+    benign = train["label"] == 0
+    return float(np.max(np.maximum(train[pair[0]][benign], train[pair[1]][benign])))
+
+
 def train_residual_test(train: dict[str, np.ndarray], train_manifest_sha256: str,
                         test: dict[str, np.ndarray] | None = None,
                         cfg: ResidualTestConfig = ResidualTestConfig()
                         ) -> tuple[bytes, dict[str, Any]]:
-    benign = train["label"] == 0
-    largest = float(np.max(np.maximum(train[CUSUM_FEATURES[0]][benign],
-                                      train[CUSUM_FEATURES[1]][benign])))
+    largest = _largest_benign(train, CUSUM_FEATURES)
     if largest <= 0:
         raise TrainingError("no benign CUSUM excursion in the training data")
     threshold_mps = cfg.margin * largest
@@ -141,14 +146,12 @@ def train_residual_all_test(train: dict[str, np.ndarray], train_manifest_sha256:
     if missing:
         raise TrainingError(f"the training data has no column {', '.join(missing)} (made by "
                             "older code: run detector datagen again)")
-    benign = train["label"] == 0
     largest: dict[str, float] = {}
     thresholds: list[float] = []
     for residual, pair, floor in (("speed_mps", CUSUM_FEATURES, 0.0),
                                   ("gap_m", GAP_CUSUM_FEATURES, cfg.gap_floor_m),
                                   ("accel_mps2", ACCEL_CUSUM_FEATURES, cfg.accel_floor_mps2)):
-        largest[residual] = float(np.max(np.maximum(train[pair[0]][benign],
-                                                    train[pair[1]][benign])))
+        largest[residual] = _largest_benign(train, pair)
         threshold = max(cfg.margin * largest[residual], floor)
         if threshold <= 0:
             raise TrainingError(f"no benign {residual} CUSUM excursion in the training data")
