@@ -24,13 +24,14 @@ class Job:
     defended: tuple[int, ...] = (3,)
     detector_model: str | None = None  # an ONNX detector instead of the stochastic model
     fallback: Fallback = Fallback.ACC
+    chance_rates: str = "card"  # which of the detector's characterised rates the game takes
 
 
 def run_job(job: Job) -> RunResult:
     sc = scenario_for_baseline(job.scenario, job.baseline)
     defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed,
                           defended=job.defended, detector_model=job.detector_model,
-                          fallback=job.fallback)
+                          fallback=job.fallback, chance_rates=job.chance_rates)
     return run(sc.world, sc.attack, defence, job.seed, record=job.record)
 
 

@@ -17,13 +17,15 @@ import textwrap
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sim_harness.attack import AttackKind
 from sim_harness.experiments import Job, run_jobs
 from sim_harness.scenarios import Scenario
 from sim_harness.threats import CATALOG, SYBIL_ATTACKS, ThreatError, threat_spec
-from sim_harness.world import RunResult
+
+if TYPE_CHECKING:
+    from sim_harness.study.spec import Study
 
 DEFENDERS = ("none", "rule", "game_am10", "game_am30")
 NO_ATTACK = "none"
@@ -47,6 +49,9 @@ class MatrixSpec:
     seeds: int = 20
     seed: int = 0
     detector_model: str | None = None
+    # the chance node's rates (onboard.runtime.model_card.chance_rates), or "attack": each
+    # cell's defender takes its detector's rates on the attack of that cell
+    chance_rates: str = "card"
 
 
 def attacked(sc: Scenario, name: str) -> Scenario:
@@ -62,10 +67,14 @@ def jobs(spec: MatrixSpec) -> list[tuple[str, str, Job]]:
     out = []
     for name in (NO_ATTACK, *spec.attacks):
         sc = attacked(spec.scenario, name)
+        chance = spec.chance_rates
+        if chance == "attack":
+            chance = "card" if name == NO_ATTACK else name
         for defender in spec.defenders:
             for seed in range(spec.seed, spec.seed + spec.seeds):
                 out.append((name, defender, Job(sc, defender, seed, record=False,
-                                                detector_model=spec.detector_model)))
+                                                detector_model=spec.detector_model,
+                                                chance_rates=chance)))
     return out
 
 
@@ -98,43 +107,110 @@ def _r(value: float | None, digits: int = 4) -> float | None:
     return None if value is None or not math.isfinite(value) else round(value, digits)
 
 
-def cell(results: list[RunResult]) -> dict[str, Any]:
-    det = detection_metrics(r.detection_counts for r in results)
+_COUNTS = ("tp", "fp", "fn", "tn")
+_REJECTS = "rejects_"
+
+
+def cell(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One cell from its runs' rows (:func:`sim_harness.study.run.run_row`: what the
+    process pool's results become, and what the sweep engine's Parquet holds)."""
+    det = detection_metrics({k: r.get(f"detection_{k}") or 0 for k in _COUNTS} for r in rows)
     rejects: dict[str, int] = {}
-    for r in results:
-        for reason, n in r.rejects.items():
-            rejects[reason] = rejects.get(reason, 0) + n
+    for r in rows:
+        for key, n in r.items():
+            if key.startswith(_REJECTS) and n:
+                reason = key[len(_REJECTS):]
+                rejects[reason] = rejects.get(reason, 0) + int(n)
     return {
-        "min_gap_m": _r(min(r.min_gap_m for r in results)),
-        "collided": sum(r.collided for r in results),
-        "runs": len(results),
-        "first_safe_s": _r(_median([r.first_acc_after_onset_s for r in results]), 2),
+        "min_gap_m": _r(min(r["min_gap_m"] for r in rows)),
+        "collided": sum(bool(r["collided"]) for r in rows),
+        "runs": len(rows),
+        "first_safe_s": _r(_median([r["first_acc_after_onset_s"] for r in rows]), 2),
+        "detected_runs": sum(r["first_report_after_onset_s"] is not None for r in rows),
         "precision": _r(det["precision"]), "recall": _r(det["recall"]),
         "f1": _r(det["f1"]), "mcc": _r(det["mcc"]),
         # the detector's rates in this cell, what a card's per-attack rates are made from
         "fpr": _r(det["fpr"], 6), "detection_counts": det["counts"],
-        "median_delay_s": _r(_median([r.first_report_after_onset_s for r in results]), 2),
+        "median_delay_s": _r(_median([r["first_report_after_onset_s"] for r in rows]), 2),
         "fallback_fraction_pre_onset": _r(statistics.fmean(
-            r.acc_fraction_pre_onset for r in results), 6),
+            r["acc_fraction_pre_onset"] for r in rows), 6),
         "fallback_fraction_post_onset": _r(statistics.fmean(
-            r.acc_fraction_post_onset for r in results), 6),
+            r["acc_fraction_post_onset"] for r in rows), 6),
         "rejects": dict(sorted(rejects.items())),
     }
 
 
-def run_matrix(spec: MatrixSpec, progress: Callable[[str], None] | None = None,
-               workers: int | None = None) -> dict[str, dict[str, dict[str, Any]]]:
-    """``{attack: {defender: cell}}``, ``none`` first: on all cores."""
-    planned = jobs(spec)
-    results = run_jobs([job for _, _, job in planned], progress, workers)
-    grouped: dict[str, dict[str, list[RunResult]]] = {}
-    for (name, defender, _), result in zip(planned, results, strict=True):
-        grouped.setdefault(name, {}).setdefault(defender, []).append(result)
+def _cells(grouped: dict[str, dict[str, list[dict[str, Any]]]]
+           ) -> dict[str, dict[str, dict[str, Any]]]:
     out = {name: {d: cell(rs) for d, rs in by.items()} for name, by in grouped.items()}
     for by in out.values():  # the price of each defender: its fallback with no attack
         for d, c in by.items():
             c["fallback_no_attack"] = out[NO_ATTACK][d]["fallback_fraction_post_onset"]
     return out
+
+
+def run_matrix(spec: MatrixSpec, progress: Callable[[str], None] | None = None,
+               workers: int | None = None) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{attack: {defender: cell}}``, ``none`` first: on all cores."""
+    from sim_harness.study.run import run_row
+
+    planned = jobs(spec)
+    results = run_jobs([job for _, _, job in planned], progress, workers)
+    grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for (name, defender, _), result in zip(planned, results, strict=True):
+        grouped.setdefault(name, {}).setdefault(defender, []).append(run_row(result))
+    return _cells(grouped)
+
+
+# ------------------------------------------------------------------ on the sweep engine
+
+STUDY_NAME = "matrix"
+
+
+def matrix_study(spec: MatrixSpec, fixed: dict[str, Any]) -> Study:
+    """The matrix as a study of the sweep engine: one linked axis ``attack`` (``none``
+    first), the defenders and seeds of ``spec``; ``fixed``: the study parameters that make
+    the world ``spec.scenario`` over the scenario of that name (channel, laws)."""
+    from sim_harness.study.spec import parse
+
+    cases: list[dict[str, Any]] = [{"name": NO_ATTACK, "attack.kind": AttackKind.NONE.value}]
+    for name in spec.attacks:
+        case: dict[str, Any] = {"name": name, "attack.threat": name}
+        if spec.chance_rates == "attack":
+            case["detector.chance_rates"] = name
+        cases.append(case)
+    fixed = dict(fixed)
+    if spec.detector_model is not None:
+        fixed["detector.model"] = spec.detector_model
+    if spec.chance_rates not in ("card", "attack"):
+        fixed["detector.chance_rates"] = spec.chance_rates
+    doc = {"study": {"name": STUDY_NAME, "scenario": spec.scenario.name,
+                     "defenders": list(spec.defenders), "seeds": spec.seeds,
+                     "seed": spec.seed},
+           "fixed": fixed, "grid": {"attack": cases}}
+    return parse(doc, STUDY_NAME)
+
+
+def sweep_matrix(spec: MatrixSpec, fixed: dict[str, Any], out: Path,
+                 scheduler: str | None = None, workers: int | None = None,
+                 progress: Callable[[int, int, int, float], None] | None = None
+                 ) -> tuple[dict[str, dict[str, dict[str, Any]]], Any]:
+    """The matrix on the sweep engine (Dask; resumable: runs already in ``out``'s
+    ``runs.parquet`` are not run again), and the sweep's outcome."""
+    from sim_harness.study.engine import Store, sweep, tasks
+    from sim_harness.study.params import StudyError
+
+    study = matrix_study(spec, fixed)
+    outcome = sweep(study, out, scheduler, workers, progress)
+    if outcome.runs_failed:
+        raise StudyError(f"{outcome.runs_failed} runs failed (the first: "
+                         f"{outcome.failures[0]}); the same command runs them again")
+    rows = Store(out).rows
+    grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for task in tasks(study):
+        row = rows[task["key"]]
+        grouped.setdefault(row["attack"], {}).setdefault(task["defender"], []).append(row)
+    return _cells(grouped), outcome
 
 
 # ------------------------------------------------------------------------------ reports

@@ -117,7 +117,8 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
                 acc_dwell_s: float = 0.0, seed: int = 0,
                 defended: tuple[int, ...] = (3,),
                 detector_model: str | None = None,
-                fallback: Fallback = Fallback.ACC) -> DefenceConfig:
+                fallback: Fallback = Fallback.ACC, chance_rates: str = "card"
+                ) -> DefenceConfig:
     """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``;
     ``fallback``: what leaving CACC means (ACC, or Ploeg's degraded CACC)."""
     if baseline in ("ideal", "game_am30"):
@@ -134,7 +135,7 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
                           fallback=fallback)
     return DefenceConfig(cycle=CycleConfig(payoffs=PayoffConfig(alpha_m=alpha_m),
                                            policy=policy), defended=defended,
-                         detector_model=detector_model)
+                         detector_model=detector_model, chance_rates=chance_rates)
 
 
 def scenario_for_baseline(base: Scenario, baseline: str) -> Scenario:

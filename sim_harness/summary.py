@@ -43,6 +43,15 @@ def run_summary(result: RunResult) -> dict[str, Any]:
     }
 
 
+def detection_columns(result: RunResult) -> dict[str, int]:
+    """The target's detection counts and its core's rejects, as flat columns
+    (``detection_tp`` ... ``detection_tn``, ``rejects_<reason>``): what a study's rows and
+    the matrix's cells are made of."""
+    out = {f"detection_{k}": n for k, n in result.detection_counts.items()}
+    out.update({f"rejects_{reason}": n for reason, n in result.rejects.items()})
+    return out
+
+
 def _rounded_tree(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _rounded_tree(v) for k, v in value.items()}

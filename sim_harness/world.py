@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from onboard.core.checks import CHECK_DETECTORS, CHECK_RATES, ChecksScorer
+from onboard.core.checks import CHECK_DETECTORS, ChecksScorer
 from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
@@ -60,6 +60,8 @@ class DefenceConfig:
     # instead of the stochastic model; the game's chance node then takes the rates the
     # card characterises (onboard.core.checks.CHECK_RATES for the checks)
     detector_model: str | None = None
+    # which of them: card, min or an attack's name (onboard.runtime.model_card.chance_rates)
+    chance_rates: str = "card"
 
     def for_vehicle(self, vehicle_id: int) -> CycleConfig:
         return replace(self.cycle, vehicle_id=vehicle_id, predecessor_id=vehicle_id - 1,
@@ -68,7 +70,9 @@ class DefenceConfig:
     def scorer_and_config(self, vehicle_id: int, seed: int) -> tuple[Scorer, CycleConfig]:
         cfg = self.for_vehicle(vehicle_id)
         if self.detector_model in CHECK_DETECTORS:  # the plausibility checks, pure Python
-            rates = DetectorRates(*CHECK_RATES[self.detector_model])
+            from onboard.runtime.scorers import checks_chance_rates
+
+            rates = DetectorRates(*checks_chance_rates(self.detector_model, self.chance_rates))
             return ChecksScorer(self.detector_model), replace(cfg, rates=rates)
         if self.detector_model is None:
             return StochasticDetector(StochasticDetectorModel(
@@ -77,7 +81,7 @@ class DefenceConfig:
         from onboard.runtime.onnx_scorer import OnnxScorer
 
         scorer = OnnxScorer(self.detector_model, cfg.window)
-        rates = DetectorRates(scorer.card.tpr, scorer.card.fpr)
+        rates = DetectorRates(*scorer.card.chance_rates(self.chance_rates))
         return scorer, replace(cfg, rates=rates)
 
 

@@ -292,12 +292,12 @@ _FIRED, _QUIET = DetectorOutput(1.0, True), DetectorOutput(0.0, False)
 CHECK_DETECTORS = ("legacy", "catch")
 # The chance node's rates (tpr, fpr) for the checks. The game's payoffs describe the paper's
 # attack (a falsified speed that opens a spacing error), so its chance node takes the rates
-# measured on that attack, not the minimum over the catalog (0: the Sybils' ghosts are
-# refused before any check, the replays pass them): `platoon-sim matrix --attacks
-# BoilingFrog --defenders rule --seeds 20 --detector legacy` gives recall 0.935 per scored
-# cycle after the onset, precision 1, and no report in the same runs without an attack
-# (nor in S3's heavy traffic on the plexe and lossy radios); catch gives the same.
-CHECK_RATES: dict[str, tuple[float, float]] = {"legacy": (0.93, 0.0), "catch": (0.93, 0.0)}
+# measured on that attack (docs/design.md, "Rates by attack"): `platoon-sim detector
+# characterise --model legacy` (S1, 20 seeds, undefended, as every card's rates by attack)
+# gives recall 0.80 on the boiling frog, per cycle an attacker's beacon reached the target,
+# and no report in the runs without an attack (nor in S3's heavy traffic on the plexe and
+# lossy radios); catch gives the same. models/checks.json has the rates on every attack.
+CHECK_RATES: dict[str, tuple[float, float]] = {"legacy": (0.80, 0.0), "catch": (0.80, 0.0)}
 
 
 class ChecksScorer:

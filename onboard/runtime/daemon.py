@@ -89,7 +89,7 @@ class Daemon:
         # .exclusive); across machines the network claim below watches for another
         self._machine_claim = claim_on_this_machine(cfg.platoon_id, cfg.cycle.vehicle_id,
                                                     _network(cfg))
-        self.scorer, card = open_scorer(cfg.model, cfg.cycle.window)
+        self.scorer, card = open_scorer(cfg.model, cfg.cycle.window, cfg.chance_rates)
         self.card = card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc or None)
@@ -176,8 +176,9 @@ class Daemon:
         log.info("vehicle %d (predecessor %d, leader %d, platoon %d), every %.0f ms; "
                  "defender %s", cyc.vehicle_id, cyc.predecessor_id, cyc.leader_id,
                  cfg.platoon_id, cyc.period_s * 1e3, cyc.policy.defender.value)
-        log.info("model %s (%s, threshold %g; the game's chance node t = %.3f, f = %.4f)",
-                 cfg.model, card.name, card.threshold, card.tpr, card.fpr)
+        log.info("model %s (%s, threshold %g; the game's chance node t = %.3f, f = %.4f, "
+                 "the %s rates)", cfg.model, card.name, card.threshold, card.tpr, card.fpr,
+                 card.chance)
         log.info("V2V: zenoh %s, connect %s, listen %s%s; beacons on %s%s", z.mode,
                  list(z.connect) or "nothing", list(z.listen) or "nothing",
                  f", config {z.config_file}" if z.config_file else "", ", ".join(self.v2v.keys),

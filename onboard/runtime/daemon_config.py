@@ -104,6 +104,10 @@ class DaemonConfig:
                       "checks), a shipped detector (residual_cusum, residual_cusum_all, "
                       "paper_dnn, paper_dnn_cacc) "
                       "or a path to an .onnx with its card")
+    chance_rates: str = spec("card", doc="the game's chance node: card (the model's rates on "
+                             "the attack it was trained on), min (its least recall over the "
+                             "characterised catalog) or an attack's name (its rates on that "
+                             "attack); platoon-sim detector characterise makes them")
     status_every: int = spec(10, ge=1, le=1000, doc="cycles between GUARD_STATUS frames")
     zenoh: V2VConfig = spec(factory=V2VConfig)
     can: CanConfig = spec(factory=CanConfig)
@@ -138,6 +142,8 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
             resolve_model(cfg.model, base_dir).resolve())
     except ResourceError as err:
         raise ConfigError(f"model: {err}") from None
+    if cfg.chance_rates != "card":  # the card must say the rates asked for
+        _check_chance_rates(model, cfg.chance_rates)
     return replace(
         cfg, model=model,
         zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir)),
@@ -145,6 +151,16 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
         auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir)),
         recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir),
                          can_log=_relative(cfg.recorder.can_log, base_dir)))
+
+
+def _check_chance_rates(model: str, choice: str) -> None:
+    from onboard.runtime.model_card import ModelCardError
+    from onboard.runtime.scorers import chance_rates_of
+
+    try:
+        chance_rates_of(model, choice)
+    except (ModelCardError, ResourceError) as err:
+        raise ConfigError(f"chance_rates: {err}") from None
 
 
 def check_host(cfg: DaemonConfig) -> None:

@@ -26,9 +26,14 @@ class ModelCard:
     threshold: float
     window: WindowConfig | None  # the feature window it was trained on (None: uses none)
     model_sha256: str
-    tpr: float  # characterised per-sample rates: the game's chance node
+    tpr: float  # characterised per-sample rates on the training attack: the chance node
     fpr: float
     raw: dict[str, Any]  # everything else the card says (training, metrics, ...)
+
+    def chance_rates(self, choice: str = "card") -> tuple[float, float]:
+        """The game's chance node (tpr, fpr) by ``choice`` (:func:`chance_rates`)."""
+        return chance_rates(self.name, (self.tpr, self.fpr), self.raw.get("rates_by_attack"),
+                            choice)
 
 
 def card_path(model_path: Path) -> Path:
@@ -90,6 +95,55 @@ def _parse(raw: dict[str, Any]) -> ModelCard:
     rates = raw["rates"]
     return ModelCard(raw["name"], inp["name"], raw["output"]["name"], features, threshold,
                      window, raw["model_sha256"], float(rates["tpr"]), float(rates["fpr"]), raw)
+
+
+# Which rates the game's chance node takes (``chance_rates`` in the daemon's TOML,
+# ``--chance-rates`` on the simulator's CLIs): ``card``, the rates on the attack the card was
+# trained on (the default: the game's payoffs describe that attack, a falsified speed that
+# opens a spacing error); ``min``, the least recall over the catalog the card characterises
+# (``platoon-sim detector characterise``), the defender that assumes the attack it sees
+# least; or an attack's name, the rates on that attack. The false-positive rate is the
+# card's own for ``card`` and the characterisation's benign runs' otherwise.
+CHANCE_CHOICES = ("card", "min")
+
+
+def chance_rates(name: str, rates: tuple[float, float], by_attack: dict[str, Any] | None,
+                 choice: str) -> tuple[float, float]:
+    """(tpr, fpr) for the chance node of detector ``name`` (:data:`CHANCE_CHOICES` or an
+    attack); ModelCardError naming what is missing where the card cannot say."""
+    if choice == "card":
+        return rates
+    if not by_attack or not by_attack.get("attacks"):
+        raise ModelCardError(f"{name}: chance rates {choice!r} need the card's per-attack "
+                             f"rates, and it has none (platoon-sim detector characterise "
+                             f"--model {name} --write)")
+    attacks: dict[str, Any] = by_attack["attacks"]
+    fpr = float(by_attack["benign"]["fpr"])
+    if choice == "min":
+        return float(by_attack["minimum"]["tpr"]), fpr
+    if choice not in attacks:
+        raise ModelCardError(f"{name}: no characterised rates for {choice!r}; chance rates "
+                             f"are {', '.join(CHANCE_CHOICES)} or one of {', '.join(attacks)}")
+    tpr = attacks[choice]["tpr"]
+    if tpr is None:
+        raise ModelCardError(f"{name}: {choice} has no recall to take: none of its beacons "
+                             f"reached the detector in the characterisation (refused before)")
+    return float(tpr), fpr
+
+
+CHECKS_CARD = "checks.json"
+
+
+def checks_card() -> dict[str, Any]:
+    """``models/checks.json``: the plausibility checks' characterisation, by rule."""
+    from onboard.runtime.resources import shipped_file
+
+    path = shipped_file("onboard.models", CHECKS_CARD)
+    try:
+        raw: dict[str, Any] = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ModelCardError(f"{path}: not JSON ({err})") from err
+    return raw
 
 
 def checked_model(name: str) -> Path:

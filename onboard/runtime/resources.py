@@ -20,7 +20,7 @@ class ResourceError(FileNotFoundError):
     """A shipped file is missing: the installation is incomplete."""
 
 
-def _shipped(package: str, name: str) -> Path:
+def shipped_file(package: str, name: str) -> Path:
     path = Path(str(resources.files(package).joinpath(name)))
     if not path.is_file():
         raise ResourceError(f"{name}: not found in the package data {package} ({path}); "
@@ -30,7 +30,7 @@ def _shipped(package: str, name: str) -> Path:
 
 def dbc_path() -> Path:
     """``dbc/platoon_vehicle.dbc``: the vehicle-side frames."""
-    return _shipped("onboard.dbc", DBC_NAME)
+    return shipped_file("onboard.dbc", DBC_NAME)
 
 
 def model_names() -> tuple[str, ...]:
@@ -44,7 +44,7 @@ def model_path(name: str = DEFAULT_MODEL_NAME) -> Path:
     if name not in model_names():
         raise ResourceError(f"no shipped detector {name!r}; shipped: "
                             f"{', '.join(model_names())}")
-    return _shipped("onboard.models", f"{name}.onnx")
+    return shipped_file("onboard.models", f"{name}.onnx")
 
 
 def resolve_model(text: str, base_dir: Path | None = None) -> Path:
@@ -60,4 +60,4 @@ def resolve_model(text: str, base_dir: Path | None = None) -> Path:
 
 def config_path(name: str) -> Path:
     """An example config shipped in ``configs/`` (``vehicle3.toml``, ``zenoh/...``)."""
-    return _shipped("onboard.configs", name)
+    return shipped_file("onboard.configs", name)

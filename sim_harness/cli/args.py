@@ -141,7 +141,8 @@ def world_overrides_from_args(args: argparse.Namespace) -> WorldOverrides:
         radar_range_m=args.radar_range_m)
 
 
-def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> None:
+def add_detector_argument(p: argparse.ArgumentParser, live: bool = False,
+                          matrix: bool = False) -> None:
     if live:  # a daemon runs an ONNX model; the stochastic stand-in cannot run live
         p.add_argument("--detector", default="residual_cusum", metavar="MODEL",
                        help="residual_cusum, residual_cusum_all, paper_dnn or paper_dnn_cacc "
@@ -153,6 +154,11 @@ def add_detector_argument(p: argparse.ArgumentParser, live: bool = False) -> Non
                    "ONNX models in models/), legacy or "
                    "catch (the plausibility checks: any fails, or confidence-weighted), or "
                    "a path to an .onnx with its card")
+    p.add_argument("--chance-rates", default="card", metavar="card|min|ATTACK",
+                   help="the rates the game's chance node takes from the detector's card: "
+                   "card (on the attack it was trained on, default), min (its least recall "
+                   "over the characterised catalog) or an attack's name (platoon-sim detector "
+                   "characterise makes them)" + ("; attack: each cell's own" if matrix else ""))
 
 
 def detector_model_from_args(args: argparse.Namespace) -> str | None:
@@ -169,6 +175,31 @@ def detector_model_from_args(args: argparse.Namespace) -> str | None:
         return str(checked_model(name))
     except (ModelCardError, ResourceError) as err:
         raise UsageError(f"--detector {name}: {err}") from err
+
+
+def chance_rates_from_args(args: argparse.Namespace, model: str | None,
+                           attacks: tuple[str, ...] = ()) -> str:
+    """``--chance-rates``, checked against the card of ``model`` (``attack``: against each of
+    ``attacks``); the stochastic model has only its own rates."""
+    choice: str = args.chance_rates
+    if choice == "card":
+        return choice
+    if model is None:
+        raise UsageError(f"--chance-rates {choice}: the stochastic detector has only its own "
+                         "rates (card); name an ONNX model or the checks with --detector")
+    from onboard.runtime.model_card import ModelCardError
+    from onboard.runtime.resources import ResourceError
+    from onboard.runtime.scorers import chance_rates_of
+
+    wanted = [a for a in attacks if a != "none"] if choice == "attack" else [choice]
+    if choice == "attack" and not attacks:
+        raise UsageError("--chance-rates attack: only the matrix has an attack per cell")
+    try:
+        for one in wanted:
+            chance_rates_of(model, one)
+    except (ModelCardError, ResourceError) as err:
+        raise UsageError(f"--chance-rates {choice}: {err}") from None
+    return choice
 
 
 CHANNEL_HELP = ("the V2V radio: ideal (every beacon, at 100 Hz, at once: the paper's and the "
@@ -195,12 +226,13 @@ def _toml_value(text: str) -> object:
         return text  # a bare word: a string (an enum's value)
 
 
-def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
-    """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
+def channel_table_from_args(args: argparse.Namespace) -> dict[str, object]:
+    """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it, as the
+    ``[channel]`` table it amounts to (``profile`` and the parameters over it)."""
     import tomllib
     from pathlib import Path
 
-    from sim_harness.channel import PROFILES, ChannelError, channel_config
+    from sim_harness.channel import PROFILES
 
     spec: str | dict[str, object] = args.channel
     name = args.channel
@@ -225,6 +257,15 @@ def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
         if not sep or not key.strip():
             raise UsageError(f"--channel-set {item!r}: KEY=VALUE, e.g. p_loss=0.2")
         table[key.strip()] = _toml_value(value.strip())
+    return table
+
+
+def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
+    """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
+    from sim_harness.channel import ChannelError, channel_config
+
+    name = args.channel
+    table = channel_table_from_args(args)
     try:
         return channel_config(table)
     except ChannelError as err:

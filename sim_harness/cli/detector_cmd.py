@@ -17,6 +17,7 @@ from onboard.runtime.cliutil import (
     positive_int,
 )
 from onboard.runtime.model_card import ModelCardError
+from sim_harness.cli.args import add_channel_arguments
 from sim_harness.detectors.datagen import (
     RunSpec,
     generate,
@@ -88,6 +89,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--plot", metavar="DIR", help="write roc_pr.png and delay.png")
     e.set_defaults(func=eval_main)
+
+    c = dsub.add_parser("characterise", help="a detector's rates on each attack of the "
+                        "catalog (its card's rates_by_attack, the chance node's choices)")
+    c.add_argument("--model", required=True, help="a shipped model's name, a path to an .onnx "
+                   "with its card, or legacy or catch (the plausibility checks)")
+    c.add_argument("--scenario", default="S1", help="the world (default S1)")
+    c.add_argument("--attacks", default="all", metavar="all|A,B",
+                   help="attacks of the catalog (default all)")
+    c.add_argument("--seeds", type=positive_int, default=20, help="seeds an attack (default 20)")
+    c.add_argument("--seed", type=int_at_least(0), default=0, help="first seed (default 0)")
+    c.add_argument("--workers", type=positive_int, help="processes (default: all cores)")
+    add_channel_arguments(c)
+    c.add_argument("--write", action="store_true", help="write the rates into the model's card "
+                   "(for the checks: checks.json among the shipped models)")
+    c.add_argument("--json", action="store_true", help="print the rates as one JSON object")
+    c.set_defaults(func=characterise_main)
 
 
 def _progress(args: argparse.Namespace) -> Any:
@@ -161,6 +178,67 @@ def build_main(args: argparse.Namespace) -> int:
            args.epochs)
     for kind in ("residual_cusum_all", "paper_dnn", "paper_dnn_cacc"):
         _train(kind, paths["train"], paths["test"], args.out_dir / f"{kind}.onnx", args.epochs)
+    from sim_harness.characterise import characterise, write_rates
+    from sim_harness.cli.threat_cmd import matrix_progress
+    from sim_harness.matrix import MatrixSpec
+    from sim_harness.scenarios import scenario
+
+    for target in targets:  # the cards' per-attack rates, at the defaults of characterise
+        spec = MatrixSpec(scenario("S1"), detector_model=str(target))
+        section = characterise(spec, progress=matrix_progress(
+            (len(spec.attacks) + 1) * spec.seeds, f"characterising {target.stem}"))
+        print(f"wrote {write_rates(str(target), section)}: rates by attack")
+    return 0
+
+
+def characterise_main(args: argparse.Namespace) -> int:
+    from sim_harness.characterise import characterise, describe, write_rates
+    from sim_harness.cli.args import channel_from_args, detector_model_from_args
+    from sim_harness.matrix import MatrixSpec, attack_names
+    from sim_harness.scenarios import ScenarioError, scenario
+    from sim_harness.threats import SYBIL_ATTACKS, ThreatError
+
+    args.detector = args.model
+    if args.model == "stochastic":
+        raise UsageError("detector characterise: the stochastic model is the paper's detector "
+                         "by construction; name an ONNX model or legacy or catch")
+    model = detector_model_from_args(args)
+    assert model is not None
+    try:
+        attacks = attack_names(args.attacks)
+        sc = scenario(args.scenario)
+    except (ThreatError, ScenarioError) as err:
+        raise UsageError(str(err)) from None
+    from dataclasses import replace
+
+    sc = replace(sc, world=replace(sc.world, channel=channel_from_args(args)))
+    from sim_harness.cli.threat_cmd import matrix_progress
+
+    progress = matrix_progress((len(attacks) + 1) * args.seeds, args.model)
+    section = characterise(MatrixSpec(sc, attacks, seeds=args.seeds, seed=args.seed,
+                                      detector_model=model), args.channel,
+                           None if args.json else progress, args.workers)
+    written = write_rates(model, section) if args.write else None
+    if args.json:
+        print(json.dumps(section, indent=2))
+        return 0
+    print(f"{args.model} over the catalog: {describe(sc, args.seeds, args.channel)}")
+    print(f"  {'attack':20s} {'tpr':>6s} {'fpr':>8s} {'precision':>9s} {'delay':>8s} "
+          f"{'detected':>8s}")
+    for name, r in section["attacks"].items():
+        mark = "*" if name in SYBIL_ATTACKS else " "
+        delay = "-" if r["median_delay_s"] is None else f"{r['median_delay_s']:.2f} s"
+        print(f"  {name + mark:20s} {_fmt(r['tpr']):>6s} {_fmt(r['fpr'], 5):>8s} "
+              f"{_fmt(r['precision']):>9s} {delay:>8s} {r['detected_runs']:>4d}/{r['runs']}")
+    benign = section["benign"]
+    print(f"  no attack: fpr {_fmt(benign['fpr'], 5)} over {benign['cycles']} cycles")
+    least = section["minimum"]
+    if least is not None:
+        print(f"  least recall: {least['attack']} {least['tpr']:.3f} (chance rates min)")
+    if section["not_scored"]:
+        print(f"  no beacon of theirs reached the detector: {', '.join(section['not_scored'])}")
+    if written is not None:
+        print(f"wrote {written}")
     return 0
 
 
@@ -274,5 +352,5 @@ def _eval_veremi(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3f}"
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"

@@ -20,6 +20,7 @@ from sim_harness.cli.args import (
     add_channel_arguments,
     add_detector_argument,
     add_scenario_arguments,
+    chance_rates_from_args,
     channel_from_args,
     detector_model_from_args,
     scenario_from_args,
@@ -68,12 +69,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
     sc = scenario_from_args(args)
     detector = detector_model_from_args(args)
+    chance = chance_rates_from_args(args, detector)
     jobs, names = [], []
     for baseline in baselines:
         for seed in seeds(args.seed, args.seeds):
             jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
                             record=bool(args.plot), defended=args.defend,
-                            detector_model=detector, fallback=Fallback(args.fallback)))
+                            detector_model=detector, fallback=Fallback(args.fallback),
+                            chance_rates=chance))
             names.append(baseline)
     return jobs, names
 
@@ -179,7 +182,8 @@ def compare_main(args: argparse.Namespace) -> int:
 
 
 def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None,
-                channel: ChannelConfig | None = None) -> list[dict]:
+                channel: ChannelConfig | None = None, chance_rates: str = "card"
+                ) -> list[dict]:
     base = scenario("S1")
     if channel is not None:
         base = replace(base, world=replace(base.world, channel=channel))
@@ -189,15 +193,14 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
     for atk, dfn in pairings:
         sc = with_overrides(base, attacker=AttackKind(atk))
         baseline = "rule" if dfn == "rule" else "game_am30"
-        jobs += [Job(sc, baseline, seed, detector_model=detector_model)
-                 for seed in seeds(first_seed, n_seeds)]
+        jobs += [Job(sc, baseline, seed, detector_model=detector_model,
+                     chance_rates=chance_rates) for seed in seeds(first_seed, n_seeds)]
     results = run_jobs(jobs)
     tpr, fpr = 0.34, 0.0
     if detector_model is not None:
-        from onboard.runtime.model_card import load_card
+        from onboard.runtime.scorers import chance_rates_of
 
-        card = load_card(Path(detector_model))[0]
-        tpr, fpr = card.tpr, card.fpr
+        tpr, fpr = chance_rates_of(detector_model, chance_rates)
     rows = []
     for i, (atk, dfn) in enumerate(pairings):
         chunk = results[i * n_seeds:(i + 1) * n_seeds]
@@ -222,8 +225,9 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
 
 
 def table1_main(args: argparse.Namespace) -> int:
-    rows = table1_rows(args.seed, args.seeds, detector_model_from_args(args),
-                       channel_from_args(args))
+    model = detector_model_from_args(args)
+    rows = table1_rows(args.seed, args.seeds, model, channel_from_args(args),
+                       chance_rates_from_args(args, model))
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

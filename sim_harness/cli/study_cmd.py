@@ -76,6 +76,8 @@ def parameter_table(scenario_name: str) -> list[str]:
             return round(attack.vmax_mps / KMH, 6)
         if name == "defended":
             return list(defence.defended)
+        if name == "detector.chance_rates":
+            return defence.chance_rates
         if space == "detector":
             got = getattr(defence, f"detector_{field}")
             return "stochastic" if field == "model" and got is None else got

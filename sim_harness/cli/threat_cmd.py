@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,16 +16,20 @@ from sim_harness.cli.args import (
     add_channel_arguments,
     add_controller_arguments,
     add_detector_argument,
+    chance_rates_from_args,
+    channel_table_from_args,
     detector_model_from_args,
     world_overrides_from_args,
 )
 from sim_harness.matrix import (
     DEFENDERS,
+    NO_ATTACK,
     MatrixSpec,
     attack_names,
     heatmap,
     markdown,
     run_matrix,
+    sweep_matrix,
     text_table,
     write_csv,
 )
@@ -48,8 +53,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                    help=f"baselines (default {','.join(DEFENDERS)})")
     p.add_argument("--seeds", type=positive_int, default=20, help="seeds a cell (default 20)")
     p.add_argument("--seed", type=int_at_least(0), default=0, help="first seed (default 0)")
-    p.add_argument("--workers", type=positive_int, help="processes (default: all cores)")
-    add_detector_argument(p)
+    p.add_argument("--workers", type=positive_int, help="processes (default: all cores; with "
+                   "--sweep, the local Dask cluster's workers)")
+    p.add_argument("--sweep", metavar="DIR", help="run on the sweep engine (Dask, the study "
+                   "extra), its runs kept in DIR/runs.parquet: an interrupted matrix goes on "
+                   "where it stopped, and a finished one is not run again")
+    p.add_argument("--scheduler", metavar="ADDR", help="with --sweep: a Dask scheduler "
+                   "(tcp://HOST:PORT or a scheduler file) instead of a local cluster")
+    add_detector_argument(p, matrix=True)
     add_channel_arguments(p)
     add_controller_arguments(p, fallback=False)
     p.add_argument("--json", action="store_true",
@@ -99,7 +110,8 @@ def _defenders(text: str) -> tuple[str, ...]:
     return names
 
 
-def _progress(total: int) -> object:
+def matrix_progress(total: int, label: str = "matrix") -> Callable[[str], None]:
+    """Runs done of ``total``: one line redrawn on a terminal, every twentieth elsewhere."""
     start = time.monotonic()
     count = [0]
 
@@ -107,9 +119,50 @@ def _progress(total: int) -> object:
         count[0] += 1
         if sys.stderr.isatty() or count[0] % max(1, total // 20) == 0 or count[0] == total:
             end = "\n" if not sys.stderr.isatty() or count[0] == total else ""
-            print(f"\rmatrix: {count[0]}/{total} runs, {time.monotonic() - start:.0f} s",
+            print(f"\r{label}: {count[0]}/{total} runs, {time.monotonic() - start:.0f} s",
                   end=end, file=sys.stderr, flush=True)
     return say
+
+
+def study_fixed(args: argparse.Namespace) -> dict[str, object]:
+    """The study parameters that make the world the CLI asks for: the radio (profile and
+    the parameters over it) and the laws."""
+    table = channel_table_from_args(args)
+    fixed: dict[str, object] = {"channel.profile": table.pop("profile", "ideal")}
+    fixed.update({f"channel.{k}": v for k, v in table.items()})
+    if args.controller:
+        fixed["world.cooperative"] = args.controller
+    if args.acc:
+        fixed["world.acc_law"] = args.acc
+    if args.radar_range_m is not None:
+        fixed["world.radar_range_m"] = args.radar_range_m
+    return fixed
+
+
+def _on_the_engine(args: argparse.Namespace, spec: MatrixSpec) -> dict:
+    from sim_harness.study.engine import Interrupted, progress_printer
+    from sim_harness.study.params import StudyError
+
+    if args.scheduler and args.workers:
+        raise UsageError("--workers sizes the local cluster; with --scheduler the cluster has "
+                         "the workers it has")
+    out = Path(args.sweep)
+    try:
+        matrix, outcome = sweep_matrix(spec, study_fixed(args), out, args.scheduler,
+                                       args.workers, None if args.json else progress_printer())
+    except Interrupted as stop:
+        o = stop.outcome
+        print(f"\nplatoon-sim: interrupted: {o.runs_cached + o.runs_new} of {o.runs_total} "
+              f"runs are in {out / 'runs.parquet'}; the same command runs the rest",
+              file=sys.stderr)
+        raise SystemExit(130) from None
+    except StudyError as err:
+        raise UsageError(f"matrix --sweep: {err}") from None
+    if not args.json:
+        print(f"matrix on the sweep engine: {outcome.runs_total} runs, {outcome.runs_new} new, "
+              f"{outcome.runs_cached} already in {out / 'runs.parquet'}, "
+              f"{outcome.workers} workers ({outcome.scheduler})", file=sys.stderr)
+    return matrix
 
 
 def matrix_main(args: argparse.Namespace) -> int:
@@ -123,11 +176,18 @@ def matrix_main(args: argparse.Namespace) -> int:
         sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
     except ValueError as err:
         raise UsageError(str(err)) from None
-    spec = MatrixSpec(sc, attacks, defenders, args.seeds, args.seed,
-                      detector_model_from_args(args))
+    model = detector_model_from_args(args)
+    spec = MatrixSpec(sc, attacks, defenders, args.seeds, args.seed, model,
+                      chance_rates_from_args(args, model, (NO_ATTACK, *attacks)))
     total = (len(attacks) + 1) * len(defenders) * args.seeds
     started = time.monotonic()
-    matrix = run_matrix(spec, _progress(total), args.workers)  # type: ignore[arg-type]
+    if args.sweep:
+        matrix = _on_the_engine(args, spec)
+    else:
+        if args.scheduler:
+            raise UsageError("--scheduler runs the matrix on a Dask cluster: give --sweep DIR "
+                             "for its runs")
+        matrix = run_matrix(spec, matrix_progress(total), args.workers)
     wall = time.monotonic() - started
     judge = "game_am30" if "game_am30" in defenders else defenders[-1]
     title = (f"{sc.name}, {args.seeds} seeds, detector {args.detector}, channel "

@@ -191,8 +191,11 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                           "distributed.worker.memory.monitor-interval": "1s"}):
         if scheduler is None:
             n = workers or os.cpu_count() or 1
+            # the workers' logs at CRITICAL: a run's failure comes back as its row's error,
+            # and at shutdown a worker's last heartbeat can race the closing scheduler
+            # (an ERROR with a traceback, harmless, that would end every short matrix)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=40)
+                                   dashboard_address=":0", silence_logs=50)
             client = Client(cluster)
         else:
             cluster = None

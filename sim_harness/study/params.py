@@ -7,8 +7,11 @@ fixed values address.
     ploeg.<field>, paper_acc.<field>, dcacc.<field>   Ploeg's CACC, the paper's ACC, dCACC
                       (world.cooperative, world.acc_law choose the laws)
     attack.<field>    AttackConfig (kind, gamma, vmax_mps or vmax_kmh, onset_m, ...)
-    detector.model    stochastic, a shipped ONNX detector's name, or a path
+    detector.model    stochastic, a shipped ONNX detector's name, a path, or legacy or
+                      catch (the plausibility checks)
     detector.centre_mps, detector.width_mps   the stochastic stand-in's lateness
+    detector.chance_rates   the rates of the model's card the game takes: card, min or an
+                      attack's name (onboard.runtime.model_card.chance_rates)
     payoffs.<field>   the defender's eq. 2-6 (alpha_m, ..., k_c; k_c = "auto" is the smallest
                       clear of alpha_d + alpha_m - beta_t: max(25, that + 5))
     policy.<field>    the decision rule (rule, threshold, acc_dwell_s, rule_hold_s)
@@ -105,6 +108,7 @@ def _types() -> dict[str, Any]:
     out["channel.profile"] = str
     out["attack.vmax_kmh"] = float
     out["detector.model"] = str
+    out["detector.chance_rates"] = str
     out["detector.centre_mps"] = float
     out["detector.width_mps"] = float
     out["defended"] = tuple[int, ...]
@@ -178,7 +182,8 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
     defence = defence_for("game_am30" if defender == "game" else defender, seed=seed)
     world, attack, cycle = sc.world, sc.attack, defence.cycle
     detector: dict[str, Any] = {"model": None, "centre_mps": defence.detector_centre_mps,
-                                "width_mps": defence.detector_width_mps}
+                                "width_mps": defence.detector_width_mps,
+                                "chance_rates": "card"}
     defended = defence.defended
     if "channel.profile" in params:  # the profile first, its parameters over it
         from sim_harness.channel import ChannelError, channel_config
@@ -241,12 +246,33 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
     defence = replace(defence, defended=tuple(defended),
                       detector_model=_model(detector["model"]),
                       detector_centre_mps=detector["centre_mps"],
-                      detector_width_mps=detector["width_mps"])
+                      detector_width_mps=detector["width_mps"],
+                      chance_rates=detector["chance_rates"])
+    if defence.chance_rates != "card":
+        _check_chance(defence.detector_model, defence.chance_rates)
     return RunPlan(replace(sc, world=world, attack=attack), defence, seed)
 
 
 def _model(name: str | None) -> str | None:
-    return None if name is None else _resolved_model(name)
+    from onboard.core.checks import CHECK_DETECTORS
+
+    if name is None or name in CHECK_DETECTORS:  # the plausibility checks: no model file
+        return name
+    return _resolved_model(name)
+
+
+@functools.lru_cache(maxsize=64)
+def _check_chance(model: str | None, choice: str) -> None:
+    from onboard.runtime.model_card import ModelCardError
+    from onboard.runtime.scorers import chance_rates_of
+
+    if model is None:
+        raise StudyError(f"detector.chance_rates = {choice!r}: the stochastic detector has "
+                         "only its own rates; set detector.model")
+    try:
+        chance_rates_of(model, choice)
+    except ModelCardError as err:
+        raise StudyError(f"detector.chance_rates = {choice!r}: {err}") from None
 
 
 @functools.lru_cache(maxsize=32)

@@ -21,8 +21,8 @@ from typing import Any
 import onboard
 import sim_harness
 from sim_harness.study.params import plan
-from sim_harness.summary import run_summary
-from sim_harness.world import run
+from sim_harness.summary import detection_columns, run_summary
+from sim_harness.world import RunResult, run
 
 # the sources a run's numbers depend on (the CLI, the live harness, plots and the study's
 # own engine and reports do not: changing them keeps every finished run)
@@ -77,7 +77,11 @@ def run_key(scenario: str, defender: str, params: dict[str, Any], seed: int,
 
 
 def model_sha256(scenario: str, defender: str, params: dict[str, Any]) -> str | None:
+    from onboard.core.checks import CHECK_DETECTORS
+
     model = plan(scenario, defender, params, 0).defence.detector_model
+    if model in CHECK_DETECTORS:  # the checks are code: the code version keys them
+        return f"checks-{model}"
     return None if model is None else _file_sha256(model)
 
 
@@ -104,12 +108,17 @@ def metrics(summary: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def run_row(result: RunResult) -> dict[str, Any]:
+    """One run's metrics as a study's row holds them (and the matrix's cells are made of)."""
+    return {**metrics(run_summary(result)), **detection_columns(result)}
+
+
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """One run: the task's identity, its metrics, its wall time and where it ran."""
     start = time.perf_counter()
     p = plan(task["scenario"], task["defender"], task["params"], task["seed"])
     result = run(p.scenario.world, p.scenario.attack, p.defence, p.seed, record=False)
-    row = {"key": task["key"], **metrics(run_summary(result))}
+    row = {"key": task["key"], **run_row(result)}
     row["wall_s"] = time.perf_counter() - start
     row["host"] = f"{socket.gethostname()}:{os.getpid()}"
     return row

@@ -338,3 +338,29 @@ def test_show_draws_results_of_older_code_and_says_so(tmp_path: Path,
     assert "Results of code version `0.0.1+old`" in said and "would run them again" in said
     assert main(["sweep", str(path), "--out", str(out), "--dry-run", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["runs_to_run"] == 4
+
+
+def test_the_matrix_on_the_sweep_engine_is_the_pools_and_resumes(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The same cells from the engine's Parquet as from the process pool's results, with
+    the checks as the detector, a radio and a law over the scenario's; run once."""
+    argv = ["matrix", "--attacks", "AccelOffset,GridSybil", "--defenders", "none,game_am30",
+            "--seeds", "1", "--seed", "2", "--detector", "legacy", "--channel", "lossy",
+            "--channel-set", "p_loss=0.2", "--acc", "rajamani", "--json"]
+    assert main([*argv, "--workers", "1"]) == 0
+    pooled = json.loads(capsys.readouterr().out)
+    out = tmp_path / "m"
+    assert main([*argv, "--sweep", str(out), "--workers", "2"]) == 0
+    swept = json.loads(capsys.readouterr().out)
+    assert swept == pooled
+    assert pooled["AccelOffset"]["none"]["collided"] == 1
+    assert pooled["GridSybil"]["game_am30"]["rejects"]["beacon_unknown_sender"] > 0
+    rows = read_rows(out / RESULTS)
+    assert len(rows) == 6 and {r["attack"] for r in rows} == {"none", "AccelOffset",
+                                                              "GridSybil"}
+    assert {r["detector.model"] for r in rows} == {"legacy"}
+    assert all(r["channel.profile"] == "lossy" and r["channel.p_loss"] == 0.2 for r in rows)
+    assert main([*argv, "--sweep", str(out)]) == 0  # nothing left to run: no cluster
+    assert json.loads(capsys.readouterr().out) == pooled
+    assert main(["matrix", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "give --sweep DIR" in capsys.readouterr().err
