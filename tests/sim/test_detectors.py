@@ -300,3 +300,19 @@ def test_bad_eval_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     assert "onset-m must be below" in capsys.readouterr().err
     assert main(["detector", "eval", "--model", str(MODELS / "README.md")]) == 2
     assert "no model card" in capsys.readouterr().err
+
+
+def test_the_committed_cusum_models_are_what_the_builders_make_of_their_cards() -> None:
+    """Byte for byte: the graphs in models/ are the code's (the flat layout), from the
+    thresholds their cards record."""
+    from onboard.runtime.resources import model_path
+    from sim_harness.detectors.onnx_build import cusum_ratio_model, cusum_test_model
+
+    card = load_card(model_path("residual_cusum"))[0].raw
+    h = card["training"]["cusum_threshold_mps"]
+    assert cusum_test_model(h, h / 8.0, "residual_cusum") == model_path(
+        "residual_cusum").read_bytes()
+    card = load_card(model_path("residual_cusum_all"))[0].raw
+    thresholds = [card["training"]["thresholds"][f] for f in card["features"]]
+    assert cusum_ratio_model(thresholds, "residual_cusum_all") == model_path(
+        "residual_cusum_all").read_bytes()
