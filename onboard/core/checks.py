@@ -236,7 +236,7 @@ def radar_accel_step(state: RadarAccel | None, radar: RadarSample, ego_accel_mps
     tau1, tau2 = cfg.radar_accel_tau1_s, cfg.radar_accel_tau2_s
     low1 = state.low1_mps2 + dt / (tau1 + dt) * (x - state.low1_mps2)
     low2 = state.low2_mps2 + dt / (tau2 + dt) * (low1 - state.low2_mps2)
-    return RadarAccel(radar.rel_speed_mps, t, claimed, low1, low2, state.samples + 1)
+    return _new(RadarAccel, (radar.rel_speed_mps, t, claimed, low1, low2, state.samples + 1))
 
 
 def radar_accel_residual(state: RadarAccel | None, cfg: CheckConfig, period_s: float
@@ -261,8 +261,11 @@ def radar_gap_z(gap_residual_m: float, cfg: CheckConfig) -> float:
 
 def failed_checks(features: Features) -> int:
     """Bit i set when check i (CHECK_NAMES) fails: the mode frame's ``checks`` signal."""
+    zs = features[_FIRST_CHECK:]
+    if max(zs) <= 1.0:  # the honest cycle's answer, in one call (every cycle, every core)
+        return 0
     bits = 0
-    for i, z in enumerate(features[_FIRST_CHECK:]):
+    for i, z in enumerate(zs):
         if z > 1.0:
             bits |= 1 << i
     return bits
