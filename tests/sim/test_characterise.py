@@ -122,3 +122,16 @@ def test_the_defence_takes_the_chosen_rates_into_its_game() -> None:
         assert defence.scorer_and_config(3, 0)[1].rates == DetectorRates(tpr, 0.0), choice
     assert main(["run", "S1", "--detector", "legacy", "--chance-rates", "min", "--json",
                  "--seeds", "1"]) == 0
+
+
+def test_table1_with_the_checks_takes_their_chosen_rates(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """The checks have no model file: table1 takes their rates from the core and
+    models/checks.json, and the game's expected utilities follow the rates chosen."""
+    expected = {}
+    for choice in ("card", "AccelOffset"):
+        assert main(["table1", "--detector", "legacy", "--seeds", "1", "--chance-rates",
+                     choice, "--json"]) == 0
+        rows = json.loads(capsys.readouterr().out)
+        expected[choice] = [r["expected"] for r in rows if r["defender"] == "game"]
+    assert expected["card"] != expected["AccelOffset"]
