@@ -74,12 +74,12 @@ def card_file(model: str) -> Path:
     from onboard.core.checks import CHECK_DETECTORS
 
     if model in CHECK_DETECTORS:
-        from importlib import resources
+        from onboard.runtime.model_card import checks_card_path
 
-        from onboard.runtime.model_card import CHECKS_CARD
+        return checks_card_path()
+    from onboard.runtime.model_card import card_path
 
-        return Path(str(resources.files("onboard.models").joinpath(CHECKS_CARD)))
-    return Path(model).with_suffix(".json")
+    return card_path(Path(model))
 
 
 def write_rates(model: str, section: dict[str, Any]) -> Path:

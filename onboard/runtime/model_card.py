@@ -134,6 +134,13 @@ def chance_rates(name: str, rates: tuple[float, float], by_attack: dict[str, Any
 CHECKS_CARD = "checks.json"
 
 
+def checks_card_path() -> Path:
+    """Where ``models/checks.json`` is (found or not): the shipped models' folder."""
+    from importlib import resources
+
+    return Path(str(resources.files("onboard.models").joinpath(CHECKS_CARD)))
+
+
 def checks_card() -> dict[str, Any]:
     """``models/checks.json``: the plausibility checks' characterisation, by rule."""
     from onboard.runtime.resources import shipped_file
