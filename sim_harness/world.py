@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from onboard.core.checks import CHECK_DETECTORS, ChecksScorer
 from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
@@ -68,21 +67,17 @@ class DefenceConfig:
                        leader_id=LEADER_ID)
 
     def scorer_and_config(self, vehicle_id: int, seed: int) -> tuple[Scorer, CycleConfig]:
+        """The vehicle's detector and its cycle's configuration, the chance node's rates
+        those of the detector (as the daemon opens them), the stand-in's as configured."""
         cfg = self.for_vehicle(vehicle_id)
-        if self.detector_model in CHECK_DETECTORS:  # the plausibility checks, pure Python
-            from onboard.runtime.scorers import checks_chance_rates
-
-            rates = DetectorRates(*checks_chance_rates(self.detector_model, self.chance_rates))
-            return ChecksScorer(self.detector_model), replace(cfg, rates=rates)
         if self.detector_model is None:
             return StochasticDetector(StochasticDetectorModel(
                 self.detector_centre_mps, self.detector_width_mps, seed=seed * 31 + vehicle_id)
             ), cfg
-        from onboard.runtime.onnx_scorer import OnnxScorer
+        from onboard.runtime.scorers import open_scorer
 
-        scorer = OnnxScorer(self.detector_model, cfg.window)
-        rates = DetectorRates(*scorer.card.chance_rates(self.chance_rates))
-        return scorer, replace(cfg, rates=rates)
+        scorer, info = open_scorer(self.detector_model, cfg.window, self.chance_rates)
+        return scorer, replace(cfg, rates=DetectorRates(info.tpr, info.fpr))
 
 
 @dataclass(frozen=True, slots=True)

@@ -27,7 +27,8 @@ from sim_harness.world import RunResult, run
 # the sources a run's numbers depend on (the CLI, the live harness, plots and the study's
 # own engine and reports do not: changing them keeps every finished run)
 _RUN_SOURCES = (("onboard", "core/**/*.py"), ("onboard", "runtime/onnx_scorer.py"),
-                ("onboard", "runtime/model_card.py"), ("sim_harness", "*.py"),
+                ("onboard", "runtime/model_card.py"), ("onboard", "runtime/scorers.py"),
+                ("sim_harness", "*.py"),
                 ("sim_harness", "detectors/*.py"), ("sim_harness", "study/params.py"),
                 ("sim_harness", "study/run.py"))
 _NOT_RUN = {"plots.py", "gambit_tree.py", "string_stability.py"}
