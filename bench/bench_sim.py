@@ -17,10 +17,14 @@ import statistics
 import time
 from dataclasses import replace
 
+from onboard.core.cycle import step
+from sim_harness import world as world_module
 from sim_harness.channel import PROFILES
 from sim_harness.experiments import Job, run_jobs
 from sim_harness.scenarios import defence_for, scenario, with_overrides
 from sim_harness.world import run
+
+STEP_S = 0.01
 
 
 def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "ideal",
@@ -37,13 +41,71 @@ def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "i
             "real_time_factor": result.end_time_s / wall}
 
 
+def cpu_name() -> str:
+    """The processor's model name (Linux), for telling machines apart in the figures."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "processor unknown"
+
+
+def split(seeds: int, rounds: int = 2) -> dict[str, object]:
+    """Wall time per 10 ms step of S3 without attack on Plexe's channel (the same
+    trajectory whoever is defended) with no defender, the game on vehicle 3, and on every
+    follower, the three interleaved seed by seed so that the machine's drift falls on all
+    alike; and what each defended follower's cycle core adds. 250x real time allows 40 us
+    a step."""
+    cases = {"world alone": (), "game on vehicle 3": (3,), "game on every follower": (2, 3, 4)}
+    per_step: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(rounds):
+        for seed in range(seeds):
+            for name, defended in cases.items():
+                r = one_run("S3", "ideal", seed, False, "plexe", defended)
+                per_step[name].append(r["wall_s"] / r["sim_s"] * STEP_S * 1e6)
+    us = {name: statistics.median(v) for name, v in per_step.items()}
+    return {"scenario": "S3 without attack, plexe channel",
+            "step_us_at_250x": STEP_S / 250 * 1e6,
+            "step_us": us,
+            "real_time_factor": {name: STEP_S * 1e6 / u for name, u in us.items()},
+            "core_us_per_follower": (us["game on every follower"] - us["world alone"]) / 3,
+            "cycle_step_alone_us": cycle_step_alone_us(rounds=3)}
+
+
+def cycle_step_alone_us(rounds: int) -> float:
+    """The cycle function alone: ``step`` called again on the states and inputs vehicle 3's
+    core took in one S3 run (plexe channel, no attack), median over rounds, in us a call."""
+    taken: list[tuple[object, ...]] = []
+
+    def taking(state, inputs, cfg, scorer, probe=None):  # type: ignore[no-untyped-def]
+        taken.append((state, inputs, cfg, scorer))
+        return step(state, inputs, cfg, scorer)
+
+    world_module.step = taking  # type: ignore[assignment]
+    try:
+        one_run("S3", "ideal", 0, False, "plexe", (3,))
+    finally:
+        world_module.step = step
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for args in taken:
+            step(*args)  # type: ignore[arg-type]
+        times.append((time.perf_counter() - t0) / len(taken) * 1e6)
+    return statistics.median(times)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--seeds", type=int, default=3)
     args = parser.parse_args()
     report: dict[str, object] = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                                 f"Python {platform.python_version()}"}
+                                 f"Python {platform.python_version()}, {cpu_name()}",
+                                 "measured": time.strftime("%Y-%m-%d")}
     single = {}
     for name, baseline in (("S1", "game_am30"), ("S3", "ideal"), ("S3", "game_am30")):
         for record in (False, True):
@@ -58,6 +120,7 @@ def main() -> int:
             "real_time_factor_median": statistics.median(r["real_time_factor"] for r in runs),
             "sim_s": runs[0]["sim_s"]}
     report["single_run"] = single
+    report["where_the_time_goes"] = split(args.seeds)
 
     sc = scenario("S3")
     jobs = [Job(sc, "game_am30", seed, record=False) for seed in range(4 * (os.cpu_count() or 1))]
@@ -75,6 +138,13 @@ def main() -> int:
     for key, row in single.items():
         print(f"{key:40s} {row['real_time_factor_median']:7.0f}x real time "
               f"({row['sim_s']:.0f} s simulated)")
+    w = report["where_the_time_goes"]
+    print(f"where the time goes ({w['scenario']}; 250x allows "
+          f"{w['step_us_at_250x']:.0f} us a step):")
+    for name, us in w["step_us"].items():
+        print(f"  {name:28s} {us:6.1f} us a step ({w['real_time_factor'][name]:.0f}x)")
+    print(f"  each defended follower's core adds {w['core_us_per_follower']:.1f} us a step, "
+          f"of which the cycle function alone {w['cycle_step_alone_us']:.1f} us")
     a = report["all_cores"]
     print(f"S3 game_am30 x {a['runs']} seeds on all cores: "
           f"{a['seed_seconds_per_wall_second']:.0f} simulated s per wall s")

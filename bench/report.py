@@ -161,6 +161,19 @@ def daemon_section(daemon: dict[str, Any], cycles: int) -> list[str]:
     return lines
 
 
+def sim_split_lines(split: dict[str, Any] | None) -> list[str]:
+    if split is None:
+        return []
+    return [f"Where the time goes ({split['scenario']}; 250x real time allows "
+            f"{split['step_us_at_250x']:.0f} us a 10 ms step):", "",
+            "| | us a step | real time |", "|---|---|---|",
+            *[f"| {name} | {us:.1f} | {split['real_time_factor'][name]:.0f}x |"
+              for name, us in split["step_us"].items()],
+            f"| each defended follower's cycle core | {split['core_us_per_follower']:.1f} | |",
+            f"| of which `step` alone, on recorded inputs | "
+            f"{split['cycle_step_alone_us']:.1f} | |", ""]
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -235,11 +248,14 @@ def main() -> int:
         "",
         "## The simulator (`bench/bench_sim.py`)",
         "",
+        *([f"Measured {sim['measured']} ({sim['machine']})."] if "measured" in sim else []),
+        "",
         *[f"- {k}: {v['real_time_factor_median']:.0f}x real time "
           f"({v['sim_s']:.0f} s simulated)" for k, v in sim["single_run"].items()],
         f"- S3 x {sim['all_cores']['runs']} seeds on all cores: "
         f"{sim['all_cores']['seed_seconds_per_wall_second']:.0f} simulated s per wall s",
         "",
+        *sim_split_lines(sim.get("where_the_time_goes")),
         "## Fuzzing (`bench/fuzz_long.py`)",
         "",
         f"{fuzz['hostile_frames']:,} hostile CAN frames and {fuzz['hostile_beacons']:,} "
