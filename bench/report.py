@@ -212,10 +212,14 @@ def main() -> int:
     lines = [
         "# Performance report",
         "",
-        f"`python bench/report.py{' --quick' if args.quick else ''}`, "
-        f"{time.strftime('%Y-%m-%d')}, on {platform.machine()} with {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, {platform.platform()}; the benchmarks took "
-        f"{took_s / 60:.0f} minutes. Every figure's JSON is beside this file.",
+        (f"`python bench/report.py --reuse`, {time.strftime('%Y-%m-%d')}: rewritten from the "
+         "JSON beside this file, each figure as its benchmark last measured it"
+         + (f" (the simulator's on {sim['measured']})" if "measured" in sim else "") + "."
+         if REUSE else
+         f"`python bench/report.py{' --quick' if args.quick else ''}`, "
+         f"{time.strftime('%Y-%m-%d')}, on {platform.machine()} with {os.cpu_count()} cores, "
+         f"Python {platform.python_version()}, {platform.platform()}; the benchmarks took "
+         f"{took_s / 60:.0f} minutes. Every figure's JSON is beside this file."),
         "",
         *daemon_section(daemon, cycles),
         "![per stage](daemon_stages.png)",
