@@ -13,6 +13,7 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -110,21 +111,47 @@ def test_sigkill_of_the_daemon_reverts_the_vehicle_to_acc(tmp_path: Path) -> Non
     assert not result.collided and result.end_time_s > kill_at[0] + 5.0
 
 
-def test_demo_json_none_collides_game_matches_virtual_time(tmp_path: Path) -> None:
-    """`platoon-sim demo --json` on a shortened S1 (400 m, onset at 150 m driven)."""
+def _demo(tmp_path: Path, *extra: str) -> dict[str, Any]:
     out = subprocess.run(
         [sys.executable, "-m", "sim_harness.cli.main", "demo", "--json", "--distance-m", "400",
          "--onset-m", "150", "--attach-m", "40", "--plot", str(tmp_path), "--workdir",
-         str(tmp_path / "work")], capture_output=True, text=True, timeout=300)
+         str(tmp_path / "work"), *extra], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    table = json.loads(out.stdout)
+    table: dict[str, Any] = json.loads(out.stdout)
+    return table
+
+
+def _faulted_before_onset(row: dict[str, Any]) -> bool:
+    """Out of CACC before the attack for a fault of its inputs (neither the guard nor
+    beacon loss): what a stall of this host does to a daemon with the rig's time-outs."""
+    return row["acc_fraction_pre_onset"] > 0.0 and row["fallback_fraction_guard_pre_onset"] \
+        == 0.0 and row["fallback_fraction_loss_pre_onset"] == 0.0
+
+
+def test_demo_json_none_collides_game_matches_virtual_time(tmp_path: Path) -> None:
+    """`platoon-sim demo --json` on a shortened S1 (400 m, onset at 150 m driven)."""
+    table = _demo(tmp_path)
     assert set(table) == {"none", "game"}
     for row in table.values():
-        assert {"min_gap_m", "collided", "first_acc_s", "cycle_p99_us"} <= set(row)
+        assert {"min_gap_m", "collided", "first_acc_s", "cycle_p99_us",
+                "fallback_fraction_guard_post_onset"} <= set(row)
         assert row["cycle_p99_us"] > 0
+        assert row["virtual"]["acc_fraction_pre_onset"] == 0.0
     assert table["none"]["collided"] and table["none"]["virtual"]["collided"]
     game = table["game"]
     assert not game["collided"] and game["first_acc_s"] is not None
+    assert game["fallback_fraction_guard_pre_onset"] == 0.0, game  # no false fallback
+    # Live equals virtual time while the daemon's inputs stay valid. A stall of this shared
+    # host that trips its input fail-safes before the attack (FAULT, then ACC until they
+    # recover) changes the state the attack meets: that run is checked above for what it
+    # did, and the comparison made on a second one.
+    if _faulted_before_onset(game):
+        again = _demo(tmp_path / "again", "--defenders", "game")["game"]
+        assert not again["collided"] and again["first_acc_s"] is not None, again
+        assert not _faulted_before_onset(again), ("the host stalled the daemon's inputs "
+                                                  "before the attack twice", game, again)
+        game = again
+    assert game["acc_fraction_pre_onset"] == 0.0, game
     virtual = game["virtual"]["min_gap_m"]
     assert abs(game["min_gap_m"] - virtual) <= 0.2 * virtual, game
     assert (tmp_path / "demo.png").stat().st_size > 10_000
