@@ -24,8 +24,6 @@ from sim_harness.experiments import Job, run_jobs
 from sim_harness.scenarios import defence_for, scenario, with_overrides
 from sim_harness.world import run
 
-STEP_S = 0.01
-
 
 def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "ideal",
             defended: tuple[int, ...] = (3,)) -> dict[str, float]:
@@ -59,18 +57,19 @@ def split(seeds: int, rounds: int = 2) -> dict[str, object]:
     follower, the three interleaved seed by seed so that the machine's drift falls on all
     alike; and what each defended follower's cycle core adds. 250x real time allows 40 us
     a step."""
+    step_s = scenario("S3").world.dt_s  # the world's step (10 ms)
     cases = {"world alone": (), "game on vehicle 3": (3,), "game on every follower": (2, 3, 4)}
     per_step: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(rounds):
         for seed in range(seeds):
             for name, defended in cases.items():
                 r = one_run("S3", "ideal", seed, False, "plexe", defended)
-                per_step[name].append(r["wall_s"] / r["sim_s"] * STEP_S * 1e6)
+                per_step[name].append(r["wall_s"] / r["sim_s"] * step_s * 1e6)
     us = {name: statistics.median(v) for name, v in per_step.items()}
     return {"scenario": "S3 without attack, plexe channel",
-            "step_us_at_250x": STEP_S / 250 * 1e6,
+            "step_us_at_250x": step_s / 250 * 1e6,
             "step_us": us,
-            "real_time_factor": {name: STEP_S * 1e6 / u for name, u in us.items()},
+            "real_time_factor": {name: step_s * 1e6 / u for name, u in us.items()},
             "core_us_per_follower": (us["game on every follower"] - us["world alone"]) / 3,
             "cycle_step_alone_us": cycle_step_alone_us(rounds=3)}
 
