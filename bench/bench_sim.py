@@ -18,11 +18,11 @@ import time
 from dataclasses import replace
 
 from onboard.core.cycle import step
-from sim_harness import world as world_module
-from sim_harness.channel import PROFILES
-from sim_harness.experiments import Job, run_jobs
-from sim_harness.scenarios import defence_for, scenario, with_overrides
-from sim_harness.world import run
+from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.model.channel import PROFILES
+from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.virtual import world as world_module
+from sim_harness.virtual.world import run
 
 
 def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "ideal",

@@ -23,7 +23,7 @@ from onboard.core.detector import NO_REPORT
 from onboard.core.game import solve
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, RadarSample
 from onboard.core.payoffs import paper_game, paper_solver, solve_paper
-from sim_harness.game_batch import solve_paper_batch
+from sim_harness.game.batch import solve_paper_batch
 
 # (label, bs): no spacing error (p = 1), the Figure 1 value, a large spacing error
 CASES = (("bs=-25 (no spacing error)", -25.0), ("bs=10 (Figure 1)", 10.0),
@@ -40,7 +40,7 @@ def per_call_us(fn: Callable[[], object], number: int, repeat: int = 7) -> dict[
 def bench_gambit(bs: float) -> dict[str, dict[str, float]]:
     import pygambit as gbt
 
-    from sim_harness.gambit_tree import build_tree
+    from sim_harness.game.gambit_tree import build_tree
 
     tree = build_tree(paper_game(*GAME.values(), bs, *RATES))
     return {
@@ -57,7 +57,7 @@ def speedup_rounds(solver: Callable[[float], object], bs: float, rounds: int = 7
     noisy, so each ratio compares two timings taken under the same load."""
     import pygambit as gbt
 
-    from sim_harness.gambit_tree import build_tree
+    from sim_harness.game.gambit_tree import build_tree
 
     tree = build_tree(paper_game(*GAME.values(), bs, *RATES))
     ratios = []

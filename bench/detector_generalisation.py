@@ -15,7 +15,7 @@ from onboard.runtime.resources import model_path
 from sim_harness.detectors.datagen import RunSpec, generate
 from sim_harness.detectors.evaluate import evaluate
 from sim_harness.detectors.train import matrix
-from sim_harness.traffic import TrafficLevel
+from sim_harness.model.traffic import TrafficLevel
 
 SETTINGS = (  # (label, RunSpec overrides)
     ("as trained: gamma 0.001, Vmax 10 km/h, onset 4,900 m", {}),

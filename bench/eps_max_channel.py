@@ -16,9 +16,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
-from sim_harness.channel import PROFILES
-from sim_harness.scenarios import defence_for, scenario, with_overrides
-from sim_harness.world import run
+from sim_harness.model.channel import PROFILES
+from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.virtual.world import run
 
 EPS_MAX_M = (0.1, 0.2, 0.3, 0.5)
 

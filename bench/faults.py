@@ -33,7 +33,7 @@ from sim_harness.live.daemons import DaemonSpec  # noqa: E402
 from sim_harness.live.demo import Router  # noqa: E402
 from sim_harness.live.harness import LiveConfig, LiveResult, StepView  # noqa: E402
 from sim_harness.live.rig import LiveRig  # noqa: E402
-from sim_harness.scenarios import scenario  # noqa: E402
+from sim_harness.plan.scenarios import scenario  # noqa: E402
 
 CACC = int(Mode.CACC)
 

@@ -48,7 +48,7 @@ def run_json(args: list[str], out: Path, label: str) -> dict[str, Any]:
 
 
 def stage_plot(daemon: dict[str, Any], path: Path) -> None:
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 5.5))

@@ -1,11 +1,11 @@
-"""The README's results tables in virtual time, in one run: every baseline of S1, S2 and S3
-under both ACC laws (the paper's, the default, and Rajamani's), S1 and S3 under the channel
-profiles, the field's manoeuvres with both cooperative laws, the decision policies, the
+"""The results tables of docs/results.md in virtual time, in one run: every baseline of S1,
+S2 and S3 under both ACC laws (the paper's, the default, and Rajamani's), S1 and S3 under
+the channel profiles, the field's manoeuvres with both cooperative laws, the decision policies, the
 scenarios with the ONNX detectors, and Table 1.
 
     python bench/results.py [--seeds 5] [--json] [--out docs/results.json]
 
-Seeds 0..N-1 (5 by default, as the README's tables). Minimum gaps are given over every
+Seeds 0..N-1 (5 by default, as those tables). Minimum gaps are given over every
 follower pair (``min_gap_m``) and for the attacked pair (``min_gap_target_m``, vehicle 3
 to 2). Each cell is the mean over seeds with the range beside it. Prints markdown tables.
 """
@@ -23,16 +23,17 @@ from typing import Any
 
 from onboard.core.config import DecisionRule, Fallback
 from onboard.runtime.resources import model_path
-from sim_harness.channel import PROFILES
 from sim_harness.cli.scenario_cmd import table1_rows
-from sim_harness.controllers import AccLaw, Cooperative
-from sim_harness.experiments import Job, run_jobs
-from sim_harness.scenarios import BASELINES, Scenario, scenario, with_overrides
-from sim_harness.world import RunResult
+from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.model.channel import PROFILES
+from sim_harness.model.controllers import AccLaw, Cooperative
+from sim_harness.plan.baselines import BASELINES, DEFENDED
+from sim_harness.plan.scenarios import Scenario, scenario, with_overrides
+from sim_harness.virtual.world import RunResult
 
 POLICIES = (("sample", 0.0), ("sample", 1.0), ("threshold", 0.0), ("threshold", 1.0))
 DETECTORS = ("paper_dnn", "residual_cusum")
-DETECTOR_BASELINES = ("none", "rule", "game_am10", "game_am30")
+DETECTOR_BASELINES = DEFENDED
 CHANNELS = ("plexe", "lossy", "bursty")
 # (scenario, ACC law, fallback, radar range: None for the law's) under each channel profile;
 # dCACC keeps a 1.6 s time gap, beyond the paper's 20 m radar: it gets a 200 m one

@@ -11,8 +11,8 @@ import json
 from dataclasses import replace
 
 from onboard.core.config import SpacingConfig
-from sim_harness.scenarios import defence_for, scenario, with_overrides
-from sim_harness.world import run
+from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.virtual.world import run
 
 TAUS_S = (0.0, 0.2, 0.5, 1.0, 2.0)
 

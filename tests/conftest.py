@@ -21,6 +21,17 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+LIVE = Path(__file__).parent / "live"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test under tests/live/ is ``live`` (real processes, zenoh sessions, wall time):
+    the quick run leaves them out with ``-m "not live and not slow"``."""
+    for item in items:
+        if LIVE in Path(str(item.path)).parents:
+            item.add_marker(pytest.mark.live)
+
+
 @pytest.fixture
 def daemon_toml(tmp_path: Path) -> Callable[..., Path]:
     """``daemon_toml(**sections)``: a config file in the test's folder (see config_with)."""

@@ -17,7 +17,7 @@ best replies form a box and the attacker's condition cuts it with a line. Everyt
 closed form on those few numbers; it works on ``float`` and, for exact answers, on
 ``fractions.Fraction`` (no division by zero: every divisor is tested first).
 
-Selection rule (the equilibrium the controller uses), documented in README: the
+Selection rule (the equilibrium the controller uses), documented in docs/design.md: the
 lexicographic maximum of ``(P(a), P(acc|nr), P(acc|r))`` over the whole equilibrium set. It
 assumes the strongest attack the equilibrium allows and then the most cautious defence; it
 agrees with Gambit's tree LCP when "na" is listed first (the paper's code) on generic games,

@@ -15,13 +15,13 @@ from onboard.runtime.cliutil import (
     positive_float,
     positive_int,
 )
-from sim_harness.attack import AttackKind
-from sim_harness.channel import ChannelConfig
-from sim_harness.controllers import AccLaw, Cooperative
-from sim_harness.platoon import WorldOverrides, v2v_links
-from sim_harness.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
-from sim_harness.threats import ThreatError, parse_params
-from sim_harness.traffic import TrafficLevel
+from sim_harness.attack.catalog import ThreatError, parse_params
+from sim_harness.attack.strategy import AttackKind
+from sim_harness.model.channel import ChannelConfig
+from sim_harness.model.controllers import AccLaw, Cooperative
+from sim_harness.model.platoon import WorldOverrides, v2v_links
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.plan.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
 
 
 def vehicle_ids(text: str) -> tuple[int, ...]:
@@ -232,7 +232,7 @@ def channel_table_from_args(args: argparse.Namespace) -> dict[str, object]:
     import tomllib
     from pathlib import Path
 
-    from sim_harness.channel import PROFILES
+    from sim_harness.model.channel import PROFILES
 
     spec: str | dict[str, object] = args.channel
     name = args.channel
@@ -262,7 +262,7 @@ def channel_table_from_args(args: argparse.Namespace) -> dict[str, object]:
 
 def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
     """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
-    from sim_harness.channel import ChannelError, channel_config
+    from sim_harness.model.channel import ChannelError, channel_config
 
     name = args.channel
     table = channel_table_from_args(args)

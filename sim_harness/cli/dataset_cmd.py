@@ -9,15 +9,15 @@ from dataclasses import replace
 from pathlib import Path
 
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
+from sim_harness.attack.catalog import ThreatError
 from sim_harness.cli.args import (
     add_channel_arguments,
     add_controller_arguments,
     world_overrides_from_args,
 )
-from sim_harness.matrix import DEFENDERS, attack_names
-from sim_harness.scenarios import ScenarioError, scenario
-from sim_harness.threats import ThreatError
-from sim_harness.veremi import ExportSpec, export, manifest_digest
+from sim_harness.experiments.matrix import DEFENDERS, attack_names
+from sim_harness.experiments.veremi import ExportSpec, export, manifest_digest
+from sim_harness.plan.scenarios import ScenarioError, scenario
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -27,7 +27,7 @@ from sim_harness.detectors.datagen import (
     stderr_progress,
     write_dataset,
 )
-from sim_harness.traffic import TrafficLevel
+from sim_harness.model.traffic import TrafficLevel
 
 # the models' own names
 KINDS = ("paper_dnn", "paper_dnn_cacc", "residual_cusum", "residual_cusum_all")
@@ -178,10 +178,10 @@ def build_main(args: argparse.Namespace) -> int:
            args.epochs)
     for kind in ("residual_cusum_all", "paper_dnn", "paper_dnn_cacc"):
         _train(kind, paths["train"], paths["test"], args.out_dir / f"{kind}.onnx", args.epochs)
-    from sim_harness.characterise import characterise, write_rates
     from sim_harness.cli.threat_cmd import matrix_progress
-    from sim_harness.matrix import MatrixSpec
-    from sim_harness.scenarios import scenario
+    from sim_harness.detectors.characterise import characterise, write_rates
+    from sim_harness.experiments.matrix import MatrixSpec
+    from sim_harness.plan.scenarios import scenario
 
     for target in targets:  # the cards' per-attack rates, at the defaults of characterise
         spec = MatrixSpec(scenario("S1"), detector_model=str(target))
@@ -192,11 +192,11 @@ def build_main(args: argparse.Namespace) -> int:
 
 
 def characterise_main(args: argparse.Namespace) -> int:
-    from sim_harness.characterise import characterise, describe, write_rates
+    from sim_harness.attack.catalog import SYBIL_ATTACKS, ThreatError
     from sim_harness.cli.args import channel_from_args, detector_model_from_args
-    from sim_harness.matrix import MatrixSpec, attack_names
-    from sim_harness.scenarios import ScenarioError, scenario
-    from sim_harness.threats import SYBIL_ATTACKS, ThreatError
+    from sim_harness.detectors.characterise import characterise, describe, write_rates
+    from sim_harness.experiments.matrix import MatrixSpec, attack_names
+    from sim_harness.plan.scenarios import ScenarioError, scenario
 
     args.detector = args.model
     if args.model == "stochastic":
@@ -327,7 +327,7 @@ def eval_main(args: argparse.Namespace) -> int:
 def _eval_veremi(args: argparse.Namespace) -> int:
     from onboard.runtime.model_card import ModelCardError
     from onboard.runtime.resources import ResourceError
-    from sim_harness.veremi import VeremiError, evaluate
+    from sim_harness.experiments.veremi import VeremiError, evaluate
 
     try:
         result = evaluate(args.veremi, str(args.model))

@@ -16,6 +16,7 @@ from sim_harness.cli.args import (
     vehicle_ids,
     world_overrides_from_args,
 )
+from sim_harness.plan.baselines import LIVE_DEFENDERS
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +28,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "and `platoon-attack` started while the platoon drives. Once per defender, beside "
         "the same scenario in virtual time.")
     p.add_argument("--defenders", default="none,game",
-                   help="comma-separated, of none, rule, game, game_am10 (default none,game)")
+                   help=f"comma-separated, of {', '.join(LIVE_DEFENDERS)} (default none,game)")
     p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="of the world (radar noise, traffic) and the daemons' draws")
     p.add_argument("--all", action="store_true",
@@ -76,7 +77,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     lv.add_argument("scenario", nargs="?", default="S1", help="S1, S2 or S3")
     lv.add_argument("--defend", type=vehicle_ids, default=(3,), metavar="IDS",
                     help="followers that run a daemon, e.g. 2,3,4")
-    lv.add_argument("--defender", choices=sorted(DEFENDER_NAMES), default="game",
+    lv.add_argument("--defender", choices=LIVE_DEFENDERS, default="game",
                     help="the daemons' policy (game: am = 30)")
     lv.add_argument("--listen", metavar="ENDPOINT",
                     help="peer-to-peer: the harness's zenoh endpoint (default: a free port on "
@@ -132,7 +133,7 @@ def demo_main(args: argparse.Namespace) -> int:
     if model is None:
         raise UsageError("demo: the daemon needs an ONNX detector "
                          "(--detector residual_cusum, paper_dnn or a path)")
-    from sim_harness.scenarios import scenario
+    from sim_harness.plan.scenarios import scenario
 
     base = scenario("S1")
     distance = base.world.distance_m if args.distance_m is None else args.distance_m
@@ -197,9 +198,6 @@ def demo_main(args: argparse.Namespace) -> int:
     return 0
 
 
-DEFENDER_NAMES = ("none", "rule", "game", "game_am10")
-
-
 def live_main(args: argparse.Namespace) -> int:
     import tempfile
 
@@ -207,7 +205,7 @@ def live_main(args: argparse.Namespace) -> int:
     from sim_harness.live.demo import Router
     from sim_harness.live.harness import LiveError
     from sim_harness.live.session import SessionConfig, run_session
-    from sim_harness.scenarios import scenario
+    from sim_harness.plan.scenarios import scenario
 
     sc = scenario(args.scenario)  # an unknown one: one line, exit 2
     if args.distance_m is not None and args.distance_m <= sc.world.initial_gap_m:

@@ -14,8 +14,7 @@ from onboard.core.config import DecisionRule, DefenderKind, Fallback
 from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
 from onboard.runtime.plotting import PlotUnavailable
-from sim_harness.attack import AttackKind
-from sim_harness.channel import PROFILES, ChannelConfig, stationary_loss
+from sim_harness.attack.strategy import AttackKind
 from sim_harness.cli.args import (
     add_channel_arguments,
     add_detector_argument,
@@ -25,15 +24,16 @@ from sim_harness.cli.args import (
     detector_model_from_args,
     scenario_from_args,
 )
-from sim_harness.experiments import Job, run_jobs, seeds
-from sim_harness.metrics import window_utilities
-from sim_harness.plots import plot_compare
-from sim_harness.scenarios import BASELINES, scenario, with_overrides
-from sim_harness.summary import seeds_summary
-from sim_harness.world import RunResult
+from sim_harness.experiments.pool import Job, run_jobs, seeds
+from sim_harness.model.channel import PROFILES, ChannelConfig, stationary_loss
+from sim_harness.model.metrics import window_utilities
+from sim_harness.plan.baselines import ALIASES, BASELINES, NAMES
+from sim_harness.plan.scenarios import scenario, with_overrides
+from sim_harness.reporting.plots import plot_compare
+from sim_harness.virtual.summary import seeds_summary
+from sim_harness.virtual.world import RunResult
 
-PAPER_S1 = {"none": "collides 7.6 s after onset", "rule": "0.58 m", "game_am10": "1.1 m",
-            "game_am30": "1.6 m", "ideal": "never leaves CACC"}
+PAPER_S1 = {name: b.paper_s1 for name, b in BASELINES.items()}
 PAPER_TABLE1 = {("greedy", "rule"): (-7.1, 7.1), ("greedy", "game"): (-11.0, 9.3),
                 ("intelligent", "rule"): (-8.8, 8.8), ("intelligent", "game"): (-10.4, 9.0)}
 
@@ -41,7 +41,7 @@ PAPER_TABLE1 = {("greedy", "rule"): (-7.1, 7.1), ("greedy", "game"): (-11.0, 9.3
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run one baseline of a scenario")
     add_scenario_arguments(p)
-    p.add_argument("--defender", choices=BASELINES, default="game_am30",
+    p.add_argument("--defender", choices=NAMES, default="game_am30",
                    help="which baseline defends vehicle 3 (default game_am30)")
     p.set_defaults(func=run_main)
 
@@ -64,6 +64,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="a parameter over the profile (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=channel_main)
+
+    p = sub.add_parser("baselines", help="the defenders runs are compared with (one table for "
+                       "run, compare, table1, matrix, sweep, demo and live)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=baselines_main)
 
 
 def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
@@ -160,7 +165,7 @@ def run_main(args: argparse.Namespace) -> int:
 
 
 def compare_main(args: argparse.Namespace) -> int:
-    jobs, names = _jobs(args, BASELINES)
+    jobs, names = _jobs(args, tuple(BASELINES))
     results = run_jobs(jobs)
     grouped = _grouped(names, results)
     summaries = {name: seeds_summary(rs, args.seed) for name, rs in grouped.items()}
@@ -192,8 +197,7 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
     jobs = []
     for atk, dfn in pairings:
         sc = with_overrides(base, attacker=AttackKind(atk))
-        baseline = "rule" if dfn == "rule" else "game_am30"
-        jobs += [Job(sc, baseline, seed, detector_model=detector_model,
+        jobs += [Job(sc, dfn, seed, detector_model=detector_model,
                      chance_rates=chance_rates) for seed in seeds(first_seed, n_seeds)]
     results = run_jobs(jobs)
     tpr, fpr = 0.34, 0.0
@@ -250,6 +254,26 @@ def _plain(value: object) -> object:
     if isinstance(value, float) and math.isinf(value):
         return "inf"
     return value
+
+
+def baselines_main(args: argparse.Namespace) -> int:
+    """The baseline table: each defender, its alpha_m, whether it is attacked, the paper's
+    S1 figure; the aliases after it."""
+    rows = {name: {"defender": b.defender.value, "alpha_m": b.alpha_m, "attacked": b.attacked,
+                   "summary": b.summary, "paper_s1": b.paper_s1}
+            for name, b in BASELINES.items()}
+    if args.json:
+        print(json.dumps({"baselines": rows, "aliases": ALIASES}, indent=2))
+        return 0
+    print(f"{'baseline':<10} {'defender':<8} {'alpha_m':>7}  {'attacked':<8}  "
+          f"{'paper S1':<26}  meaning")
+    for name, row in rows.items():
+        print(f"{name:<10} {row['defender']:<8} {row['alpha_m']:>7g}  "
+              f"{'yes' if row['attacked'] else 'no':<8}  {row['paper_s1']:<26}  "
+              f"{row['summary']}")
+    for alias, name in ALIASES.items():
+        print(f"{alias} is {name}")
+    return 0
 
 
 def channel_main(args: argparse.Namespace) -> int:

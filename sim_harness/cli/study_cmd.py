@@ -63,8 +63,8 @@ def parameter_table(scenario_name: str) -> list[str]:
     from enum import Enum
 
     from onboard.core.schema import describe
-    from sim_harness.attack import KMH
-    from sim_harness.channel import PROFILES
+    from sim_harness.attack.strategy import KMH
+    from sim_harness.model.channel import PROFILES
     from sim_harness.study.params import PARAMETERS, plan
 
     p = plan(scenario_name, "game", {}, 0)

@@ -12,6 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
+from sim_harness.attack.catalog import CATALOG, ThreatError, ThreatSpec, threat_spec
 from sim_harness.cli.args import (
     add_channel_arguments,
     add_controller_arguments,
@@ -21,7 +22,7 @@ from sim_harness.cli.args import (
     detector_model_from_args,
     world_overrides_from_args,
 )
-from sim_harness.matrix import (
+from sim_harness.experiments.matrix import (
     DEFENDERS,
     NO_ATTACK,
     MatrixSpec,
@@ -33,8 +34,7 @@ from sim_harness.matrix import (
     text_table,
     write_csv,
 )
-from sim_harness.scenarios import BASELINES, ScenarioError, scenario
-from sim_harness.threats import CATALOG, ThreatError, ThreatSpec, threat_spec
+from sim_harness.plan.scenarios import ScenarioError, scenario
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -103,7 +103,7 @@ def attacks_main(args: argparse.Namespace) -> int:
 
 def _defenders(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
-    bad = [n for n in names if n not in BASELINES or n == "ideal"]
+    bad = [n for n in names if n not in DEFENDERS]
     if not names or bad:
         raise UsageError(f"--defenders {text!r}: known defenders are "
                          f"{', '.join(DEFENDERS)}")

@@ -26,8 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def sumo_main(args: argparse.Namespace) -> int:
     import importlib.util
 
-    from sim_harness.controllers import Cooperative
-    from sim_harness.validate_sumo import SumoUnavailable, validate
+    from sim_harness.experiments.validate_sumo import SumoUnavailable, validate
+    from sim_harness.model.controllers import Cooperative
 
     try:
         missing = importlib.util.find_spec("libsumo") is None

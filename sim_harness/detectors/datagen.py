@@ -22,10 +22,10 @@ import onboard
 import sim_harness
 from onboard.core.config import CycleConfig, DefenderKind, PolicyConfig
 from onboard.core.features import FEATURE_NAMES
-from sim_harness.attack import KMH, AttackConfig, AttackKind
+from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
 from sim_harness.detectors.npz import write_npz
-from sim_harness.traffic import TrafficLevel
-from sim_harness.world import DefenceConfig, WorldConfig, run
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.virtual.world import DefenceConfig, WorldConfig, run
 
 SCHEMA_VERSION = 1
 TRAFFIC_CODE = {TrafficLevel.NONE: 0, TrafficLevel.LIGHT: 1, TrafficLevel.HEAVY: 2}

@@ -79,7 +79,7 @@ def evaluation_figures(results: dict[str, tuple[np.ndarray, dict[str, np.ndarray
                        ) -> tuple[Any, Any]:
     """The ROC / PR figure and the delay histogram of one or more models (name -> (scores,
     columns, metrics)); ``thresholds`` marks each model's operating point."""
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     plt = _pyplot()
     thresholds = thresholds or {}
@@ -132,7 +132,7 @@ def plot_evaluation(results: dict[str, tuple[np.ndarray, dict[str, np.ndarray], 
                     out_dir: Path, settings: str = "",
                     thresholds: dict[str, float] | None = None) -> list[Path]:
     """roc_pr.png and delay.png (see :func:`evaluation_figures`)."""
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -32,7 +32,7 @@ from onboard.runtime.daemon_config import (
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.radio import RX_TEMPLATE
-from sim_harness.platoon import LEADER_ID
+from sim_harness.model.platoon import LEADER_ID
 
 
 @dataclass(frozen=True, slots=True)

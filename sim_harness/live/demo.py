@@ -18,13 +18,12 @@ from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
-from sim_harness.platoon import WorldOverrides
-from sim_harness.scenarios import defence_for, scenario
-from sim_harness.world import RunResult, initial_positions, run
+from sim_harness.model.platoon import WorldOverrides
+from sim_harness.plan.baselines import LIVE_DEFENDERS, baseline
+from sim_harness.plan.scenarios import defence_for, scenario
+from sim_harness.virtual.world import RunResult, initial_positions, run
 
-# defender name -> (daemon policy, am, the virtual-time baseline it is compared with)
-DEFENDERS = {"none": ("none", 30.0, "none"), "rule": ("rule", 30.0, "rule"),
-             "game": ("game", 30.0, "game_am30"), "game_am10": ("game", 10.0, "game_am10")}
+DEFENDERS = LIVE_DEFENDERS
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +72,8 @@ def watch_lines(endpoint: str, defended: tuple[int, ...], channels: dict[int, st
 
 def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
-    policy, alpha_m, baseline = DEFENDERS[name]
+    chosen = baseline(name)
+    policy, alpha_m = chosen.defender.value, chosen.alpha_m
     sc = scenario(cfg.scenario)
     world = cfg.world.over(sc.world)
     if cfg.distance_m is not None:
@@ -123,7 +123,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                if link == (sender, receiver)] for kind in ("attached", "detached")}
     virtual = run(world,
                   replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
-                  defence_for(baseline, seed=cfg.seed, defended=cfg.defended,
+                  defence_for(chosen.name, seed=cfg.seed, defended=cfg.defended,
                               detector_model=str(cfg.model),
                               fallback=Fallback(cfg.fallback)), cfg.seed, record=True)
     daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
@@ -173,7 +173,7 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
 def demo_figure(outs: dict[str, dict[str, Any]], receiver: int) -> Any:
     """The target's gap per defender, live beside virtual time, with the attack's onset and
     the injector's attach and detach marked; below, when each was in ACC."""
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
@@ -221,7 +221,7 @@ def demo_figure(outs: dict[str, dict[str, Any]], receiver: int) -> Any:
 
 
 def plot(outs: dict[str, dict[str, Any]], path: Path, receiver: int) -> None:
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     fig = demo_figure(outs, receiver)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -256,7 +256,8 @@ def run_demo(cfg: DemoConfig, say: Any = print, workdir: Path | None = None
     outs = {}
     for name in cfg.defenders:
         if name not in DEFENDERS:
-            raise LiveError(f"unknown defender {name!r}; known: {', '.join(DEFENDERS)}")
+            raise LiveError(f"unknown defender {name!r}; known: {', '.join(DEFENDERS)} "
+                            "(platoon-sim baselines)")
         t0 = time.monotonic()
         outs[name] = run_defender(cfg, name, workdir, say)
         say(f"  ({time.monotonic() - t0:.0f} s wall)")

@@ -18,7 +18,8 @@ from onboard.core.messages import Beacon
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.rng import STREAM_ATTACKER, uniform
 from onboard.core.spacing import filter_step
-from sim_harness.attack import (
+from sim_harness.attack.catalog import LISTENING, Threat, make_threat, threat_spec
+from sim_harness.attack.strategy import (
     KMH,
     PAPER_BEACON_INTERVAL_S,
     AttackConfig,
@@ -27,11 +28,10 @@ from sim_harness.attack import (
     attacks_this_step,
     boiling_frog_offset_mps,
 )
-from sim_harness.threats import LISTENING, Threat, make_threat, threat_spec
 
 
 class Falsification(StrEnum):
-    CATALOG = "catalog"  # an attack of the threat catalog, by name (sim_harness.threats)
+    CATALOG = "catalog"  # an attack of the threat catalog, by name (sim_harness.attack.catalog)
     BOILING_FROG = "boiling-frog"  # eq. 1 on the speed field, greedy or intelligent
     OFFSET = "offset"  # a constant speed offset
     ACCEL = "accel"  # a constant offset on the acceleration field
@@ -252,7 +252,7 @@ class Falsifier:
             if not attacks_this_step(self._attack, p, status.seen):
                 return genuine
             self._attacked += 1
-            # the paper's ramp in time at any beacon rate (sim_harness.attack)
+            # the paper's ramp in time at any beacon rate (sim_harness.attack.strategy)
             offset = boiling_frog_offset_mps(self._attacked, cfg.gamma * self.interval_steps,
                                              cfg.vmax_mps)
             status.offset_mps = offset

@@ -1,6 +1,6 @@
 """The platoon world in real time around real daemon processes.
 
-The same platoon model and loop as virtual time (:mod:`sim_harness.platoon`), driven by
+The same platoon model and loop as virtual time (:mod:`sim_harness.model.platoon`), driven by
 the wall clock (absolute 10 ms deadlines on the monotonic clock; a late step is caught up
 at once, so world time stays wall time), a :class:`RadioLink` (every beacon into the
 simulated radio medium over zenoh, what each follower *received* drained from it) and
@@ -26,9 +26,9 @@ import numpy as np
 from onboard.core.messages import Beacon, Mode, Reason
 from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
 from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec, FrameError
-from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.live.radio import RadioMedium, listens_to, rx_key
-from sim_harness.platoon import (
+from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
+from sim_harness.model.platoon import (
     LEADER_ID,
     Link,
     ModeSource,
@@ -108,7 +108,7 @@ class RadioLink:
     each follower's deliveries drained from its own keys and judged against what was sent;
     each simulated vehicle's CACC reads the newest beacon it *received*, as its daemon does.
     Which beacons each sender puts on air and which of them reach whom, when, is the run's
-    channel (:class:`sim_harness.channel.Air`, seeded as in the virtual world); while the
+    channel (:class:`sim_harness.model.channel.Air`, seeded as in the virtual world); while the
     platoon stands still before the clock starts, the medium relays every beacon.
 
     ``beacon_keys``: every vehicle signs its beacons, and a simulated vehicle, like its

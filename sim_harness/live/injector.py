@@ -40,10 +40,10 @@ from onboard.runtime.zenoh_config import (
     free_loopback_port,
     open_session,
 )
-from sim_harness.attack import KMH, AttackKind
+from sim_harness.attack.catalog import CATALOG, parse_params
+from sim_harness.attack.strategy import KMH, AttackKind
 from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
 from sim_harness.live.radio import air_key, injector_key, parse_link, rx_key, tap_key
-from sim_harness.threats import CATALOG, parse_params
 
 SILENCE_REPORT_S = 3.0  # how often to say that no beacon of the link has come yet
 

@@ -9,7 +9,7 @@ into this medium, which delivers it, per receiver, on a key of that receiver's o
     platoon/{p}/injector/{sender}/{receiver} an injector's liveliness token
 
 Which beacons reach which receiver, and when, is the run's channel model
-(:class:`sim_harness.channel.Air`, the same as the virtual world's): the harness tells the
+(:class:`sim_harness.model.channel.Air`, the same as the virtual world's): the harness tells the
 medium, beacon by beacon, the receivers it reaches now, and hands it the delayed ones in the
 step they arrive; a lost beacon reaches nobody (nor an injector's tap). On the ideal radio
 the medium is a plain relay: each beacon goes to each receiver unchanged.

@@ -7,7 +7,7 @@ daemon processes, and injector processes started and stopped while the run goes 
 Peer-to-peer by default: the harness listens on one loopback port and every daemon and
 injector connects to it. With ``router`` (a zenoh router's endpoint, e.g. the one
 ``platoon-sim router`` opens) every session is a client of the router instead, which is how
-a rig spreads vehicles over several machines (see the README).
+a rig spreads vehicles over several machines (docs/usage.md, "Live runs").
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from onboard.runtime.beacon_wire import write_keys
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld
-from sim_harness.platoon import StepView
+from sim_harness.model.platoon import StepView
 
 
 class LiveRig:

@@ -21,11 +21,12 @@ import numpy as np
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
-from sim_harness.live.demo import DEFENDERS, vcan_channels, watch_lines
+from sim_harness.live.demo import vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, link_counts
 from sim_harness.live.rig import LiveRig
-from sim_harness.platoon import StepView, WorldOverrides
-from sim_harness.scenarios import scenario
+from sim_harness.model.platoon import StepView, WorldOverrides
+from sim_harness.plan.baselines import baseline
+from sim_harness.plan.scenarios import scenario
 
 REFRESH_S = 0.5  # the view, twice a second
 IN_FLIGHT_S = 0.05  # a falsified beacon this soon after the detach was sent before it
@@ -214,7 +215,7 @@ def summary(result: LiveResult, stats: dict[int, dict[str, Any] | None], events:
 def live_figure(result: LiveResult, events: Any, defended: tuple[int, ...]) -> Any:
     """Every pair's gap and every follower's mode over time, each injector's attach and
     detach marked."""
-    from sim_harness.plots import _pyplot
+    from sim_harness.reporting.plots import _pyplot
 
     plt = _pyplot()
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
@@ -254,7 +255,8 @@ def live_figure(result: LiveResult, events: Any, defended: tuple[int, ...]) -> A
 def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: Any = None,
                 rich: bool = False, plot_dir: Path | None = None) -> dict[str, Any]:
     """The session; its summary (the --json object)."""
-    policy, alpha_m, _ = DEFENDERS[cfg.defender]
+    chosen = baseline(cfg.defender)
+    policy, alpha_m = chosen.defender.value, chosen.alpha_m
     sc = scenario(cfg.scenario)
     world = cfg.world.over(sc.world)
     if cfg.distance_m is not None:
@@ -317,7 +319,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         stats = rig.stop_daemons()
     report = summary(result, stats, events, outcome)
     if plot_dir is not None:
-        from sim_harness.plots import _pyplot
+        from sim_harness.reporting.plots import _pyplot
 
         fig = live_figure(result, events, cfg.defended)
         plot_dir.mkdir(parents=True, exist_ok=True)

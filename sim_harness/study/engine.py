@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from sim_harness.study.params import StudyError
-from sim_harness.study.run import code_version, model_sha256, plain, run_batch, run_key
+from sim_harness.study.run import model_sha256, plain, run_batch, run_key
 from sim_harness.study.spec import Study
+from sim_harness.study.version import code_version
 
 RESULTS = "runs.parquet"
 IDENTITY = ("key", "code_version", "study", "scenario", "defender", "seed", "cell")

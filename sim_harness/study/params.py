@@ -17,11 +17,11 @@ fixed values address.
     policy.<field>    the decision rule (rule, threshold, acc_dwell_s, rule_hold_s)
     spacing.<field>, validity.<field>, window.<field>, rates.<field>   the cycle core's
                       (validity.beacon_interval_s is the radio's: channel.beacon_interval_s)
-    channel.profile   ideal, plexe, lossy, bursty or jammed (sim_harness.channel), and
+    channel.profile   ideal, plexe, lossy, bursty or jammed (sim_harness.model.channel), and
     channel.<field>   any of its parameters over the profile
     defended          the followers that run the defender, e.g. [2, 3, 4]
 
-A run is a scenario, a defender (a baseline of ``sim_harness.scenarios``, or ``game`` with
+A run is a scenario, a defender (a baseline of ``sim_harness.plan.scenarios``, or ``game`` with
 the payoffs as given), the parameters and a seed; :func:`plan` builds it, and a value of the
 wrong type or out of range is refused naming the parameter, before anything runs.
 """
@@ -40,18 +40,18 @@ from typing import Any
 from onboard.core.config import DecisionRule, DefenderKind
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import describe
-from sim_harness.attack import KMH, AttackConfig, AttackKind
-from sim_harness.scenarios import (
-    BASELINES,
+from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
+from sim_harness.plan.baselines import NAMES
+from sim_harness.plan.scenarios import (
     Scenario,
     ScenarioError,
     defence_for,
     scenario,
     scenario_for_baseline,
 )
-from sim_harness.world import DefenceConfig, WorldConfig
+from sim_harness.virtual.world import DefenceConfig, WorldConfig
 
-DEFENDERS = (*BASELINES, "game")  # game: the payoffs as the study sets them (alpha_m 30)
+DEFENDERS = NAMES  # game: game_am30, its payoffs as the study sets them
 
 
 class StudyError(ValueError):
@@ -80,15 +80,15 @@ def _types() -> dict[str, Any]:
         ValidityConfig,
     )
     from onboard.core.features import WindowConfig
-    from sim_harness.channel import ChannelConfig
-    from sim_harness.controllers import (
+    from sim_harness.model.channel import ChannelConfig
+    from sim_harness.model.controllers import (
         AccGains,
         CaccGains,
         DcaccGains,
         PaperAccGains,
         PloegGains,
     )
-    from sim_harness.dynamics import VehicleParams
+    from sim_harness.model.dynamics import VehicleParams
 
     spaces: dict[str, type] = {"world": WorldConfig, "vehicle": VehicleParams,
                                "cacc": CaccGains, "acc": AccGains, "ploeg": PloegGains,
@@ -178,15 +178,15 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
         raise StudyError(str(err)) from None
     if defender not in DEFENDERS:
         raise StudyError(f"unknown defender {defender!r}; known: {', '.join(DEFENDERS)}")
-    sc = scenario_for_baseline(sc, "ideal" if defender == "ideal" else "none")
-    defence = defence_for("game_am30" if defender == "game" else defender, seed=seed)
+    sc = scenario_for_baseline(sc, defender)
+    defence = defence_for(defender, seed=seed)
     world, attack, cycle = sc.world, sc.attack, defence.cycle
     detector: dict[str, Any] = {"model": None, "centre_mps": defence.detector_centre_mps,
                                 "width_mps": defence.detector_width_mps,
                                 "chance_rates": "card"}
     defended = defence.defended
     if "channel.profile" in params:  # the profile first, its parameters over it
-        from sim_harness.channel import ChannelError, channel_config
+        from sim_harness.model.channel import ChannelError, channel_config
 
         try:
             world = replace(world, channel=channel_config(params["channel.profile"]))

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from sim_harness.study.engine import tasks
-from sim_harness.study.run import code_version
 from sim_harness.study.spec import Heatmap, Study
+from sim_harness.study.version import code_version
 
 _MAX_CATEGORIES = 10  # a sampled number with more distinct values is binned for a heatmap
 _BINS = 6

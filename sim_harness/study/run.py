@@ -2,7 +2,8 @@
 
 A run's key is the hash of what decides its outcome: the scenario, the defender, every
 parameter the study sets, the seed, the code version (the package version and a hash of the
-sources that make a run) and, for an ONNX detector, the model file's hash. The same key
+sources a run executes: :mod:`sim_harness.study.version`) and, for a detector, its model
+file's and its card's hashes. The same key
 means the same numbers, on any worker, so a finished key is never run again.
 """
 
@@ -18,45 +19,17 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
-import onboard
-import sim_harness
+from onboard.runtime.model_card import card_path, checks_card_path
 from sim_harness.study.params import plan
-from sim_harness.summary import detection_columns, run_summary
-from sim_harness.world import RunResult, run
-
-# the sources a run's numbers depend on (the CLI, the live harness, plots and the study's
-# own engine and reports do not: changing them keeps every finished run)
-_RUN_SOURCES = (("onboard", "core/**/*.py"), ("onboard", "runtime/onnx_scorer.py"),
-                ("onboard", "runtime/model_card.py"), ("onboard", "runtime/scorers.py"),
-                ("sim_harness", "*.py"),
-                ("sim_harness", "detectors/*.py"), ("sim_harness", "study/params.py"),
-                ("sim_harness", "study/run.py"))
-_NOT_RUN = {"plots.py", "gambit_tree.py", "string_stability.py"}
-
-
-@functools.cache
-def code_version() -> str:
-    """``VERSION+SHA12``: the package version and the hash of the sources of a run."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        package = version("platoon-guard")
-    except PackageNotFoundError:
-        package = "0+unknown"
-    digest = hashlib.sha256()
-    for module, pattern in _RUN_SOURCES:
-        root = Path((onboard if module == "onboard" else sim_harness).__file__).parent
-        for path in sorted(root.glob(pattern)):
-            if path.name in _NOT_RUN and path.parent == root:
-                continue
-            digest.update(f"{module}/{path.relative_to(root)}".encode())
-            digest.update(path.read_bytes())
-    return f"{package}+{digest.hexdigest()[:12]}"
+from sim_harness.virtual.summary import detection_columns, run_summary
+from sim_harness.virtual.world import RunResult, run
 
 
 @functools.lru_cache(maxsize=32)
 def _file_sha256(path: str) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The file's hash, or of its absence (a model without a card)."""
+    p = Path(path)
+    return hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else "absent"
 
 
 def plain(value: Any) -> Any:
@@ -81,9 +54,12 @@ def model_sha256(scenario: str, defender: str, params: dict[str, Any]) -> str | 
     from onboard.core.checks import CHECK_DETECTORS
 
     model = plan(scenario, defender, params, 0).defence.detector_model
-    if model in CHECK_DETECTORS:  # the checks are code: the code version keys them
-        return f"checks-{model}"
-    return None if model is None else _file_sha256(model)
+    if model in CHECK_DETECTORS:  # the checks are code; their card gives the chance rates
+        return f"checks-{model}-{_file_sha256(str(checks_card_path()))}"
+    if model is None:
+        return None
+    # the graph, and the card that gives its threshold and chance rates
+    return _file_sha256(model) + _file_sha256(str(card_path(Path(model))))[:16]
 
 
 def metrics(summary: dict[str, Any]) -> dict[str, Any]:

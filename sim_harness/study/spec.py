@@ -261,7 +261,7 @@ def _heatmap(i: int, table: Any, study: Study) -> Heatmap:
                    table.get("cols"), str(table.get("name", "")))
 
 
-# the numbers of the compare JSON (sim_harness.summary.run_summary) a heatmap can show
+# the numbers of the compare JSON (sim_harness.virtual.summary.run_summary) a heatmap can show
 METRICS = ("min_gap_m", "min_gap_target_m", "collided", "collision_time_s",
            "acc_fraction_pre_onset", "acc_fraction_post_onset", "onset_time_s",
            "collision_after_onset_s", "first_acc_after_onset_s", "first_report_after_onset_s",

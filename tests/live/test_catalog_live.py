@@ -17,7 +17,7 @@ from onboard.core.messages import Reason
 from sim_harness.live.daemons import DaemonSpec
 from sim_harness.live.harness import LiveConfig, StepView
 from sim_harness.live.rig import LiveRig
-from sim_harness.scenarios import scenario
+from sim_harness.plan.scenarios import scenario
 
 # (attack, its parameters, start s, stop s); each injector needs ~1 s to attach
 PLAN = [("AccelOffset", [], 3.0, 6.5), ("FeignedBraking", ["--param", "duration_s=1.5"],

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from onboard.runtime.zenoh_config import ZenohConfig, open_session
-from sim_harness.channel import PROFILES, channel_config
 from sim_harness.live.harness import LiveConfig, LiveWorld, RadioLink, link_counts
-from sim_harness.platoon import VirtualClock
-from sim_harness.scenarios import defence_for, scenario, scenario_for_baseline
-from sim_harness.world import CoreModes, InProcessLink, run
+from sim_harness.model.channel import PROFILES, channel_config
+from sim_harness.model.platoon import VirtualClock
+from sim_harness.plan.scenarios import defence_for, scenario, scenario_for_baseline
+from sim_harness.virtual.world import CoreModes, InProcessLink, run
 
 
 @pytest.fixture(scope="module")

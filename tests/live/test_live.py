@@ -22,7 +22,7 @@ from sim_harness.live.daemons import DaemonSpec
 from sim_harness.live.demo import Router
 from sim_harness.live.harness import LiveConfig, LiveResult, StepView
 from sim_harness.live.rig import LiveRig
-from sim_harness.scenarios import scenario
+from sim_harness.plan.scenarios import scenario
 
 STALL_ALLOWANCE_S = 0.2  # the longest host stalls seen here are 0.12-0.29 s
 

@@ -91,7 +91,7 @@ def cluster(tmp_path_factory: pytest.TempPathFactory
 def test_a_worker_on_other_code_is_refused() -> None:
     from sim_harness.study.engine import _same_code
     from sim_harness.study.params import StudyError
-    from sim_harness.study.run import code_version
+    from sim_harness.study.version import code_version
 
     class Workers:  # what Client.run answers: each worker's return value by its address
         def __init__(self, versions: dict[str, str]) -> None:

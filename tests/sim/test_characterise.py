@@ -15,11 +15,11 @@ from onboard.runtime import daemon_config
 from onboard.runtime.model_card import ModelCardError, checks_card, load_card
 from onboard.runtime.resources import model_names, model_path
 from onboard.runtime.scorers import chance_rates_of, checks_chance_rates, open_scorer
-from sim_harness.characterise import characterise, write_rates
+from sim_harness.attack.catalog import CATALOG, SYBIL_ATTACKS
 from sim_harness.cli.main import main
-from sim_harness.matrix import MatrixSpec, jobs
-from sim_harness.scenarios import defence_for, scenario
-from sim_harness.threats import CATALOG, SYBIL_ATTACKS
+from sim_harness.detectors.characterise import characterise, write_rates
+from sim_harness.experiments.matrix import MatrixSpec, jobs
+from sim_harness.plan.scenarios import defence_for, scenario
 
 
 @pytest.fixture(scope="module")

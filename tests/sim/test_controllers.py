@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim_harness.attack import AttackConfig, AttackKind
-from sim_harness.controllers import (
+from sim_harness.attack.strategy import AttackConfig, AttackKind
+from sim_harness.model.controllers import (
     AccGains,
     CaccGains,
     DcaccGains,
@@ -17,16 +17,16 @@ from sim_harness.controllers import (
     PloegGains,
     paper_acc_accel,
 )
-from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
-from sim_harness.string_stability import (
+from sim_harness.model.dynamics import VehicleParams, advance, clamp_command, engine_alpha
+from sim_harness.model.string_stability import (
     analytic_gain,
     measured_gain,
     ploeg_analytic_gain,
     ploeg_measured_gain,
     ploeg_peak_gain,
 )
-from sim_harness.traffic import TrafficLevel
-from sim_harness.world import DefenceConfig, WorldConfig, run
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.virtual.world import DefenceConfig, WorldConfig, run
 
 TAU_S = VehicleParams().engine_tau_s
 OMEGAS = (0.1, 0.3, 0.5, 0.85, 1.5)
@@ -162,7 +162,7 @@ def test_the_papers_acc_law_and_its_string_instability() -> None:
 
 
 def test_a_follower_beyond_the_radars_range_has_no_target() -> None:
-    from sim_harness.controllers import AccLaw
+    from sim_harness.model.controllers import AccLaw
 
     assert WorldConfig(acc_law=AccLaw.PAPER).radar_range == 20.0
     assert WorldConfig().radar_range == 200.0
@@ -174,7 +174,7 @@ def test_a_follower_beyond_the_radars_range_has_no_target() -> None:
 def test_a_follower_that_falls_back_to_dcacc_drives_it_and_keeps_its_distance() -> None:
     from onboard.core.config import Fallback
     from onboard.core.messages import Mode
-    from sim_harness.scenarios import defence_for, scenario
+    from sim_harness.plan.scenarios import defence_for, scenario
 
     sc = scenario("S1")
     result = run(sc.world, sc.attack, defence_for("rule", fallback=Fallback.DCACC), seed=0)

@@ -35,7 +35,7 @@ from sim_harness.detectors.train import (
     train_residual_test,
     write_model,
 )
-from sim_harness.traffic import TrafficLevel
+from sim_harness.model.traffic import TrafficLevel
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 RESIDUAL = MODELS / "residual_cusum.onnx"

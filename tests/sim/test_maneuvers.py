@@ -8,10 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim_harness.maneuvers import LeaderManeuver, Maneuver, maneuver_reference
-from sim_harness.platoon import StringMetrics, WorldConfig
-from sim_harness.scenarios import defence_for, scenario, with_overrides
-from sim_harness.world import run
+from sim_harness.model.maneuvers import LeaderManeuver, Maneuver, maneuver_reference
+from sim_harness.model.platoon import StringMetrics, WorldConfig
+from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.virtual.world import run
 
 
 def _quiet(name: str) -> WorldConfig:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from sim_harness.live.harness import LiveConfig, LiveWorld
-from sim_harness.platoon import VirtualClock
-from sim_harness.scenarios import defence_for, scenario, scenario_for_baseline
-from sim_harness.world import CoreModes, InProcessLink, run
+from sim_harness.model.platoon import VirtualClock
+from sim_harness.plan.scenarios import defence_for, scenario, scenario_for_baseline
+from sim_harness.virtual.world import CoreModes, InProcessLink, run
 
 CASES = [("S1", "game_am30", 0, (3,)), ("S1", "none", 1, (3,)),  # the none run collides
          ("S2", "rule", 2, (3,)), ("S3", "game_am10", 3, (2, 3, 4))]

@@ -15,10 +15,10 @@ from onboard.runtime.resources import model_path
 from sim_harness.detectors.datagen import RunSpec, generate
 from sim_harness.detectors.evaluate import evaluate, evaluation_figures
 from sim_harness.detectors.train import matrix
-from sim_harness.experiments import Job, run_jobs
-from sim_harness.plots import _pyplot, coinciding, compare_figures
-from sim_harness.scenarios import scenario
-from sim_harness.traffic import TrafficLevel
+from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.plan.scenarios import scenario
+from sim_harness.reporting.plots import _pyplot, coinciding, compare_figures
 
 
 def _runs(detector: str | None = None) -> dict:
@@ -93,9 +93,9 @@ def test_the_demo_figure_marks_the_injector() -> None:
     parts) with an injector's attach and detach given in scenario time."""
     from sim_harness.live.demo import demo_figure
     from sim_harness.live.harness import LiveConfig, LiveWorld
-    from sim_harness.platoon import VirtualClock
-    from sim_harness.scenarios import defence_for
-    from sim_harness.world import CoreModes, InProcessLink, run
+    from sim_harness.model.platoon import VirtualClock
+    from sim_harness.plan.scenarios import defence_for
+    from sim_harness.virtual.world import CoreModes, InProcessLink, run
 
     sc = scenario("S1")
     defence = defence_for("game_am30", seed=0)

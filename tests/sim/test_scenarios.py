@@ -7,17 +7,17 @@ from dataclasses import replace
 import pytest
 
 from onboard.core.config import SpacingConfig
-from sim_harness.attack import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
-from sim_harness.experiments import Job, run_jobs
-from sim_harness.scenarios import (
-    BASELINES,
+from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
+from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.plan.baselines import BASELINES
+from sim_harness.plan.scenarios import (
     ScenarioError,
     defence_for,
     scenario,
     with_overrides,
 )
-from sim_harness.traffic import TrafficLevel
-from sim_harness.world import RunResult, run
+from sim_harness.virtual.world import RunResult, run
 
 SEEDS = (0, 1, 2)
 
@@ -67,7 +67,7 @@ def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
 
 
 def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
-    from sim_harness.controllers import AccLaw
+    from sim_harness.model.controllers import AccLaw
 
     base = scenario("S1")
     sc = replace(base, world=replace(base.world, acc_law=AccLaw.RAJAMANI))
@@ -87,7 +87,7 @@ def test_s3_heavy_traffic_braking_defeats_the_papers_acc_after_a_fallback() -> N
     """The paper's ACC holds 2 m on the radar alone and is not string stable: a follower
     that has fallen back to it collides when a merge makes its predecessor brake hard; a
     1.2 s time gap (Rajamani's) does not (the README's S3 table shows both)."""
-    from sim_harness.controllers import AccLaw
+    from sim_harness.model.controllers import AccLaw
 
     sc = scenario("S3")
     paper = run(sc.world, sc.attack, defence_for("rule"), 0, record=False)

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_harness.scenarios import defence_for, scenario
-from sim_harness.veremi import (
+from sim_harness.experiments.veremi import (
     ATTACK_CODES,
     BeaconLog,
     ExportSpec,
@@ -20,7 +19,8 @@ from sim_harness.veremi import (
     manifest_digest,
     read_receptions,
 )
-from sim_harness.world import run
+from sim_harness.plan.scenarios import defence_for, scenario
+from sim_harness.virtual.world import run
 
 
 def short_s1() -> object:
@@ -96,7 +96,7 @@ def test_the_cacc_terms_come_from_the_receivers_own_state(dataset: Path) -> None
     a run whose attack moves nobody (the ghosts are refused) have the CACC law's terms of a
     follower near its 2 m gap once it cruises; the paper's DNN on those terms evaluates on
     the logs."""
-    from sim_harness.veremi import features_of
+    from sim_harness.experiments.veremi import features_of
 
     back = read_receptions(dataset / "GridSybil")
     assert all(r.own is not None for r in back[5:])

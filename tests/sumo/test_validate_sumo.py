@@ -14,8 +14,8 @@ import pytest
 
 pytest.importorskip("libsumo")
 
-from sim_harness.controllers import Cooperative
-from sim_harness.validate_sumo import run_ours, run_sumo, validate, world_for
+from sim_harness.experiments.validate_sumo import run_ours, run_sumo, validate, world_for
+from sim_harness.model.controllers import Cooperative
 
 
 @pytest.mark.parametrize("scenario", ["sinusoidal", "braking"])

@@ -1,5 +1,7 @@
 """The layout's rules, checked on the source: the pure core imports nothing of the runtime
-or of the I/O libraries, and nothing of the daemon's package imports the simulator."""
+or of the I/O libraries, nothing of the daemon's package imports the simulator, the
+simulator's model and attacker import nothing of what drives them, and no import circle
+runs through the simulator's modules."""
 
 from __future__ import annotations
 
@@ -67,3 +69,75 @@ def test_every_package_is_in_the_build() -> None:
              for top in ("onboard", "sim_harness") for p in (ROOT / top).rglob("__init__.py")}
     mapped = {"onboard.dbc", "onboard.models", "onboard.configs"}
     assert listed == found | mapped
+
+
+# the simulator's rooms (docs/architecture.md): the model and the attacker are what both
+# worlds drive, so they know nothing of the worlds, the experiments, the reports or the CLI
+SIM_ROOMS = ("model", "attack", "plan", "virtual", "live", "study", "experiments",
+             "detectors", "game", "reporting", "cli")
+DRIVEN_ROOMS = ("model", "attack")
+
+
+def _sim_graph() -> dict[str, set[str]]:
+    """Each simulator module and the simulator modules it imports, at any depth (the same
+    reading of the source as a study's code version)."""
+    from sim_harness.study.version import imports_of, modules_of
+
+    modules = modules_of({"sim_harness": ROOT / "sim_harness"})
+    return {name: imports_of(name, path, modules) for name, path in modules.items()}
+
+
+def _room(name: str) -> str:
+    """``model`` of sim_harness.model.platoon; the top package is in every room."""
+    parts = name.split(".")
+    return parts[1] if len(parts) > 1 else "*"
+
+
+def test_the_simulator_is_rooms_only() -> None:
+    """Every module of the simulator lives in a room; the top level holds none."""
+    flat = [p.name for p in (ROOT / "sim_harness").glob("*.py") if p.name != "__init__.py"]
+    assert not flat, f"modules outside the rooms: {flat}"
+    rooms = {p.parent.name for p in (ROOT / "sim_harness").glob("*/__init__.py")}
+    assert rooms == set(SIM_ROOMS), rooms ^ set(SIM_ROOMS)
+
+
+@pytest.mark.parametrize("room", DRIVEN_ROOMS)
+def test_the_model_and_the_attacker_import_nothing_that_drives_them(room: str) -> None:
+    allowed = {"model", room, "*"}
+    bad = {f"{name} -> {dep}" for name, deps in _sim_graph().items() if _room(name) == room
+           for dep in deps if _room(dep) not in allowed}
+    assert not bad, sorted(bad)
+
+
+def test_no_import_circle_in_the_simulator() -> None:
+    """Tarjan's strongly connected components of the import graph (lazy imports too): every
+    component is one module."""
+    graph = _sim_graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    circles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not circles, circles

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from sim_harness.channel import (
+from sim_harness.model.channel import (
     PROFILES,
     SIFS_S,
     SLOT_S,
@@ -178,7 +178,7 @@ def test_an_interval_shorter_than_the_step_is_refused() -> None:
 # -- the air of a run -------------------------------------------------------------------
 
 def test_air_on_the_ideal_radio_sends_every_beacon_every_step_at_once() -> None:
-    from sim_harness.channel import Air
+    from sim_harness.model.channel import Air
 
     air = Air(PROFILES["ideal"], 3, {1: (2, 3), 2: (3,)}, 0.01)
     assert air.every_step
@@ -189,7 +189,7 @@ def test_air_on_the_ideal_radio_sends_every_beacon_every_step_at_once() -> None:
 
 
 def test_air_at_10_hz_sends_one_beacon_an_interval_each_sender_at_its_offset() -> None:
-    from sim_harness.channel import Air
+    from sim_harness.model.channel import Air
 
     air = Air(PROFILES["plexe"], 11, {1: (2, 3, 4), 2: (3,), 3: (4,)}, 0.01)
     assert not air.every_step
@@ -206,7 +206,7 @@ def test_air_at_10_hz_sends_one_beacon_an_interval_each_sender_at_its_offset() -
 
 
 def test_air_delays_a_beacon_to_the_next_step_and_loses_what_the_channel_loses() -> None:
-    from sim_harness.channel import Air
+    from sim_harness.model.channel import Air
 
     air = Air(PROFILES["lossy"], 5, {1: (2,)}, 0.01)
     fates = [air.fates(1, n, 10 * n, [0.0, -6.0])[0] for n in range(2000)]
@@ -219,7 +219,7 @@ def test_air_delays_a_beacon_to_the_next_step_and_loses_what_the_channel_loses()
 
 
 def test_in_flight_releases_in_the_step_due_in_the_order_sent() -> None:
-    from sim_harness.channel import InFlight
+    from sim_harness.model.channel import InFlight
 
     q = InFlight()
     q.push(5, 1, 2, "a")
@@ -232,7 +232,7 @@ def test_in_flight_releases_in_the_step_due_in_the_order_sent() -> None:
 
 
 def test_a_world_refuses_a_beacon_interval_shorter_than_its_step() -> None:
-    from sim_harness.platoon import WorldConfig
+    from sim_harness.model.platoon import WorldConfig
 
     with pytest.raises(ChannelError, match=r"beacon_interval_s = 0\.005: shorter than the step"):
         WorldConfig(channel=ChannelConfig(beacon_interval_s=0.005))
@@ -243,7 +243,7 @@ def test_air_keeps_each_senders_schedule_the_same_asked_in_order_or_with_skips(
         interval_s: float) -> None:
     from dataclasses import replace
 
-    from sim_harness.channel import Air
+    from sim_harness.model.channel import Air
 
     cfg = replace(PROFILES["plexe"], beacon_interval_s=interval_s)
     for seed in range(5):

@@ -20,11 +20,11 @@ from onboard.core.checks import (
 )
 from onboard.core.features import CHECK_FEATURES, FEATURE_NAMES, Features
 from onboard.core.messages import Beacon
-from sim_harness.attack import AttackConfig, AttackKind
-from sim_harness.channel import channel_config
-from sim_harness.scenarios import defence_for, scenario
-from sim_harness.threats import make_threat
-from sim_harness.world import run
+from sim_harness.attack.catalog import make_threat
+from sim_harness.attack.strategy import AttackConfig, AttackKind
+from sim_harness.model.channel import channel_config
+from sim_harness.plan.scenarios import defence_for, scenario
+from sim_harness.virtual.world import run
 
 DT = 0.01
 CFG = CheckConfig()

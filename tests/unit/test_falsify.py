@@ -9,7 +9,7 @@ from onboard.core.config import ConfigError
 from onboard.core.messages import Beacon
 from onboard.runtime import daemon_config
 from onboard.runtime.v2v_edge import BeaconKeyError, beacon_key, check_beacon_key
-from sim_harness.attack import KMH, AttackKind
+from sim_harness.attack.strategy import KMH, AttackKind
 from sim_harness.live.daemons import DaemonSpec, Transport, config_text
 from sim_harness.live.falsify import Falsification, Falsifier, FalsifierConfig
 from sim_harness.live.radio import RX_TEMPLATE, listens_to, parse_link, rx_key

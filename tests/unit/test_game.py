@@ -161,7 +161,7 @@ def test_kc_at_the_tie_lets_the_defender_mix() -> None:
 def test_batch_equals_scalar_row_for_row() -> None:
     import numpy as np
 
-    from sim_harness.game_batch import solve_paper_batch
+    from sim_harness.game.batch import solve_paper_batch
 
     rng = np.random.default_rng(0)
     n = 3000

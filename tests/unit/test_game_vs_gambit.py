@@ -17,7 +17,7 @@ gbt = pytest.importorskip("pygambit")
 
 from onboard.core.game import Game, equilibria, is_equilibrium, solve  # noqa: E402
 from onboard.core.payoffs import paper_game, solve_paper  # noqa: E402
-from sim_harness.gambit_tree import (  # noqa: E402
+from sim_harness.game.gambit_tree import (  # noqa: E402
     behaviour_from_mixed,
     behaviour_of,
     behaviour_profile,

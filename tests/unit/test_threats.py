@@ -6,8 +6,7 @@ from __future__ import annotations
 import pytest
 
 from onboard.core.messages import Beacon
-from sim_harness.attack import AttackConfig
-from sim_harness.threats import (
+from sim_harness.attack.catalog import (
     CATALOG,
     DOS_ATTACKS,
     GHOST_ID_BASE,
@@ -18,6 +17,7 @@ from sim_harness.threats import (
     parse_params,
     threat_spec,
 )
+from sim_harness.attack.strategy import AttackConfig
 
 DT = 0.01
 

@@ -9,7 +9,7 @@ import numpy as np
 from onboard.core.config import DefenderKind
 from onboard.core.messages import Mode
 from onboard.core.payoffs import PayoffConfig
-from sim_harness.trace import Trace
+from sim_harness.model.trace import Trace
 
 WINDOW_STEPS = 200
 

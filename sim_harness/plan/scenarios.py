@@ -1,17 +1,20 @@
-"""The paper's scenarios (section 5) and the baselines compared in each."""
+"""The paper's scenarios (section 5) and the field's manoeuvres; the defender each is run
+with comes from :mod:`sim_harness.plan.baselines`."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
-from onboard.core.config import CycleConfig, DecisionRule, DefenderKind, Fallback, PolicyConfig
+from onboard.core.config import CycleConfig, DecisionRule, Fallback, PolicyConfig
 from onboard.core.payoffs import PayoffConfig
-from sim_harness.attack import KMH, AttackConfig, AttackKind
-from sim_harness.controllers import AccLaw
-from sim_harness.maneuvers import LeaderManeuver, Maneuver
-from sim_harness.traffic import TrafficLevel
-from sim_harness.world import DefenceConfig, WorldConfig
+from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
+from sim_harness.model.controllers import AccLaw
+from sim_harness.model.maneuvers import LeaderManeuver, Maneuver
+from sim_harness.model.traffic import TrafficLevel
+from sim_harness.plan.baselines import BaselineError
+from sim_harness.plan.baselines import baseline as baseline_of
+from sim_harness.virtual.world import DefenceConfig, WorldConfig
 
 
 class ScenarioError(ValueError):
@@ -68,8 +71,6 @@ SCENARIOS: dict[str, Scenario] = {
         AttackConfig(kind=AttackKind.GREEDY, onset_m=200.0)),
 }
 
-BASELINES = ("ideal", "none", "rule", "game_am10", "game_am30")
-
 
 def scenario(name: str) -> Scenario:
     for key in (name, name.upper(), name.lower()):
@@ -121,25 +122,19 @@ def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,
                 ) -> DefenceConfig:
     """The defender of one baseline, on vehicle 3 (the paper) or on each of ``defended``;
     ``fallback``: what leaving CACC means (ACC, or Ploeg's degraded CACC)."""
-    if baseline in ("ideal", "game_am30"):
-        kind, alpha_m = DefenderKind.GAME, 30.0
-    elif baseline == "game_am10":
-        kind, alpha_m = DefenderKind.GAME, 10.0
-    elif baseline == "rule":
-        kind, alpha_m = DefenderKind.RULE, 30.0
-    elif baseline == "none":
-        kind, alpha_m = DefenderKind.NONE, 30.0
-    else:
-        raise ScenarioError(f"unknown baseline {baseline!r}; known: {', '.join(BASELINES)}")
-    policy = PolicyConfig(defender=kind, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed,
+    try:
+        b = baseline_of(baseline)
+    except BaselineError as err:
+        raise ScenarioError(str(err)) from None
+    policy = PolicyConfig(defender=b.defender, rule=rule, acc_dwell_s=acc_dwell_s, seed=seed,
                           fallback=fallback)
-    return DefenceConfig(cycle=CycleConfig(payoffs=PayoffConfig(alpha_m=alpha_m),
+    return DefenceConfig(cycle=CycleConfig(payoffs=PayoffConfig(alpha_m=b.alpha_m),
                                            policy=policy), defended=defended,
                          detector_model=detector_model, chance_rates=chance_rates)
 
 
 def scenario_for_baseline(base: Scenario, baseline: str) -> Scenario:
-    """The ideal baseline is the same world with no attack."""
-    if baseline == "ideal":
+    """A baseline that is not attacked (the ideal one) is the same world with no attack."""
+    if not baseline_of(baseline).attacked:
         return replace(base, attack=replace(base.attack, kind=AttackKind.NONE))
     return base

@@ -1,5 +1,5 @@
 """The attacker on one V2V link: what it does to the beacons (an attack of the catalog,
-:mod:`sim_harness.threats`; the paper's boiling frog, eq. 1, by default), where, from when,
+:mod:`sim_harness.attack.catalog`; the paper's boiling frog, eq. 1, by default), where, from when,
 and its strategy: greedy (every beacon from the onset) or intelligent (each beacon with the
 game's P(a))."""
 
@@ -13,7 +13,7 @@ from enum import StrEnum
 from onboard.core.config import DetectorRates
 from onboard.core.payoffs import PayoffConfig, beta_s, solve_paper_cached
 from onboard.core.rng import STREAM_ATTACKER, uniform
-from sim_harness.threats import ThreatError, ThreatSpec, boiling_frog_offset, threat_spec
+from sim_harness.attack.catalog import ThreatError, ThreatSpec, boiling_frog_offset, threat_spec
 
 KMH = 1.0 / 3.6  # m/s per km/h
 # gamma is the paper's growth per falsified beacon at its 100 Hz beacons; on a radio that

@@ -8,7 +8,7 @@ follower's mode comes from a :class:`ModeSource` (the cycle core in-process, or 
 mode frames); every follower's controller obeys its mode (CACC on the beacons it received,
 ACC on its radar; a member that leaves CACC splits the platoon, and those behind it follow
 it as their leader until it rejoins); the engines lag; a collision ends the run. The
-drivers (``sim_harness.world.run``, ``sim_harness.live.harness.LiveWorld``) differ only in
+drivers (``sim_harness.virtual.world.run``, ``sim_harness.live.harness.LiveWorld``) differ only in
 the link, the mode source and the clock (:class:`VirtualClock`, or the wall clock).
 """
 
@@ -23,8 +23,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from onboard.core.messages import Beacon, Mode, Reason
-from sim_harness.channel import ChannelConfig
-from sim_harness.controllers import (
+from sim_harness.model.channel import ChannelConfig
+from sim_harness.model.controllers import (
     AccGains,
     AccLaw,
     CaccGains,
@@ -39,15 +39,15 @@ from sim_harness.controllers import (
     ploeg_accel,
     speed_tracking_accel,
 )
-from sim_harness.dynamics import VehicleParams, advance, clamp_command, engine_alpha
-from sim_harness.maneuvers import (
+from sim_harness.model.dynamics import VehicleParams, advance, clamp_command, engine_alpha
+from sim_harness.model.maneuvers import (
     CRUISE_GAIN_PER_S,
     LeaderManeuver,
     Maneuver,
     leader_command,
     maneuver_reference,
 )
-from sim_harness.traffic import TrafficLevel, leader_reference, sample_merges
+from sim_harness.model.traffic import TrafficLevel, leader_reference, sample_merges
 
 LEADER_ID = 1
 NO_BEACON = Beacon(0, 0, 0.0, 0.0, 0.0, 0.0)  # what ACC reads of a beacon: nothing
@@ -81,10 +81,10 @@ class WorldConfig:
     # beyond it the radar sees no target; None: the ACC law's radar (the paper's 20 m, a
     # long-range ACC radar's 200 m with Rajamani's)
     radar_range_m: float | None = None
-    # the V2V radio (sim_harness.channel): the ideal one by default, the paper's
+    # the V2V radio (sim_harness.model.channel): the ideal one by default, the paper's
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     # what the leader drives: the paper's start from rest, or a manoeuvre of the field's
-    # (sim_harness.maneuvers), which runs for duration_s instead of a distance
+    # (sim_harness.model.maneuvers), which runs for duration_s instead of a distance
     leader: LeaderManeuver = field(default_factory=LeaderManeuver)
     duration_s: float | None = None
 

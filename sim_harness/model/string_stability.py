@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim_harness.controllers import (
+from sim_harness.model.controllers import (
     AccGains,
     DcaccGains,
     PloegGains,
@@ -31,7 +31,7 @@ from sim_harness.controllers import (
     estimated_pred_accel,
     ploeg_accel,
 )
-from sim_harness.dynamics import VehicleParams, advance, engine_alpha
+from sim_harness.model.dynamics import VehicleParams, advance, engine_alpha
 
 
 def analytic_gain(gains: AccGains, tau_s: float, omega_rad_s: float) -> float:

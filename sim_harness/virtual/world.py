@@ -1,4 +1,4 @@
-"""The platoon world in virtual time: the platoon model (:mod:`sim_harness.platoon`) driven
+"""The platoon world in virtual time: the platoon model (:mod:`sim_harness.model.platoon`) driven
 by an in-process V2V channel with the attacker on its link, and the cycle core (the same
 ``onboard.core.cycle.step`` as the daemon) in-process for each defended follower.
 
@@ -17,16 +17,17 @@ from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reject
 from onboard.core.spacing import filter_step
-from sim_harness.attack import (
+from sim_harness.attack.catalog import ATTACK_CODES, make_threat
+from sim_harness.attack.strategy import (
     PAPER_BEACON_INTERVAL_S,
     AttackConfig,
     AttackKind,
     attack_probability,
     attacks_this_step,
 )
-from sim_harness.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.detectors.stochastic import StochasticDetector, StochasticDetectorModel
-from sim_harness.platoon import (
+from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
+from sim_harness.model.platoon import (
     LEADER_ID,
     Disturbances,
     Platoon,
@@ -39,8 +40,7 @@ from sim_harness.platoon import (
     initial_positions,
     v2v_links,
 )
-from sim_harness.threats import make_threat
-from sim_harness.trace import Trace, TraceRecorder
+from sim_harness.model.trace import Trace, TraceRecorder
 
 __all__ = ["LEADER_ID", "CoreModes", "DefenceConfig", "Disturbances", "InProcessLink",
            "RunResult", "SimulationError", "WorldConfig", "disturbances",
@@ -111,10 +111,10 @@ class RunResult:
 
 class InProcessLink:
     """The V2V channel in virtual time: each vehicle's beacons through the run's
-    :class:`sim_harness.channel.Air` (on the ideal radio every beacon arrives in the step it
+    :class:`sim_harness.model.channel.Air` (on the ideal radio every beacon arrives in the step it
     is sent), each follower holding the newest beacon it received from its predecessor and
     from the leader (by the sender id the beacon carries); the attacker's
-    :class:`sim_harness.threats.Threat` transforms the sender's beacons to the attacked
+    :class:`sim_harness.attack.catalog.Threat` transforms the sender's beacons to the attacked
     receivers, from the onset (the target's distance or the run's time), beacon by beacon.
     The copies and ghosts an attack adds share the genuine beacon's fate on the air."""
 
@@ -156,7 +156,7 @@ class InProcessLink:
         self._new: list[list[Beacon]] = [[] for _ in range(n_vehicles + 1)]
         self.record_fates = False  # keep every fate in ``fates`` (tests, the live parity)
         self.fates: list[Fate] = []
-        # every message and reception, for a dataset (sim_harness.veremi.BeaconLog)
+        # every message and reception, for a dataset (sim_harness.experiments.veremi.BeaconLog)
         self.log: Any = None
         self.log_code = 0  # the attack's code in the log's ground truth
 
@@ -399,7 +399,7 @@ def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
 
 
 def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]:
-    """A recorder for :func:`sim_harness.platoon.drive` of the in-process world."""
+    """A recorder for :func:`sim_harness.model.platoon.drive` of the in-process world."""
     recorder = TraceRecorder(n_vehicles)
 
     def record(platoon: Platoon, link: InProcessLink, modes: CoreModes) -> None:
@@ -413,12 +413,10 @@ def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]
 def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: int,
         record: bool = True, log: Any = None) -> RunResult:
     """One run; ``seed`` fixes radar noise, traffic, detector and decision draws; ``log``
-    (a :class:`sim_harness.veremi.BeaconLog`) takes every message and reception."""
+    (a :class:`sim_harness.experiments.veremi.BeaconLog`) takes every message and reception."""
     target = attack.receiver_id
     link = InProcessLink(attack, seed, world.n_vehicles, world.channel, world.dt_s)
     if log is not None:
-        from sim_harness.veremi import ATTACK_CODES
-
         link.log, link.log_code = log, ATTACK_CODES[attack.threat]
     modes = CoreModes(defence, seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s)

@@ -19,15 +19,16 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sim_harness.attack import AttackKind
-from sim_harness.experiments import Job, run_jobs
-from sim_harness.scenarios import Scenario
-from sim_harness.threats import CATALOG, SYBIL_ATTACKS, ThreatError, threat_spec
+from sim_harness.attack.catalog import CATALOG, SYBIL_ATTACKS, ThreatError, threat_spec
+from sim_harness.attack.strategy import AttackKind
+from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.plan.baselines import DEFENDED
+from sim_harness.plan.scenarios import Scenario
 
 if TYPE_CHECKING:
     from sim_harness.study.spec import Study
 
-DEFENDERS = ("none", "rule", "game_am10", "game_am30")
+DEFENDERS = DEFENDED  # the baselines of an attacked run
 NO_ATTACK = "none"
 
 

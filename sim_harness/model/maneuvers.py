@@ -100,7 +100,7 @@ CRUISE_GAIN_PER_S = 1.0  # SUMO CC's cruise control, u = K (v_des - v)
 def leader_command(kind: Maneuver, v_mps: float, v_ref_mps: float, a_ref_mps2: float
                    ) -> float:
     """What the leader's controller commands for the manoeuvre (FROM_REST: the speed loop
-    with feed-forward of ``sim_harness.controllers.speed_tracking_accel``)."""
+    with feed-forward of ``sim_harness.model.controllers.speed_tracking_accel``)."""
     if kind is Maneuver.FROM_REST:
         return a_ref_mps2 + CRUISE_GAIN_PER_S * (v_ref_mps - v_mps)
     if kind is Maneuver.SINUSOIDAL or a_ref_mps2 == 0.0:

@@ -28,19 +28,9 @@ from onboard.core.checks import EMPTY_CHECKS, CheckConfig, check_beacon_track
 from onboard.core.config import CycleConfig
 from onboard.core.features import FEATURE_NAMES, Features, claimed_gap_m
 from onboard.core.messages import Beacon, EgoSample
-from sim_harness.scenarios import Scenario, defence_for
-from sim_harness.threats import CATALOG
+from sim_harness.attack.catalog import ATTACK_CODES
+from sim_harness.plan.scenarios import Scenario, defence_for
 
-F2MD_ORDER = ("ConstPos", "ConstPosOffset", "RandomPos", "RandomPosOffset", "ConstSpeed",
-              "ConstSpeedOffset", "RandomSpeed", "RandomSpeedOffset", "EventualStop",
-              "Disruptive", "DataReplay", "StaleMessages", "DoS", "DoSRandom",
-              "DoSDisruptive", "GridSybil", "DataReplaySybil", "DoSRandomSybil",
-              "DoSDisruptiveSybil")
-# F2MD's AttackTypes (0 genuine, 20 its MAStress); ours beyond
-ATTACK_CODES: dict[str, int] = {name: i + 1 for i, name in enumerate(F2MD_ORDER)}
-ATTACK_CODES.update({"AccelOffset": 21, "AccelMultiply": 22, "FeignedBraking": 23,
-                     "BoilingFrog": 24})
-assert set(ATTACK_CODES) == set(CATALOG)
 CODE_NAMES = {code: name for name, code in ATTACK_CODES.items()}
 
 ZERO3 = [0.0, 0.0, 0.0]
@@ -141,8 +131,8 @@ def export(spec: ExportSpec, out: Path, progress: Callable[[str], None] | None =
            ) -> dict[str, Any]:
     """Every (attack, run) of ``spec`` as VeReMi logs under ``out/<attack>/``; the
     manifest (also written as ``out/manifest.json``)."""
-    from sim_harness.study.run import code_version
-    from sim_harness.world import run as run_world
+    from sim_harness.study.version import code_version
+    from sim_harness.virtual.world import run as run_world
 
     sc = spec.scenario
     entries = []
@@ -344,7 +334,7 @@ def _scores(model: str, rows: list[Features]) -> list[bool]:
 
 
 def confusion(pairs: Iterable[tuple[bool, bool]]) -> dict[str, Any]:
-    from sim_harness.matrix import detection_metrics
+    from sim_harness.experiments.matrix import detection_metrics
 
     tp = fp = fn = tn = 0
     for report, attacked in pairs:

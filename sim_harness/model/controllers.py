@@ -116,7 +116,7 @@ class DcaccGains:
     lags the commanded one a beacon carries by the engine lag and the filter, so the law
     needs a longer time gap than CACC's 0.5 s: with a 0.5 s lag and a 0.1 s filter it is
     string stable from 1.52 s, where the same law without the feed-forward (Ploeg's ACC)
-    needs 3.16 s (``sim_harness.string_stability``; Ploeg et al. 2015 find the same order)."""
+    needs 3.16 s (``sim_harness.model.string_stability``; Ploeg et al. 2015 find the same order)."""
 
     headway_s: float = 1.6
     kp: float = 0.2

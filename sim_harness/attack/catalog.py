@@ -26,7 +26,7 @@ from onboard.core.rng import uniform
 
 STREAM_THREAT = 4  # the catalog's draws (the attacker's P(a) draws are STREAM_ATTACKER)
 GHOST_ID_BASE = 1000  # pseudonyms of injected vehicles: 1000 + 16 * sender + slot
-VEHICLE_LENGTH_M = 4.0  # of a ghost, as the platoon's vehicles (sim_harness.dynamics)
+VEHICLE_LENGTH_M = 4.0  # of a ghost, as the platoon's vehicles (sim_harness.model.dynamics)
 
 
 class ThreatError(ValueError):
@@ -71,9 +71,12 @@ class ThreatSpec:
     name: str
     family: Family
     summary: str
+    veremi_code: int  # VeReMi's attackType (F2MD's AttackTypes; ours from 21 on)
     params: tuple[Param, ...] = ()
     # it injects beacons under pseudonyms of its own: under [auth] it has no key for them
     needs_keys: bool = False
+    listens: bool = False  # it uses what it hears of the others (``Threat.hear``)
+    floods: bool = False  # it sends several beacons in the sender's interval (a DoS)
 
     def resolve(self, given: Mapping[str, object]) -> dict[str, float | str]:
         """Every parameter's value: the given ones checked, the others at their default."""
@@ -105,66 +108,67 @@ _SYBIL_GAP = Param("sybil_gap_m", 2.0, "between the ghosts behind the first (F2M
                    "SybilDistanceX)", 0.0, 100.0)
 
 
-def _spec(name: str, family: Family, summary: str, *params: Param, keys: bool = False
-          ) -> ThreatSpec:
-    return ThreatSpec(name, family, summary, params, keys)
+def _spec(name: str, family: Family, code: int, summary: str, *params: Param,
+          keys: bool = False, listens: bool = False, floods: bool = False) -> ThreatSpec:
+    return ThreatSpec(name, family, summary, code, params, keys, listens, floods)
 
 
 F, P = Family.F2MD, Family.PLATOON
 CATALOG: dict[str, ThreatSpec] = {s.name: s for s in (
-    _spec("ConstPos", F, "a fixed position, drawn once along the route", _AREA),
-    _spec("ConstPosOffset", F, "the true position plus a fixed offset drawn once in "
+    _spec("ConstPos", F, 1, "a fixed position, drawn once along the route", _AREA),
+    _spec("ConstPosOffset", F, 2, "the true position plus a fixed offset drawn once in "
           "[offset/5, offset]", _POS_OFFSET),
-    _spec("RandomPos", F, "a random position along the route, each beacon", _AREA),
-    _spec("RandomPosOffset", F, "the true position plus a random offset in "
+    _spec("RandomPos", F, 3, "a random position along the route, each beacon", _AREA),
+    _spec("RandomPosOffset", F, 4, "the true position plus a random offset in "
           "[-offset/2, offset/2], each beacon", _POS_OFFSET),
-    _spec("ConstSpeed", F, "a fixed speed, drawn once in [0, speed_max]", _SPEED_RANGE),
-    _spec("ConstSpeedOffset", F, "the true speed plus a fixed offset drawn once in "
+    _spec("ConstSpeed", F, 5, "a fixed speed, drawn once in [0, speed_max]", _SPEED_RANGE),
+    _spec("ConstSpeedOffset", F, 6, "the true speed plus a fixed offset drawn once in "
           "[offset/5, offset]", _SPEED_OFFSET),
-    _spec("RandomSpeed", F, "a random speed in [0, speed_max], each beacon", _SPEED_RANGE),
-    _spec("RandomSpeedOffset", F, "the true speed plus a random offset in "
+    _spec("RandomSpeed", F, 7, "a random speed in [0, speed_max], each beacon", _SPEED_RANGE),
+    _spec("RandomSpeedOffset", F, 8, "the true speed plus a random offset in "
           "[-offset/2, offset/2], each beacon", _SPEED_OFFSET),
-    _spec("EventualStop", F, "with stop_probability a beacon, it claims to have stopped "
+    _spec("EventualStop", F, 9, "with stop_probability a beacon, it claims to have stopped "
           "where it is, and keeps claiming so",
           Param("stop_probability", 0.05, "per beacon, until it stops (F2MD StopProb)",
                 0.0, 1.0)),
-    _spec("Disruptive", F, "each beacon, the newest heard beacon of a random other vehicle "
-          "as its own"),
-    _spec("DataReplay", F, "the newest heard beacon of one other vehicle (the one ahead, or "
-          "behind the leader) as its own",
+    _spec("Disruptive", F, 10, "each beacon, the newest heard beacon of a random other "
+          "vehicle as its own", listens=True),
+    _spec("DataReplay", F, 11, "the newest heard beacon of one other vehicle (the one ahead, "
+          "or behind the leader) as its own",
           Param("victim", 0.0, "the vehicle whose data it replays (0: the nearest one "
-                "ahead, or the one behind the leader)", 0.0, 1000.0)),
-    _spec("StaleMessages", F, "its own beacon of `buffer` beacons ago, under a fresh "
+                "ahead, or the one behind the leader)", 0.0, 1000.0), listens=True),
+    _spec("StaleMessages", F, 12, "its own beacon of `buffer` beacons ago, under a fresh "
           "header (delayed data)",
           Param("buffer", 60.0, "beacons of delay (F2MD StaleMessages_Buffer)", 1.0, 1e5)),
-    _spec("DoS", F, "genuine beacons at `factor` times the rate", _DOS),
-    _spec("DoSRandom", F, "beacons of random position and speed at `factor` times the rate",
-          _DOS, _AREA, _SPEED_RANGE),
-    _spec("DoSDisruptive", F, "heard beacons of random other vehicles as its own, at "
-          "`factor` times the rate", _DOS),
-    _spec("GridSybil", F, "its genuine beacons plus `sybils` ghost vehicles: the first "
+    _spec("DoS", F, 13, "genuine beacons at `factor` times the rate", _DOS, floods=True),
+    _spec("DoSRandom", F, 14, "beacons of random position and speed at `factor` times the "
+          "rate", _DOS, _AREA, _SPEED_RANGE, floods=True),
+    _spec("DoSDisruptive", F, 15, "heard beacons of random other vehicles as its own, at "
+          "`factor` times the rate", _DOS, listens=True, floods=True),
+    _spec("GridSybil", F, 16, "its genuine beacons plus `sybils` ghost vehicles: the first "
           "between it and the vehicle behind, the others behind that",
-          _SYBILS, _SYBIL_GAP, keys=True),
-    _spec("DataReplaySybil", F, "its genuine beacons plus another vehicle's data replayed "
-          "under a pseudonym changed every replay_sequence beacons", _REPLAY_SEQ, keys=True),
-    _spec("DoSRandomSybil", F, "DoSRandom under a new pseudonym each beacon", _DOS, _AREA,
-          _SPEED_RANGE, keys=True),
-    _spec("DoSDisruptiveSybil", F, "DoSDisruptive under a new pseudonym each beacon", _DOS,
-          keys=True),
-    _spec("AccelOffset", P, "the true acceleration plus an offset",
+          _SYBILS, _SYBIL_GAP, keys=True, listens=True),
+    _spec("DataReplaySybil", F, 17, "its genuine beacons plus another vehicle's data "
+          "replayed under a pseudonym changed every replay_sequence beacons", _REPLAY_SEQ,
+          keys=True, listens=True),
+    _spec("DoSRandomSybil", F, 18, "DoSRandom under a new pseudonym each beacon", _DOS, _AREA,
+          _SPEED_RANGE, keys=True, floods=True),
+    _spec("DoSDisruptiveSybil", F, 19, "DoSDisruptive under a new pseudonym each beacon", _DOS,
+          keys=True, listens=True, floods=True),
+    _spec("AccelOffset", P, 21, "the true acceleration plus an offset",
           Param("offset_mps2", 2.0, "added to the acceleration field", -20.0, 20.0)),
-    _spec("AccelMultiply", P, "the true acceleration times a factor (VeReMi NextGen's "
+    _spec("AccelMultiply", P, 22, "the true acceleration times a factor (VeReMi NextGen's "
           "acceleration multiplication)",
           Param("factor", 3.0, "the acceleration field's multiplier", -20.0, 20.0)),
-    _spec("FeignedBraking", P, "claims hard braking it does not do: the acceleration field at "
-          "-decel and the speed falling with it, for duration_s, every period_s",
+    _spec("FeignedBraking", P, 23, "claims hard braking it does not do: the acceleration "
+          "field at -decel and the speed falling with it, for duration_s, every period_s",
           Param("decel_mps2", 8.0, "the claimed deceleration (Plexe's emergency braking)",
                 0.1, 20.0),
           Param("duration_s", 2.0, "of each feigned brake", 0.01, 1e4),
           Param("period_s", 0.0, "between the starts of feigned brakes (0: once)", 0.0,
                 1e5)),
-    _spec("BoilingFrog", P, "the paper's eq. 1: an offset growing by gamma * vmax each 10 ms "
-          "of falsified beacons, capped at vmax, on one field (greedy or intelligent)",
+    _spec("BoilingFrog", P, 24, "the paper's eq. 1: an offset growing by gamma * vmax each "
+          "10 ms of falsified beacons, capped at vmax, on one field (greedy or intelligent)",
           Param("field", "speed", "the falsified field", choices=("speed", "position",
                                                                    "accel")),
           Param("gamma", 0.001, "growth per 10 ms of falsified beacons (the paper's)",
@@ -174,16 +178,15 @@ CATALOG: dict[str, ThreatSpec] = {s.name: s for s in (
 )}
 del F, P
 
-DOS_ATTACKS = frozenset({"DoS", "DoSRandom", "DoSDisruptive", "DoSRandomSybil",
-                         "DoSDisruptiveSybil"})
+# the sets every listing, the injector and the matrix read, derived from the entries
+DOS_ATTACKS = frozenset(name for name, s in CATALOG.items() if s.floods)
 # the attacks that inject beacons under pseudonyms of their own (not the sender's identity)
 SYBIL_ATTACKS = frozenset(name for name, s in CATALOG.items() if s.needs_keys)
-
-
 # the attacks that use what they hear of the others (replays, and the ghost placed by the
 # receiver's position)
-LISTENING = frozenset({"Disruptive", "DataReplay", "DoSDisruptive", "DoSDisruptiveSybil",
-                        "DataReplaySybil", "GridSybil"})
+LISTENING = frozenset(name for name, s in CATALOG.items() if s.listens)
+# VeReMi's attackType of each attack (0 is genuine; F2MD's 20 is its MAStress)
+ATTACK_CODES: dict[str, int] = {name: s.veremi_code for name, s in CATALOG.items()}
 
 
 def threat_spec(name: str) -> ThreatSpec:

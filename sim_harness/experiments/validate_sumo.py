@@ -30,11 +30,11 @@ from typing import Any
 import numpy as np
 
 from onboard.core.messages import Mode
-from sim_harness.attack import AttackKind
-from sim_harness.controllers import Cooperative
-from sim_harness.platoon import Platoon, VirtualClock, WorldConfig, drive, initial_positions
-from sim_harness.scenarios import Scenario, scenario
-from sim_harness.world import CoreModes, DefenceConfig, InProcessLink
+from sim_harness.attack.strategy import AttackKind
+from sim_harness.model.controllers import Cooperative
+from sim_harness.model.platoon import Platoon, VirtualClock, WorldConfig, drive, initial_positions
+from sim_harness.plan.scenarios import Scenario, scenario
+from sim_harness.virtual.world import CoreModes, DefenceConfig, InProcessLink
 
 SCENARIOS = ("sinusoidal", "braking")
 AGREEMENT = 0.10  # the criterion: within 10% on every follower

@@ -20,9 +20,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sim_harness.matrix import NO_ATTACK, MatrixSpec, run_matrix
-from sim_harness.scenarios import Scenario
-from sim_harness.threats import SYBIL_ATTACKS
+from sim_harness.attack.catalog import SYBIL_ATTACKS
+from sim_harness.experiments.matrix import NO_ATTACK, MatrixSpec, run_matrix
+from sim_harness.plan.scenarios import Scenario
 
 DEFENDER = "none"
 
@@ -32,7 +32,7 @@ def characterise(spec: MatrixSpec, channel: str = "ideal",
                  workers: int | None = None) -> dict[str, Any]:
     """The ``rates_by_attack`` section for ``spec.detector_model`` (its defenders ignored:
     the detector is characterised undefended)."""
-    from sim_harness.study.run import code_version
+    from sim_harness.study.version import code_version
 
     spec = MatrixSpec(spec.scenario, spec.attacks, (DEFENDER,), spec.seeds, spec.seed,
                       spec.detector_model)
