@@ -195,6 +195,7 @@ def test_labels_follow_the_falsification(small_data: dict) -> None:
 # --------------------------------------------------------------------- training
 
 
+@pytest.mark.slow
 def test_training_pipeline_from_scratch(tmp_path: Path, small_data: dict,
                                        fresh_test_runs: dict) -> None:
     pytest.importorskip("torch")

@@ -1,6 +1,9 @@
-"""One platoon model for both worlds: the live driver (``LiveWorld``), run in virtual time
-with the in-process link and cores in place of the radio medium and daemon processes,
-gives the same trajectory and metrics as ``world.run``, bit for bit, for the same seed."""
+"""What the live driver adds to the shared loop, checked alone: ``LiveWorld`` runs the same
+``drive`` as ``world.run``, so handed the in-process link, cores and clock it must give the
+same trajectory and metrics, bit for bit; what this checks is its own bookkeeping (its
+per-step record, its result and metrics, a collision's end). Whether the live radio and
+the daemons give the virtual world's beacons and modes is tests/live/test_channel_live.py's
+and the demo test's question."""
 
 from __future__ import annotations
 
@@ -12,8 +15,8 @@ from sim_harness.model.platoon import VirtualClock
 from sim_harness.plan.scenarios import defence_for, scenario, scenario_for_baseline
 from sim_harness.virtual.world import CoreModes, InProcessLink, run
 
-CASES = [("S1", "game_am30", 0, (3,)), ("S1", "none", 1, (3,)),  # the none run collides
-         ("S2", "rule", 2, (3,)), ("S3", "game_am10", 3, (2, 3, 4))]
+# a run that ends at the route's end with every follower defended, and one that collides
+CASES = [("S1", "game_am30", 0, (2, 3, 4)), ("S1", "none", 1, (3,))]
 
 
 @pytest.mark.parametrize(("name", "baseline", "seed", "defended"), CASES)

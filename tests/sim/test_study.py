@@ -87,6 +87,7 @@ def test_more_seeds_run_only_the_new_ones(tmp_path: Path) -> None:
     assert len(after) == 8 and all(after[k] == v for k, v in before.items())
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_runs_and_the_next_runs_the_rest(tmp_path: Path
                                                                          ) -> None:
     # 40 short runs, ~1.5 s of work on 2 workers; stopped once its progress says a tenth done
@@ -340,6 +341,7 @@ def test_show_draws_results_of_older_code_and_says_so(tmp_path: Path,
     assert json.loads(capsys.readouterr().out)["runs_to_run"] == 4
 
 
+@pytest.mark.slow
 def test_the_matrix_on_the_sweep_engine_is_the_pools_and_resumes(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The same cells from the engine's Parquet as from the process pool's results, with

@@ -149,6 +149,7 @@ def test_bad_check_parameters_are_refused_by_name() -> None:
         CheckConfig(window_s=0.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("channel", ["ideal", "plexe"])
 def test_the_checks_stay_quiet_on_honest_heavy_traffic_over_20_seeds(channel: str) -> None:
     """S3's merges, 800 m, no attack: no check fails on any follower-3 cycle, 20 seeds."""

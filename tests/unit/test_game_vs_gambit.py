@@ -26,6 +26,9 @@ from sim_harness.game.gambit_tree import (  # noqa: E402
 
 N_GAMES = 2000
 
+# one seed in the quick run, all four in the full one (each is ~500 games against pygambit)
+SEEDS = [0, *(pytest.param(seed, marks=pytest.mark.slow) for seed in range(1, 4))]
+
 
 def _continuous(rng: random.Random) -> Game:
     def u() -> Fraction:
@@ -99,7 +102,7 @@ def _check(game: Game, generic: bool) -> None:
         assert ours == gambit
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", SEEDS)
 def test_continuous_utilities(seed: int) -> None:
     rng = random.Random(1000 + seed)
     for _ in range(N_GAMES // 4):
@@ -109,7 +112,7 @@ def test_continuous_utilities(seed: int) -> None:
         assert _point(solve_paper(*args)) == _point(solve(game))
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", SEEDS)
 def test_random_leaf_payoffs(seed: int) -> None:
     rng = random.Random(2000 + seed)
     for _ in range(N_GAMES // 4):
@@ -118,7 +121,7 @@ def test_random_leaf_payoffs(seed: int) -> None:
         _check(game, generic=generic)
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", SEEDS)
 def test_integer_utilities_percent_probabilities(seed: int) -> None:
     rng = random.Random(3000 + seed)
     for _ in range(N_GAMES // 4):
