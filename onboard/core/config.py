@@ -96,8 +96,15 @@ class ValidityConfig:
 
 @dataclass(frozen=True, slots=True)
 class SpacingConfig:
-    desired_gap_m: float = spec(2.0, gt=0, le=100, doc="the CACC gap the spacing error is "
-                                "measured against")
+    """The spacing policy of the cooperative law the vehicle drives (the gap eq. 6's spacing
+    error and the CACC-term features are measured against): ``desired_gap_m + time_gap_s *
+    v``, constant for PATH CACC (time_gap_s 0), r + h v for Ploeg's CACC (2 m + 0.5 s)."""
+
+    desired_gap_m: float = spec(2.0, gt=0, le=100, doc="the cooperative law's gap at "
+                                "standstill (its whole gap with time_gap_s = 0, as PATH's)")
+    time_gap_s: float = spec(0.0, ge=0, le=10, doc="the cooperative law's time gap h: the "
+                             "desired gap grows by h x ego speed (0 for PATH CACC, 0.5 for "
+                             "Ploeg's)")
     # One second: with radar noise sd 0.3 m the filtered error has sd ~0.02 m, so eps_max =
     # 0.1 m is ~5 sd away; the cost is ~1 s of lag (docs/design.md, "Spacing error").
     filter_tau_s: float = spec(1.0, ge=0, le=60, doc="time constant of the spacing-error "

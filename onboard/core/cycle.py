@@ -51,7 +51,7 @@ from onboard.core.messages import (
 from onboard.core.mode import ModeInputs, ModeState, next_mode
 from onboard.core.payoffs import beta_s, solve_paper_cached
 from onboard.core.policy import wants_acc
-from onboard.core.spacing import filter_step, spacing_error_m, warmed_up
+from onboard.core.spacing import filter_step, policy_gap_m, spacing_error_m, warmed_up
 from onboard.core.validity import check_beacon, check_ego, check_radar
 
 
@@ -129,8 +129,11 @@ STAGE_FEATURES, STAGE_DETECT, STAGE_SOLVE = 1, 2, 3
 
 
 def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
-                rejected: list[Reject]) -> tuple[RadarSample | None, float | None, int]:
-    """The newest valid radar sample and the filtered spacing error it updates."""
+                rejected: list[Reject], ego: EgoSample | None
+                ) -> tuple[RadarSample | None, float | None, int]:
+    """The newest valid radar sample and the filtered spacing error it updates. Under a
+    time-gap policy the desired gap needs the ego speed: without a valid ego sample the
+    estimate is held, not updated against a guessed speed."""
     radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
     if inputs.radar is None:
         return radar, eps_filt, eps_samples
@@ -140,10 +143,15 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
         return radar, eps_filt, eps_samples
     if radar is None or inputs.radar.t_s - radar.t_s > cfg.validity.radar_timeout_s:
         eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
-    raw = spacing_error_m(cfg.spacing.desired_gap_m, inputs.radar.gap_m)
+    spacing = cfg.spacing
+    if spacing.time_gap_s > 0.0 and ego is None:
+        return inputs.radar, eps_filt, eps_samples
+    v_mps = 0.0 if ego is None else ego.speed_mps  # no ego sample: a constant gap's policy
+    raw = spacing_error_m(policy_gap_m(spacing.desired_gap_m, spacing.time_gap_s, v_mps),
+                          inputs.radar.gap_m)
     # each sample weighs one period: samples that arrive bunched after a delay carry no
     # more information than samples on time
-    eps_filt = filter_step(eps_filt, raw, cfg.period_s, cfg.spacing.filter_tau_s, eps_samples)
+    eps_filt = filter_step(eps_filt, raw, cfg.period_s, spacing.filter_tau_s, eps_samples)
     return inputs.radar, eps_filt, eps_samples + 1
 
 
@@ -210,8 +218,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     rejected: list[Reject] = list(inputs.edge_rejects)
 
     pred, leader, checks = _accept_beacons(state, inputs, cfg, rejected)
-    radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected)
     ego = _take_ego(state, inputs, cfg, rejected)
+    radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected, ego)
 
     radar_ok, ego_ok, beacons_fresh = _health(pred, leader, radar, ego, now, validity)
     radar_accel = state.radar_accel
@@ -243,7 +251,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
               checks.kalman_z, z_accel)
         features = make_features(
             pred, leader, ego, residual, window, mean,
-            0.0 if gap is None else gap - cfg.spacing.desired_gap_m,
+            0.0 if gap is None else gap - policy_gap_m(
+                cfg.spacing.desired_gap_m, cfg.spacing.time_gap_s, ego.speed_mps),
             0.0 if gap_residual is None else gap_residual,
             0.0 if accel_residual is None else accel_residual, zs)
         if probe is not None:

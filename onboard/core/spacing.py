@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 
+def policy_gap_m(standstill_m: float, time_gap_s: float, v_mps: float) -> float:
+    """The spacing policy's gap at a speed: constant (time_gap_s 0) or r + h v."""
+    return standstill_m + time_gap_s * v_mps
+
+
 def spacing_error_m(desired_gap_m: float, gap_m: float) -> float:
     """Positive when the vehicle is closer than desired."""
     return desired_gap_m - gap_m

@@ -40,6 +40,11 @@ class AttackConfig:
     payoffs: PayoffConfig = field(default_factory=lambda: PayoffConfig(alpha_m=30.0))
     rates: DetectorRates = field(default_factory=DetectorRates)
     spacing_tau_s: float = 1.0  # its own filter on the spacing error it observes
+    # what it assumes to estimate that error from beacons: the sender's length and the
+    # receiver's spacing policy (standstill gap, time gap; PATH's 2 m constant by default)
+    vehicle_length_m: float = 4.0
+    desired_gap_m: float = 2.0
+    time_gap_s: float = 0.0
     seed: int = 0
     # what it does to the beacons: an attack of the catalog and its parameters (the boiling
     # frog's gamma and vmax are the fields above unless given here)
@@ -51,7 +56,8 @@ class AttackConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.kind, AttackKind):
             raise ValueError(f"unknown attack kind {self.kind!r}")
-        for name in ("gamma", "vmax_mps", "onset_m", "spacing_tau_s"):
+        for name in ("gamma", "vmax_mps", "onset_m", "spacing_tau_s", "vehicle_length_m",
+                     "desired_gap_m", "time_gap_s"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be a finite number, got {getattr(self, name)}")
         if not (0.0 < self.gamma <= 1.0):

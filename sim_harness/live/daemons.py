@@ -18,6 +18,7 @@ from onboard.core.config import (
     DefenderKind,
     Fallback,
     PolicyConfig,
+    SpacingConfig,
     ValidityConfig,
 )
 from onboard.core.payoffs import PayoffConfig
@@ -100,6 +101,8 @@ class DaemonSpec:
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
     fallback: str = "acc"  # acc or dcacc (onboard.core.config.Fallback)
     can_log: Path | None = None  # the daemon logs its bus here (can.Logger, by extension)
+    # the cooperative law's spacing policy, (standstill m, time gap s): WorldConfig's
+    spacing_policy: tuple[float, float] = (2.0, 0.0)
 
 
 def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> DaemonConfig:
@@ -122,7 +125,9 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
         policy=PolicyConfig(defender=DefenderKind(spec.defender), rule=DecisionRule(spec.rule),
                             acc_dwell_s=spec.acc_dwell_s, seed=spec.seed,
                             fallback=Fallback(spec.fallback)),
-        validity=ValidityConfig(**dict(spec.validity)))
+        validity=ValidityConfig(**dict(spec.validity)),
+        spacing=SpacingConfig(desired_gap_m=spec.spacing_policy[0],
+                              time_gap_s=spec.spacing_policy[1]))
     return DaemonConfig(
         cycle=cycle, platoon_id=1, model=str(spec.model),
         zenoh=V2VConfig(mode=transport.mode, connect=tuple(transport.connect), listen=listen,

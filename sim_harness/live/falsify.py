@@ -1,9 +1,11 @@
 """What a live injector does to each genuine beacon on its link: pure, seeded, no I/O.
 
 One ``Falsifier`` per attached injector. It sees every genuine beacon of the link (from the
-medium's tap) and, optionally, the receiver's own beacons from the air (its position, for an
-onset by distance and for the intelligent attacker's view of the gap). For each genuine
-beacon it returns the beacon to deliver instead, or None (suppressed).
+medium's tap) and, optionally, the others' beacons from the air (the receiver's position,
+for an onset by distance and for the intelligent attacker's view of the gap; every vehicle's
+for the replays and ghosts). For each genuine beacon it returns the beacons to deliver
+instead. An attack of the catalog is the same :class:`sim_harness.attack.attacker.Attacker`
+as the virtual world's.
 """
 
 from __future__ import annotations
@@ -17,17 +19,9 @@ from onboard.core.config import DetectorRates
 from onboard.core.messages import Beacon
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.rng import STREAM_ATTACKER, uniform
-from onboard.core.spacing import filter_step
-from sim_harness.attack.catalog import LISTENING, Threat, make_threat, threat_spec
-from sim_harness.attack.strategy import (
-    KMH,
-    PAPER_BEACON_INTERVAL_S,
-    AttackConfig,
-    AttackKind,
-    attack_probability,
-    attacks_this_step,
-    boiling_frog_offset_mps,
-)
+from sim_harness.attack.attacker import Attacker, AttackerStatus, Onset
+from sim_harness.attack.catalog import LISTENING, Threat, threat_spec
+from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
 
 
 class Falsification(StrEnum):
@@ -104,134 +98,90 @@ class FalsifierConfig:
         return self.kind is Falsification.CATALOG and self.threat in LISTENING
 
 
-@dataclass(slots=True)
-class FalsifierStatus:
-    onset_wall_s: float | None = None  # the time of the first falsified beacon
-    onset_receiver_m: float | None = None
-    seen: int = 0
-    falsified: int = 0
-    suppressed: int = 0
-    offset_mps: float = 0.0
-    p_attack: float = 0.0
-
-
 class Falsifier:
-    def __init__(self, cfg: FalsifierConfig, attached_s: float) -> None:
+    """One attached injector's part that decides, pure and seeded: an attack of the catalog
+    (the boiling frog among them) is the virtual world's :class:`Attacker` itself, fed the
+    link's genuine beacons and what the injector hears of the air; the channel impairments
+    and the fixed offsets (``offset``, ``accel``, ``position``, ``replay``, ``suppress``,
+    ``drop``, ``burst``) are transformed here, from the same :class:`Onset`."""
+
+    def __init__(self, cfg: FalsifierConfig, attached_s: float, receiver_id: int = 3) -> None:
         self.cfg = cfg
         self.attached_s = attached_s
-        self.status = FalsifierStatus()
+        self.receiver_id = receiver_id
+        self.onset = Onset(cfg.onset_s, cfg.onset_m)
+        self._attacker: Attacker | None = None
+        self._status = AttackerStatus()  # the impairments' (the attacker keeps its own)
         self._receiver_m: float | None = None
-        self._eps_m: float | None = None
-        self._last_eps_s: float | None = None
-        self._attacked = 0  # beacons falsified so far (eq. 1's step count)
-        # the link's beacon interval in 10 ms steps: the rig numbers every vehicle's beacons
-        # by the step they are sent in, so it is the least sequence-number spacing of the
-        # last genuine beacons (a lost beacon only makes one spacing longer)
         self._last_seq: int | None = None
-        self._spacings: deque[int] = deque(maxlen=8)
         self._history: deque[Beacon] = deque()
-        self._attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
-                                    payoffs=cfg.payoffs, rates=cfg.rates,
-                                    seed=cfg.seed)
-        self._threat: Threat | None = None
-        if cfg.kind is Falsification.CATALOG:
-            params = dict(cfg.threat_params)
-            self._threat = make_threat(cfg.threat, params, cfg.seed, PAPER_BEACON_INTERVAL_S)
-            self._threat_gamma = float(self._threat.p.get("gamma", 0.0))
+        if cfg.kind in (Falsification.CATALOG, Falsification.BOILING_FROG):
+            threat, params = cfg.threat, cfg.threat_params
+            if cfg.kind is Falsification.BOILING_FROG:  # eq. 1 on the speed field
+                threat, params = "BoilingFrog", ()
+            attack = AttackConfig(kind=cfg.strategy, gamma=cfg.gamma, vmax_mps=cfg.vmax_mps,
+                                  receiver_id=receiver_id, payoffs=cfg.payoffs,
+                                  rates=cfg.rates, spacing_tau_s=cfg.spacing_tau_s,
+                                  vehicle_length_m=cfg.vehicle_length_m,
+                                  desired_gap_m=cfg.desired_gap_m, seed=cfg.seed,
+                                  threat=threat, params=params)
+            # the link's beacon rate is observed from the genuine beacons' sequence numbers
+            self._attacker = Attacker(attack, self.onset, attached_s, interval_s=None)
+
+    @property
+    def status(self) -> AttackerStatus:
+        return self._status if self._attacker is None else self._attacker.status
 
     @property
     def threat(self) -> Threat | None:
-        return self._threat
-
-    def hear(self, beacon: Beacon) -> None:
-        """Another vehicle's beacon, heard from the air (the catalog's replays and ghosts)."""
-        if self._threat is not None:
-            self._threat.hear(beacon)
-
-    def observe_receiver(self, beacon: Beacon) -> None:
-        """The attacked vehicle's own broadcast, heard from the air."""
-        self._receiver_m = beacon.position_m
-
-    def _started(self, now_s: float) -> bool:
-        cfg = self.cfg
-        if self.status.onset_wall_s is not None:
-            return True
-        by_time = cfg.onset_s is not None and now_s - self.attached_s >= cfg.onset_s
-        by_distance = (cfg.onset_m is not None and self._receiver_m is not None
-                       and self._receiver_m >= cfg.onset_m)
-        if by_time or by_distance or (cfg.onset_s is None and cfg.onset_m is None):
-            self.status.onset_wall_s = now_s
-            self.status.onset_receiver_m = self._receiver_m
-            return True
-        return False
-
-    def _onset_s(self, now_s: float) -> float:
-        onset = self.status.onset_wall_s
-        return now_s if onset is None else onset
-
-    def _update_eps(self, genuine: Beacon) -> None:
-        if self._receiver_m is None:
-            return
-        gap = genuine.position_m - self.cfg.vehicle_length_m - self._receiver_m
-        dt = 0.01 if self._last_eps_s is None else max(genuine.sent_s - self._last_eps_s, 1e-3)
-        self._eps_m = filter_step(self._eps_m, self.cfg.desired_gap_m - gap, dt,
-                                  self.cfg.spacing_tau_s)
-        self._last_eps_s = genuine.sent_s
+        return None if self._attacker is None else self._attacker.threat
 
     @property
     def interval_steps(self) -> int:
         """The link's beacon interval in 10 ms steps, as observed (1 at the paper's 100 Hz,
         and until two beacons have been seen)."""
-        return min(self._spacings) if self._spacings else 1
+        return 1 if self._attacker is None else self._attacker.interval_steps
 
-    def _observe_interval(self, seq: int) -> None:
-        last, self._last_seq = self._last_seq, seq
-        if last is not None and seq > last:
-            self._spacings.append(seq - last)
+    def hear(self, beacon: Beacon) -> None:
+        """A beacon of another vehicle than the sender, heard from the air: the receiver's
+        (its position: an onset by distance, the intelligent attacker's gap) or another's
+        (the catalog's replays and ghosts)."""
+        if beacon.sender_id == self.receiver_id:
+            self._receiver_m = beacon.position_m
+        if self._attacker is not None:
+            self._attacker.hear(beacon)
 
     def transform(self, genuine: Beacon, now_s: float) -> list[Beacon]:
         """The beacons to deliver for one genuine beacon: none, one, or several (the
         catalog's floods and ghosts)."""
-        if self._threat is None:
-            out = self.falsify(genuine, now_s)
+        if self._attacker is None:
+            out = self._impair(genuine, now_s)
             return [] if out is None else [out]
-        cfg, status, threat = self.cfg, self.status, self._threat
-        status.seen += 1
-        self._observe_interval(genuine.seq)
-        if cfg.strategy is AttackKind.INTELLIGENT:
-            self._update_eps(genuine)
-        threat.observe(genuine)
-        if not self._started(now_s):
-            return [genuine]
-        p = attack_probability(self._attack, self._eps_m if self._eps_m is not None else 0.0)
-        status.p_attack = p
-        if not attacks_this_step(self._attack, p, status.seen):
-            return [genuine]
-        # the link's rate as observed: the flood's spacing and the ramp's growth per beacon
-        steps = self.interval_steps
-        threat.interval_s = steps * PAPER_BEACON_INTERVAL_S
-        threat.gamma_per_beacon = self._threat_gamma * steps
-        out = threat.emit(genuine, genuine.seq - 1, self._receiver_m)
-        status.falsified += 1
-        status.offset_mps = out[0].speed_mps - genuine.speed_mps if out else 0.0
-        return out
+        # the rig numbers each beacon by its step: the sequence number less one is the
+        # beacon's number, as in the virtual world, for the strategy's draws
+        attacked = self._attacker.emit(genuine, genuine.seq - 1, now_s)
+        return [genuine] if attacked is None else attacked
 
     def falsify(self, genuine: Beacon, now_s: float) -> Beacon | None:
-        cfg, status = self.cfg, self.status
+        """The one beacon to deliver for a genuine one, or None (suppressed)."""
+        out = self.transform(genuine, now_s)
+        return out[0] if out else None
+
+    def _impair(self, genuine: Beacon, now_s: float) -> Beacon | None:
+        cfg, status = self.cfg, self._status
         status.seen += 1
-        self._observe_interval(genuine.seq)
         if cfg.kind is Falsification.REPLAY:
             self._history.append(genuine)
-        if cfg.strategy is AttackKind.INTELLIGENT:
-            self._update_eps(genuine)
-        if not self._started(now_s):
-            return genuine
+        if status.onset_s is None:
+            if not self.onset.reached(now_s - self.attached_s, self._receiver_m):
+                return genuine
+            status.onset_s, status.onset_receiver_m = now_s, self._receiver_m
         kind = cfg.kind
         if kind is Falsification.SUPPRESS or (
                 kind is Falsification.DROP
                 and uniform(cfg.seed, status.seen, STREAM_ATTACKER) < cfg.loss_p) or (
                 kind is Falsification.BURST
-                and (now_s - self._onset_s(now_s)) % cfg.period_s < cfg.burst_s):
+                and (now_s - status.onset_s) % cfg.period_s < cfg.burst_s):
             status.suppressed += 1
             return None
         if kind in (Falsification.DROP, Falsification.BURST):
@@ -245,19 +195,6 @@ class Falsifier:
                 return None
             status.falsified += 1
             return old
-        if kind is Falsification.BOILING_FROG:
-            p = attack_probability(self._attack, self._eps_m if self._eps_m is not None
-                                   else 0.0)
-            status.p_attack = p
-            if not attacks_this_step(self._attack, p, status.seen):
-                return genuine
-            self._attacked += 1
-            # the paper's ramp in time at any beacon rate (sim_harness.attack.strategy)
-            offset = boiling_frog_offset_mps(self._attacked, cfg.gamma * self.interval_steps,
-                                             cfg.vmax_mps)
-            status.offset_mps = offset
-            status.falsified += 1
-            return genuine._replace(speed_mps=genuine.speed_mps + offset)
         status.falsified += 1
         if kind is Falsification.OFFSET:
             status.offset_mps = cfg.speed_offset_mps

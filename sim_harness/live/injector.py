@@ -177,7 +177,7 @@ class Injector:
         self.sender, self.receiver = link
         self.keys = keys
         self.say = say
-        self.falsifier = Falsifier(cfg, time.time())
+        self.falsifier = Falsifier(cfg, time.time(), receiver_id=self.receiver)
         self.malformed = 0
         self.on_first_beacon: Any = None
         self._out = session.declare_publisher(rx_key(platoon, self.receiver, self.sender))
@@ -201,8 +201,6 @@ class Injector:
                 except BeaconFormatError:
                     self.malformed += 1
                     continue
-                if heard.sender_id == self.receiver:
-                    self.falsifier.observe_receiver(heard)
                 if heard.sender_id != self.sender:
                     self.falsifier.hear(heard)
         n = 0
@@ -213,18 +211,18 @@ class Injector:
             except BeaconFormatError:
                 self.malformed += 1
                 continue
-            was_started = self.falsifier.status.onset_wall_s is not None
+            was_started = self.falsifier.status.onset_s is not None
             if not self.falsifier.status.seen and self.on_first_beacon is not None:
                 self.on_first_beacon()  # attached: the link's beacons come through us
             for out in self.falsifier.transform(genuine, time.time()):
                 # a pseudonym of its own has no key: under [auth] the daemon refuses it
                 self._out.put(encode_beacon(out, key if out.sender_id == self.sender
                                             else None))
-            if not was_started and self.falsifier.status.onset_wall_s is not None:
+            if not was_started and self.falsifier.status.onset_s is not None:
                 where = self.falsifier.status.onset_receiver_m
                 self.say(f"platoon-attack: onset on {self.sender}->{self.receiver}"
                          + ("" if where is None else f", receiver at {where:.1f} m")
-                         + f", wall clock {self.falsifier.status.onset_wall_s:.3f}")
+                         + f", wall clock {self.falsifier.status.onset_s:.3f}")
             n += 1
         return n
 
@@ -282,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             if now >= next_report and not args.quiet:
                 st = injector.falsifier.status
-                if st.onset_wall_s is not None:
+                if st.onset_s is not None:
                     say(f"platoon-attack: offset {st.offset_mps:+.2f} m/s, "
                         f"{st.falsified} falsified, {st.suppressed} suppressed, "
                         f"{st.seen} seen")

@@ -122,6 +122,16 @@ class WorldConfig:
         return self.cacc.desired_gap_m
 
     @property
+    def spacing_policy(self) -> tuple[float, float]:
+        """The cooperative law's spacing policy, (gap at standstill m, time gap s): the gap
+        the defenders' cores measure eq. 6's spacing error against (constant for PATH, r +
+        h v for Ploeg). It stays the cooperative law's when a vehicle falls back: what
+        decides whether to leave CACC is how far the CACC gap was closed."""
+        if self.cooperative is Cooperative.PLOEG:
+            return self.ploeg.standstill_m, self.ploeg.headway_s
+        return self.cacc.desired_gap_m, 0.0
+
+    @property
     def start_gap_m(self) -> float:
         """The gaps at the start: the cooperative law's at the cruise speed where the
         platoon starts moving in steady state, else ``initial_gap_m`` at rest."""

@@ -102,8 +102,11 @@ def _types() -> dict[str, Any]:
     for space, cls in spaces.items():
         for name, tp in _scalar_fields(cls).items():
             if (space, name) in (("policy", "defender"), ("policy", "seed"),
-                                 ("attack", "seed"), ("validity", "beacon_interval_s")):
-                continue  # the defender's name, the run's seed and the radio decide these
+                                 ("attack", "seed"), ("validity", "beacon_interval_s"),
+                                 ("spacing", "desired_gap_m"), ("spacing", "time_gap_s")):
+                # the defender's name, the run's seed, the radio and the cooperative law's
+                # spacing policy (cacc.desired_gap_m, ploeg.*) decide these
+                continue
             out[f"{space}.{name}"] = tp
     out["channel.profile"] = str
     out["attack.vmax_kmh"] = float

@@ -16,14 +16,10 @@ from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reject
-from onboard.core.spacing import filter_step
+from sim_harness.attack.attacker import Attacker, Onset
 from sim_harness.attack.catalog import ATTACK_CODES, make_threat
 from sim_harness.attack.strategy import (
-    PAPER_BEACON_INTERVAL_S,
     AttackConfig,
-    AttackKind,
-    attack_probability,
-    attacks_this_step,
 )
 from sim_harness.detectors.stochastic import StochasticDetector, StochasticDetectorModel
 from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
@@ -113,10 +109,13 @@ class InProcessLink:
     """The V2V channel in virtual time: each vehicle's beacons through the run's
     :class:`sim_harness.model.channel.Air` (on the ideal radio every beacon arrives in the step it
     is sent), each follower holding the newest beacon it received from its predecessor and
-    from the leader (by the sender id the beacon carries); the attacker's
-    :class:`sim_harness.attack.catalog.Threat` transforms the sender's beacons to the attacked
-    receivers, from the onset (the target's distance or the run's time), beacon by beacon.
-    The copies and ghosts an attack adds share the genuine beacon's fate on the air."""
+    from the leader (by the sender id the beacon carries). The attacker
+    (:class:`sim_harness.attack.attacker.Attacker`, the live injector's too) hears every
+    beacon sent on the air and decides, beacon by beacon of the sender, what the attacked
+    receivers get instead. The copies and ghosts an attack adds share the genuine beacon's
+    fate on the air. The link keeps the truth the attacker never sees: which beacons were
+    falsified and by how much, and when the target passed the configured onset (for the
+    metrics)."""
 
     def __init__(self, attack: AttackConfig, seed: int, n_vehicles: int,
                  channel: ChannelConfig | None = None, dt_s: float = 0.01) -> None:
@@ -129,24 +128,23 @@ class InProcessLink:
         self.attack = attack
         self.target = target
         self.sender = sender
-        self.attacker = replace(attack, seed=seed * 7919 + 1)
-        self.onset_step: int | None = None
+        self.onset_step: int | None = None  # when the target passed the configured onset
         self._onset_s: float | None = None
-        self._eps: float | None = None  # the intelligent attacker's spacing-error estimate
         self.offset_mps = 0.0  # speed falsification of the newest predecessor beacon held
         self.malicious = False  # whether the target got an attacker's beacon this step
         self._held_malicious = False  # whether its held predecessor beacon is one
         self.p_attack = 0.0  # the attacker's P(a) this step
         self.air = Air(channel or ChannelConfig(), seed, links, dt_s)
         self.in_flight = InFlight()
-        # the ramp's growth per falsified beacon at this radio's rate (1.0 at 100 Hz)
-        interval = self.air.cfg.beacon_interval_s
-        params = attack.resolved()
-        self.threat = make_threat(attack.threat, params, self.attacker.seed, interval,
-                                  float(params.get("gamma", 0.0))
-                                  * (interval / PAPER_BEACON_INTERVAL_S))
-        self._speed_ramp = attack.threat == "BoilingFrog" and params["field"] == "speed"
-        self._listens = self.threat.listens
+        # the attacker knows the radio's beacon rate; it hears where the receiver is, so
+        # its onset by distance is the receiver's start plus onset_m (Platoon.start_x),
+        # made at the first step
+        self._attack_cfg = replace(attack, seed=seed * 7919 + 1)
+        self.attacker: Attacker | None = None
+        self.threat = make_threat(attack.threat, attack.resolved(), self._attack_cfg.seed,
+                                  self.air.cfg.beacon_interval_s)  # until the first step
+        self._speed_ramp = attack.threat == "BoilingFrog" \
+            and attack.resolved()["field"] == "speed"
         self._attacked = frozenset(links[sender]) if attack.all_links else frozenset({target})
         self._links = list(self.air.links.items())
         # the newest beacon each follower holds from its predecessor and from the leader,
@@ -165,38 +163,53 @@ class InProcessLink:
         """Beacons the attacker transformed so far."""
         return self.threat.attacked
 
-    def _started(self, platoon: Platoon) -> bool:
+    def _attacker(self, platoon: Platoon) -> Attacker:
+        attacker = self.attacker
+        if attacker is None:
+            attack = self.attack
+            onset = Onset(attack.onset_s, platoon.start_x[self.target - 1] + attack.onset_m)
+            attacker = self.attacker = Attacker(self._attack_cfg, onset, 0.0,
+                                                self.air.cfg.beacon_interval_s)
+            self.threat = attacker.threat
+        return attacker
+
+    def _passed_onset(self, platoon: Platoon) -> None:
+        """The configured onset, from the world's truth, for the metrics (the attacker
+        decides its own onset from what it hears: on the ideal radio the same step)."""
         if self.onset_step is None:
             attack, k = self.attack, platoon.k
             if platoon.driven_m(self.target) >= attack.onset_m or (
                     attack.onset_s is not None and k * platoon.dt_s >= attack.onset_s):
                 self.onset_step = k
                 self._onset_s = k * platoon.dt_s
-        return self.onset_step is not None
 
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
-        attack, target, air, k = self.attack, self.target, self.air, platoon.k
+        """One step of the air: ``beacons`` are every vehicle's beacon of this step's state
+        (``Platoon.beacons``), of which the radio sends those due now (every one on the
+        ideal radio; at each sender's beacon times otherwise), numbered by the sender's
+        beacon count. Each sent beacon meets its fate on each link (lost, delayed, on time);
+        the attacker hears what is sent and replaces the sender's beacons to the attacked
+        receivers. Afterwards ``received`` holds each follower's newest predecessor and
+        leader beacons, ``delivered`` what reached it this step (its daemon's drain), and
+        ``malicious``/``offset_mps`` the truth of what the target holds. Assumes it is called
+        once a step, in step order; returns nothing."""
+        air, k = self.air, platoon.k
         for received in self._new:
             if received:
                 received.clear()
-        attacking = self._started(platoon) and attack.kind is not AttackKind.NONE
-        p_attack = 0.0
-        if attacking:
-            raw_eps = platoon.world.cacc.desired_gap_m - platoon.gaps[target - 2]
-            self._eps = filter_step(self._eps, raw_eps, platoon.dt_s, attack.spacing_tau_s)
-            p_attack = attack_probability(attack, self._eps)
-        self.p_attack = p_attack
+        self._passed_onset(platoon)
+        attacker = self._attacker(platoon)
         self.malicious = False
-        if self._listens:
-            for b in beacons:
-                if b.sender_id != self.sender:
-                    self.threat.hear(b)
         log = self.log
         if log is not None:
             for b in beacons:
                 log.own.append((platoon.t_s, b))
         if air.every_step:  # the ideal radio: every beacon to every receiver, now
-            self._every_step(beacons, k, attacking, p_attack, platoon.t_s)
+            for b in beacons:  # what the attacker hears of the others, this step
+                if b.sender_id != self.sender:
+                    attacker.hear(b)
+            self._every_step(beacons, k, platoon.t_s)
+            self.p_attack = attacker.status.p_attack
             return
         if self.in_flight:
             for sender, receiver, (beacon, bad, offset) in self.in_flight.due(k):
@@ -204,12 +217,14 @@ class InProcessLink:
                     log.receive(platoon.t_s, receiver,
                                 log.ids[(sender, beacon.sender_id, beacon.seq, beacon.sent_s)])
                 self._deliver(receiver, beacon, bad, offset)
-        for sender in self.air.links:
-            number = air.sending(sender, k)
-            if number is None:
-                continue
+        sent = [(sender, number) for sender in self.air.links
+                if (number := air.sending(sender, k)) is not None]
+        for sender, _ in sent:  # the attacker hears what is sent this step
+            if sender != self.sender:
+                attacker.hear(beacons[sender - 1])
+        for sender, number in sent:
             beacon = beacons[sender - 1]._replace(seq=number + 1)
-            emitted = self._emit(beacon, sender, number, attacking, p_attack)
+            emitted = self._emit(beacon, sender, number, platoon.t_s)
             for fate in air.fates(sender, number, k, platoon.x):
                 if self.record_fates:
                     self.fates.append(fate)
@@ -229,34 +244,31 @@ class InProcessLink:
                         self.in_flight.push(due, sender, fate.receiver, item)
         if self._held_malicious:
             self.malicious = True
+        self.p_attack = attacker.status.p_attack
 
-    def _emit(self, beacon: Beacon, sender: int, number: int, attacking: bool,
-              p_attack: float) -> list[tuple[Beacon, bool, float]] | None:
+    def _emit(self, beacon: Beacon, sender: int, number: int, t_s: float
+              ) -> list[tuple[Beacon, bool, float]] | None:
         """What the attacked receivers get for this beacon (with whether each is the
         attacker's and how far its speed was falsified), or None: the genuine beacon."""
         if sender != self.sender:
             return None
-        threat = self.threat
-        threat.observe(beacon)
-        if not (attacking and attacks_this_step(self.attacker, p_attack, number)):
+        assert self.attacker is not None
+        out = self.attacker.emit(beacon, number, t_s)
+        if out is None:
             return None
-        heard = threat.heard.get(self.target) if self._listens else None
-        out = threat.emit(beacon, number, None if heard is None else heard.position_m)
         if self._speed_ramp:  # exactly the ramp's offset (the stochastic detector's truth)
-            return [(b, True, threat.offset) for b in out]
+            return [(b, True, self.threat.offset) for b in out]
         return [(b, b is not beacon, b.speed_mps - beacon.speed_mps
                  if b.sender_id == sender else 0.0) for b in out]
 
-    def _every_step(self, beacons: list[Beacon], k: int, attacking: bool, p_attack: float,
-                    t_s: float) -> None:
+    def _every_step(self, beacons: list[Beacon], k: int, t_s: float) -> None:
         """The ideal radio: every beacon to every receiver in the step it is sent (logged
         message by message when a dataset is taken)."""
         pred, lead, new, attacked, log = self._pred, self._lead, self._new, self._attacked, \
             self.log
         for sender, receivers in self._links:
             beacon = beacons[sender - 1]
-            emitted = self._emit(beacon, sender, k, attacking, p_attack) \
-                if sender == self.sender else None
+            emitted = self._emit(beacon, sender, k, t_s) if sender == self.sender else None
             for r in receivers:
                 if emitted is not None and r in attacked:
                     for item in emitted:
@@ -312,7 +324,11 @@ class CoreModes:
     received and sensed; the others always trust their beacons (CACC)."""
 
     def __init__(self, defence: DefenceConfig, seed: int, n_vehicles: int, target: int,
-                 beacon_interval_s: float | None = None) -> None:
+                 beacon_interval_s: float | None = None,
+                 spacing_policy: tuple[float, float] | None = None) -> None:
+        """``beacon_interval_s`` and ``spacing_policy`` (the cooperative law's, see
+        :attr:`WorldConfig.spacing_policy`): what each defended vehicle's core is configured
+        with from the world it drives in, over the defence's own configuration."""
         for vid in defence.defended:
             if not 2 <= vid <= n_vehicles:
                 raise ValueError(f"defended vehicle {vid} is not a follower of a "
@@ -325,6 +341,10 @@ class CoreModes:
             if beacon_interval_s is not None:  # each vehicle knows its radio's beacon rate
                 cfg = replace(cfg, validity=replace(cfg.validity,
                                                     beacon_interval_s=beacon_interval_s))
+            if spacing_policy is not None:  # and the spacing policy of the law it drives
+                standstill_m, time_gap_s = spacing_policy
+                cfg = replace(cfg, spacing=replace(cfg.spacing, desired_gap_m=standstill_m,
+                                                   time_gap_s=time_gap_s))
             self.scorers[vid], self.configs[vid] = scorer, cfg
         self.states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in self.configs}
         self.outputs: dict[int, CycleOutputs] = {}
@@ -419,7 +439,7 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     if log is not None:
         link.log, link.log_code = log, ATTACK_CODES[attack.threat]
     modes = CoreModes(defence, seed, world.n_vehicles, target,
-                      world.channel.beacon_interval_s)
+                      world.channel.beacon_interval_s, world.spacing_policy)
     platoon = Platoon(world, seed, target)
     platoon.estimate_pred_accel = any(cfg.policy.fallback is Fallback.DCACC
                                       for cfg in modes.configs.values())

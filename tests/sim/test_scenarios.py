@@ -4,17 +4,20 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from onboard.core.config import SpacingConfig
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
 from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.model.controllers import Cooperative
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.baselines import BASELINES
 from sim_harness.plan.scenarios import (
     ScenarioError,
     defence_for,
     scenario,
+    scenario_for_baseline,
     with_overrides,
 )
 from sim_harness.virtual.world import RunResult, run
@@ -81,6 +84,38 @@ def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
     # a 1.2 s time gap opens the gap after the switch: the game keeps more than under the
     # paper's constant 2 m law
     assert sum(gaps["game_am30"]) / len(SEEDS) > 1.4
+
+
+@pytest.fixture(scope="module")
+def s1_ploeg() -> dict[str, RunResult]:
+    """S1 with Ploeg's CACC (r + h v: 2 m + 0.5 s x v) for the cooperative law, seed 0."""
+    sc = scenario("S1")
+    sc = replace(sc, world=replace(sc.world, cooperative=Cooperative.PLOEG))
+    out = {}
+    for baseline in ("ideal", "rule", "game_am30"):
+        chosen = scenario_for_baseline(sc, baseline)
+        out[baseline] = run(chosen.world, chosen.attack, defence_for(baseline), 0)
+    return out
+
+
+def test_under_ploeg_the_core_measures_no_spacing_error_without_attack(s1_ploeg) -> None:
+    """The core's desired gap is the active law's (r + h v), not PATH's constant 2 m: at
+    S1's 25 m/s Ploeg keeps 14.5 m, which a constant policy would read as 12.5 m too far."""
+    honest = s1_ploeg["ideal"]
+    assert honest.trace is not None
+    eps, t = honest.trace.eps_filt_m, honest.trace.t_s
+    cruising = t > t[-1] / 2
+    assert abs(float(np.nanmean(eps[cruising]))) < 0.05
+    assert honest.mode_switches == 0 and honest.acc_fraction_pre_onset == 0.0
+
+
+def test_under_ploeg_the_game_acts_on_the_spacing_error_before_the_detector(s1_ploeg) -> None:
+    """As under PATH: eq. 6's spacing term sends the game to ACC before the detector's first
+    report, which is when the rule falls back."""
+    game, rule = s1_ploeg["game_am30"], s1_ploeg["rule"]
+    assert game.first_acc_after_onset_s is not None and rule.first_acc_after_onset_s is not None
+    assert game.first_acc_after_onset_s < rule.first_acc_after_onset_s - 1.0
+    assert not game.collided and not rule.collided
 
 
 def test_s3_heavy_traffic_braking_defeats_the_papers_acc_after_a_fallback() -> None:

@@ -186,6 +186,25 @@ def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
     assert outs[-1].eps_filt_m == pytest.approx(0.5, abs=0.05)
 
 
+def test_a_time_gap_policy_measures_the_error_against_r_plus_h_v() -> None:
+    """Ploeg's r + h v (2 m + 0.5 s): at 25 m/s the law keeps 14.5 m, which is no error; the
+    constant 2 m of PATH would read it as 12.5 m too far. Without an ego sample the
+    error is not updated: the desired gap needs the speed."""
+    ploeg = CycleConfig(spacing=SpacingConfig(desired_gap_m=2.0, time_gap_s=0.5))
+    state, outs = drive(ploeg, 200, lambda k: inputs(k, gap_m=14.5))
+    assert outs[-1].eps_filt_m == pytest.approx(0.0, abs=1e-9)
+    _, path = drive(CycleConfig(), 200, lambda k: inputs(k, gap_m=14.5))
+    assert path[-1].eps_filt_m == pytest.approx(-12.5)
+    moved, out = step(state, inputs(200, gap_m=13.5), ploeg, Silent())
+    assert moved.eps_samples == state.eps_samples + 1 and out.eps_filt_m > 0.0
+    # no ego sample yet (none held either): the radar is taken, the error is not
+    first = initial_state(0.0)
+    later, out = step(first, inputs(0, gap_m=14.5)._replace(ego=None), ploeg, Silent())
+    assert later.radar is not None and later.eps_samples == 0 and out.eps_filt_m is None
+    _, out = step(first, inputs(0, gap_m=1.5)._replace(ego=None), CycleConfig(), Silent())
+    assert out.eps_filt_m == pytest.approx(0.5)  # a constant gap needs no speed
+
+
 def test_sample_policy_draws_per_cycle_and_replays_identically() -> None:
     cfg = CycleConfig(payoffs=PayoffConfig(alpha_m=30.0),
                       policy=PolicyConfig(seed=5), spacing=SpacingConfig(filter_tau_s=0.0))

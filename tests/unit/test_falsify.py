@@ -45,9 +45,9 @@ def test_boiling_frog_keeps_the_papers_ramp_in_time_on_a_10_hz_link() -> None:
 
 def test_onset_by_receiver_position_and_by_time() -> None:
     f = Falsifier(FalsifierConfig(kind=Falsification.OFFSET, onset_m=486.0), attached_s=0.0)
-    f.observe_receiver(Beacon(3, 1, 0.0, 485.9, 25.0, 0.0))
+    f.hear(Beacon(3, 1, 0.0, 485.9, 25.0, 0.0))
     assert f.falsify(genuine(1), 1.0) == genuine(1)  # not yet: passed through unchanged
-    f.observe_receiver(Beacon(3, 2, 0.0, 486.0, 25.0, 0.0))
+    f.hear(Beacon(3, 2, 0.0, 486.0, 25.0, 0.0))
     assert f.falsify(genuine(2), 1.0).speed_mps == pytest.approx(27.0)
     assert f.status.onset_receiver_m == 486.0
     t = Falsifier(FalsifierConfig(kind=Falsification.ACCEL, onset_s=2.0), attached_s=100.0)
@@ -80,12 +80,12 @@ def test_intelligent_attacker_eases_off_once_the_gap_error_is_large() -> None:
     f = Falsifier(cfg, 0.0)
     for k in range(1, 400):  # gap of 2 m exactly: no spacing error, the game says attack
         b = genuine(k)
-        f.observe_receiver(Beacon(3, k, b.sent_s, b.position_m - 4.0 - 2.0, 25.0, 0.0))
+        f.hear(Beacon(3, k, b.sent_s, b.position_m - 4.0 - 2.0, 25.0, 0.0))
         f.falsify(b, b.sent_s)
     p_small = f.status.p_attack
     for k in range(400, 800):  # 1 m too close: eps = 1 m >> eps_max
         b = genuine(k)
-        f.observe_receiver(Beacon(3, k, b.sent_s, b.position_m - 4.0 - 1.0, 25.0, 0.0))
+        f.hear(Beacon(3, k, b.sent_s, b.position_m - 4.0 - 1.0, 25.0, 0.0))
         f.falsify(b, b.sent_s)
     assert p_small == 1.0 and f.status.p_attack < p_small
 
@@ -149,7 +149,7 @@ def test_the_catalog_through_the_live_falsifier() -> None:
     assert got[:5] == [0.0] * 5 and got[6:] == [-3.0] * 4
     sybil = Falsifier(FalsifierConfig(kind=Falsification.CATALOG, threat="GridSybil"), 100.0)
     assert sybil.cfg.needs_the_air and sybil.cfg.needs_receiver_position
-    sybil.observe_receiver(Beacon(3, 1, 100.0, 30.0, 25.0, 0.0))
+    sybil.hear(Beacon(3, 1, 100.0, 30.0, 25.0, 0.0))
     sent = sybil.transform(beacon(0), 100.0)
     assert sent[0] == beacon(0) and len(sent) == 6 and all(b.sender_id >= 1000
                                                           for b in sent[1:])
