@@ -213,6 +213,21 @@ _new_tuple = tuple.__new__
 
 def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Scorer,
          probe: Callable[[int], None] | None = None) -> tuple[CycleState, CycleOutputs]:
+    """One 10 ms cycle of the guard, the same in the daemon, the simulator and replay.
+
+    Takes the state the previous cycle returned (``initial_state`` at start), this cycle's
+    inputs (``now_s``, every beacon and the newest radar and ego samples drained since the
+    last cycle, and what the I/O edges already refused), the configuration and the
+    detector. Each beacon and sample is checked (range, freshness, order, replay) and a
+    refused one is counted by reason in ``outputs.rejected``, never raised; the valid ones
+    update the held beacons, the filtered spacing error (against the law's spacing policy,
+    ``cfg.spacing``), the detector's window and its report; eq. 2-6 and the game give P(acc)
+    given r and nr; the policy and the mode machine (fail-safes first: stale beacons ACC,
+    invalid sensors FAULT) give the mode; the output guard replaces anything non-finite or
+    out of range. Returns the next state and the outputs, whose ``command`` is what goes on
+    the bus. Pure: no clock, no I/O, no global state; randomness is a function of (policy
+    seed, cycle). ``probe``, where given, is called with each stage's id as it ends (the
+    daemon's stage timing). Assumes cycles in time order, one per period."""
     now = inputs.now_s
     validity = cfg.validity
     rejected: list[Reject] = list(inputs.edge_rejects)
