@@ -31,8 +31,9 @@ sys.path.insert(0, str(ROOT))
 from onboard.core.messages import Mode, Reason  # noqa: E402
 from sim_harness.live.daemons import DaemonSpec  # noqa: E402
 from sim_harness.live.demo import Router  # noqa: E402
-from sim_harness.live.harness import LiveConfig, LiveResult, StepView  # noqa: E402
+from sim_harness.live.harness import LiveConfig, StepView  # noqa: E402
 from sim_harness.live.rig import LiveRig  # noqa: E402
+from sim_harness.model.result import RunResult  # noqa: E402
 from sim_harness.plan.scenarios import scenario  # noqa: E402
 
 CACC = int(Mode.CACC)
@@ -54,15 +55,15 @@ def settled_after(t: np.ndarray, mode: np.ndarray, t0: float, hold_s: float = 0.
     return None
 
 
-def fault_row(name: str, what: str, r: LiveResult, begin: float, end: float,
+def fault_row(name: str, what: str, r: RunResult, begin: float, end: float,
               safe_from: float | None = None, expect: int | None = None) -> dict[str, Any]:
     """``expect``: the Reason bits the safe mode must carry (0: the heartbeat, no daemon
     to give one; None: no safe mode is expected, the fault must be ridden out)."""
-    t, mode, reason = r.t_s, r.mode[:, 1], r.target_reason
+    t, mode, reason = r.trace.t_s, r.trace.modes[:, 1], r.trace.reason
     during = (t >= begin) & (t < end + 0.3)
     reasons = sorted({Reason(int(x)).name or "NONE" for x in np.unique(reason[during])
                       if x})
-    lost = [g for g in r.heartbeat_gaps.get(3, []) if g[0] is not None
+    lost = [g for g in r.live.heartbeat_gaps.get(3, []) if g[0] is not None
             and begin <= g[0] <= end + 1.0]
     if lost:
         reasons.append("HEARTBEAT_LOST")
@@ -70,7 +71,7 @@ def fault_row(name: str, what: str, r: LiveResult, begin: float, end: float,
     if expect is None:
         safe = None
     elif expect == 0:
-        safe = next((g[0] for g in r.heartbeat_gaps.get(3, []) if g[0] is not None
+        safe = next((g[0] for g in r.live.heartbeat_gaps.get(3, []) if g[0] is not None
                      and g[0] >= begin), None)
     else:
         safe = first_after(t, (mode != CACC) & ((reason & expect) != 0), begin)
@@ -164,7 +165,7 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                        ("delay", "every beacon 0.3 s late (platoon-attack replay)")):
         begin = plan[name][0]
         end = marks.get(f"{name}-end", plan[name][1])
-        onset = injector_onset(injectors[name], result.start_wall_s)
+        onset = injector_onset(injectors[name], result.live.start_wall_s)
         rows.append(fault_row(name, what, result, min(begin, onset), end, safe_from=onset,
                               expect=None if name == "drop" else int(Reason.BEACON_LOSS)))
     rows.append(fault_row("can_silence", "no radar or ego frames for 1 s", result,
@@ -174,25 +175,26 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
                           *plan["flood"]))
     rows.append(fault_row("slow_cycle", "one cycle 200 ms long (SIGUSR1, --fault-stall-ms)",
                           result, marks["stall"], marks["stall"] + 0.2))
-    lost = result.heartbeat_gaps[3]
+    lost = result.live.heartbeat_gaps[3]
     kill_row = fault_row("daemon_kill", "SIGKILL of the daemon, a new one started 2 s later",
                          result, marks["kill"], marks["restart"], expect=0)
     kill_row["heartbeat_lost_after_kill_s"] = (round(lost[0][0] - marks["kill"], 3)
                                                if lost else None)
     kill_row["heartbeat_timeout_s"] = cfg.heartbeat_timeout_s
     rows.append(kill_row)
-    quiet = np.ones(len(result.t_s), bool)
+    quiet = np.ones(len(result.trace.t_s), bool)
     for b, e in [*plan.values(), (marks["stall"], marks["stall"] + 0.2)]:
-        quiet &= ~((result.t_s > b - 2.0) & (result.t_s < e + 2.0))
-    quiet &= result.t_s > 1.0
-    extra = {"acc_fraction_quiet": round(float((result.mode[quiet, 1] != CACC).mean()), 4),
+        quiet &= ~((result.trace.t_s > b - 2.0) & (result.trace.t_s < e + 2.0))
+    quiet &= result.trace.t_s > 1.0
+    extra = {"acc_fraction_quiet": round(float((result.trace.modes[quiet, 1] != CACC).mean()), 4),
              "quiet_reasons": sorted({Reason(int(x)).name for x in
-                                      np.unique(result.target_reason[quiet]) if x}),
+                                      np.unique(result.trace.reason[quiet]) if x}),
              "killed_daemon_recording": check_recording(first.recording),
              "restarted_daemon_recording": check_recording(second.recording),
              "restarted_daemon_cycles": None if stats is None else stats["cycles"],
              "collided": result.collided, "min_gap_m": round(result.min_gap_m, 3),
-             "late_harness_steps": result.late_steps, "max_harness_lag_s": result.max_lag_s}
+             "late_harness_steps": result.live.late_steps,
+             "max_harness_lag_s": result.live.max_lag_s}
     return rows, extra
 
 
@@ -219,7 +221,7 @@ def run_router(workdir: Path) -> dict[str, Any]:
     row = fault_row("router_restart", "the zenoh router killed, restarted 1 s later on the "
                     "same endpoint (every session its client)", result, marks["kill"],
                     marks["restart"], expect=0)
-    after = [t for t, g in result.links[(2, 3)].deliveries if g and t > marks["restart"]]
+    after = [t for t, g in result.live.links[(2, 3)].deliveries if g and t > marks["restart"]]
     row["beacons_back_after_restart_s"] = (round(after[0] - marks["restart"], 3) if after
                                            else None)
     row["collided"] = result.collided

@@ -27,9 +27,9 @@ from sim_harness.cli.scenario_cmd import table1_rows
 from sim_harness.experiments.pool import Job, run_jobs
 from sim_harness.model.channel import PROFILES
 from sim_harness.model.controllers import AccLaw, Cooperative
+from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import BASELINES, DEFENDED
 from sim_harness.plan.scenarios import Scenario, scenario, with_overrides
-from sim_harness.virtual.world import RunResult
 
 POLICIES = (("sample", 0.0), ("sample", 1.0), ("threshold", 0.0), ("threshold", 1.0))
 DETECTORS = ("paper_dnn", "residual_cusum")

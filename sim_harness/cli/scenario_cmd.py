@@ -27,11 +27,11 @@ from sim_harness.cli.args import (
 from sim_harness.experiments.pool import Job, run_jobs, seeds
 from sim_harness.model.channel import PROFILES, ChannelConfig, stationary_loss
 from sim_harness.model.metrics import window_utilities
+from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import ALIASES, BASELINES, NAMES
 from sim_harness.plan.scenarios import scenario, with_overrides
 from sim_harness.reporting.plots import plot_compare
 from sim_harness.virtual.summary import seeds_summary
-from sim_harness.virtual.world import RunResult
 
 PAPER_S1 = {name: b.paper_s1 for name, b in BASELINES.items()}
 PAPER_TABLE1 = {("greedy", "rule"): (-7.1, 7.1), ("greedy", "game"): (-11.0, 9.3),

@@ -9,8 +9,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 from onboard.core.config import DecisionRule, Fallback
+from sim_harness.model.result import RunResult
 from sim_harness.plan.scenarios import Scenario, defence_for, scenario_for_baseline
-from sim_harness.virtual.world import RunResult, run
+from sim_harness.virtual.world import run
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,12 +16,13 @@ from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
-from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, StepView
+from sim_harness.live.harness import LiveConfig, LiveError, StepView, live_summary
 from sim_harness.live.rig import LiveRig
 from sim_harness.model.platoon import WorldOverrides
+from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import LIVE_DEFENDERS, baseline
 from sim_harness.plan.scenarios import defence_for, scenario
-from sim_harness.virtual.world import RunResult, initial_positions, run
+from sim_harness.virtual.world import initial_positions, run
 
 DEFENDERS = LIVE_DEFENDERS
 
@@ -120,7 +121,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
         events = rig.world.medium.events if rig.world is not None else None
     # the injector's attach and detach, in scenario time (the medium's events are wall times)
     injector = {"attached": [], "detached": []} if events is None else {
-        kind: [round(wall - result.start_wall_s, 3) for wall, link in getattr(events, kind)
+        kind: [round(wall - result.live.start_wall_s, 3) for wall, link in getattr(events, kind)
                if link == (sender, receiver)] for kind in ("attached", "detached")}
     virtual = run(world,
                   replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
@@ -135,12 +136,12 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
 
 
 def summary(out: dict[str, Any]) -> dict[str, Any]:
-    r: LiveResult = out["result"]
-    live = r.to_dict()
+    r: RunResult = out["result"]
+    live = live_summary(r)
     vr: RunResult = out["virtual"]
     d = out["daemon"] or {}
-    collision_after = (None if r.collision_time_s is None or r.onset_s is None
-                       else round(r.collision_time_s - r.onset_s, 3))
+    collision_after = (None if r.collision_time_s is None or r.onset_time_s is None
+                       else round(r.collision_time_s - r.onset_time_s, 3))
     return {
         "min_gap_m": round(r.min_gap_m, 4), "min_gap_target_m": round(r.min_gap_target_m, 4),
         "min_gap_by_pair_m": {k: round(v, 4) for k, v in r.min_gap_by_pair_m.items()},
@@ -148,7 +149,7 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
         "first_acc_s": None if r.first_acc_after_onset_s is None
         else round(r.first_acc_after_onset_s, 3),
         "cycle_p99_us": d.get("total", {}).get("p99_us"),
-        "onset_s": r.onset_s, "collision_after_onset_s": collision_after,
+        "onset_s": r.onset_time_s, "collision_after_onset_s": collision_after,
         "acc_fraction_pre_onset": round(r.acc_fraction_pre_onset, 4),
         **{k: round(v, 4) for k, v in r.fallback_fractions.items()},
         "virtual": {"min_gap_m": round(vr.min_gap_m, 4),
@@ -165,8 +166,8 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
                    "wake_lateness": d.get("wake_lateness"), "cycles": d.get("cycles"),
                    "deadline_misses": d.get("deadline_misses"),
                    "rejects_by_reason": d.get("rejects_by_reason")},
-        "harness": {"late_steps": r.late_steps, "max_lag_s": round(r.max_lag_s, 4),
-                    "startup_s": round(r.startup_s, 2),
+        "harness": {"late_steps": r.live.late_steps, "max_lag_s": round(r.live.max_lag_s, 4),
+                    "startup_s": round(r.live.startup_s, 2),
                     "heartbeat_gaps": live["heartbeat_gaps"], "links": live["links"]},
     }
 
@@ -193,21 +194,22 @@ def demo_figure(outs: dict[str, dict[str, Any]], receiver: int) -> Any:
         marked.add(kind)
 
     for i, (name, out) in enumerate(outs.items()):
-        r: LiveResult = out["result"]
+        r: RunResult = out["result"]
         vr: RunResult = out["virtual"]
         c = colours.get(name, f"C{i}")
-        axes[0].plot(r.t_s, r.gap_m[:, receiver - 2], color=c, lw=1.5, label=f"{name}, live")
+        axes[0].plot(r.trace.t_s, r.trace.gap_m[:, receiver - 2], color=c, lw=1.5,
+                     label=f"{name}, live")
         if vr.trace is not None:
             axes[0].plot(vr.trace.t_s, vr.trace.gap_m[:, receiver - 2], color=c, lw=1,
                          ls="--", label=f"{name}, virtual time")
-        if r.onset_s is not None:
-            mark(axes[0], r.onset_s, "onset")
+        if r.onset_time_s is not None:
+            mark(axes[0], r.onset_time_s, "onset")
         for kind in ("attached", "detached"):
             for t_s in out.get("injector", {}).get(kind, []):
-                if 0.0 <= t_s <= (r.t_s[-1] if len(r.t_s) else 0.0):
+                if 0.0 <= t_s <= (r.trace.t_s[-1] if len(r.trace.t_s) else 0.0):
                     mark(axes[0], t_s, kind)
-        in_acc = r.mode[:, receiver - 2] != int(Mode.CACC)
-        axes[1].fill_between(r.t_s, i, i + 0.8 * in_acc, step="post", color=c, alpha=0.7,
+        in_acc = r.trace.modes[:, receiver - 2] != int(Mode.CACC)
+        axes[1].fill_between(r.trace.t_s, i, i + 0.8 * in_acc, step="post", color=c, alpha=0.7,
                              label=name)
     axes[0].set_ylabel(f"gap of vehicle {receiver} (m)")
     axes[0].set_ylim(bottom=0)

@@ -39,8 +39,9 @@ from sim_harness.model.platoon import (
     drive,
     v2v_links,
 )
+from sim_harness.model.result import LivePart, RunResult, result_of, step_recorder
 
-__all__ = ["DaemonModes", "LinkStats", "LiveConfig", "LiveError", "LiveResult", "LiveWorld",
+__all__ = ["DaemonModes", "LinkStats", "LiveConfig", "LiveError", "LiveWorld",
            "RadioLink", "StepView", "WallClock"]
 
 log = logging.getLogger(__name__)
@@ -232,6 +233,9 @@ class RadioLink:
     def onset_s(self) -> float | None:
         return self.links[self.target_link].first_falsified_s
 
+    def attacker_p(self) -> float:
+        return 0.0  # an injector is a process of its own
+
     def close(self) -> None:
         for sub in self._rx.values():
             sub.undeclare()
@@ -295,6 +299,15 @@ class DaemonModes:
     def reason(self, vehicle_id: int) -> int:
         veh = self.vehicles.get(vehicle_id)
         return 0 if veh is None or veh.heartbeat_lost else veh.reason
+
+    def outputs_of(self, vehicle_id: int) -> None:
+        return None  # a daemon's outputs are its frames
+
+    def detection_counts(self) -> dict[str, int]:
+        return {}  # the harness does not know which beacons an injector falsified
+
+    def rejects(self) -> dict[str, int]:
+        return {}  # the daemon's own (its stats JSON)
 
     def mode_of(self, vid: int) -> Mode:
         veh = self.vehicles.get(vid)
@@ -413,81 +426,26 @@ class WallClock:
 # ------------------------------------------------------------------------ the run
 
 
-@dataclass
-class LiveResult:
-    collided: bool
-    collision_time_s: float | None
-    end_time_s: float
-    min_gap_m: float  # over every follower pair
-    min_gap_target_m: float  # of the target to its predecessor
-    min_gap_by_pair_m: dict[str, float]
-    mode_switches: int  # of the target
-    mode_switches_by_vehicle: dict[str, int]
-    onset_s: float | None  # scenario time of the first falsified beacon the target received
-    first_acc_after_onset_s: float | None
-    acc_fraction_pre_onset: float
-    links: dict[tuple[int, int], LinkStats]
-    heartbeat_gaps: dict[int, list[list[float | None]]]
-    mode_frames: dict[int, int]
-    mode_frames_rejected: dict[int, int]
-    late_steps: int  # steps that started more than one period late (caught up)
-    max_lag_s: float
-    startup_s: float  # from the first beacon to every daemon in CACC
-    start_wall_s: float  # time.time() at scenario time 0 (medium events are wall times)
-    t_s: np.ndarray  # per step
-    gap_m: np.ndarray  # (steps, followers) true gaps
-    mode: np.ndarray  # (steps, followers) the mode each follower drove in
-    received_offset_mps: np.ndarray  # target's received predecessor speed minus the genuine
-    target_reason: np.ndarray  # the Reason bits of the target's last mode command
-    # the target's time out of CACC by cause (RunMetrics.fallback_fractions)
-    fallback_fractions: dict[str, float] = field(default_factory=dict)
-    x_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (steps, vehicles)
-    v_mps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"collided": self.collided, "collision_time_s": self.collision_time_s,
-                "end_time_s": self.end_time_s, "min_gap_m": self.min_gap_m,
-                "min_gap_target_m": self.min_gap_target_m,
-                "min_gap_by_pair_m": self.min_gap_by_pair_m,
-                "mode_switches": self.mode_switches,
-                "mode_switches_by_vehicle": self.mode_switches_by_vehicle,
-                "onset_s": self.onset_s,
-                "first_acc_after_onset_s": self.first_acc_after_onset_s,
-                "acc_fraction_pre_onset": self.acc_fraction_pre_onset,
-                **self.fallback_fractions,
-                "late_steps": self.late_steps, "max_lag_s": self.max_lag_s,
-                "startup_s": self.startup_s,
-                "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in self.links.items()},
-                "heartbeat_gaps": {str(v): g for v, g in self.heartbeat_gaps.items()},
-                "mode_frames": {str(v): n for v, n in self.mode_frames.items()},
-                "mode_frames_rejected": {str(v): n
-                                         for v, n in self.mode_frames_rejected.items()}}
-
-
-class _Rows:
-    """The per-step record of a live run."""
-
-    def __init__(self, target: int) -> None:
-        self.target = target
-        self.t: list[float] = []
-        self.gap: list[list[float]] = []
-        self.mode: list[list[int]] = []
-        self.offset: list[float] = []
-        self.reason: list[int] = []
-        self.x: list[tuple[float, ...]] = []
-        self.v: list[tuple[float, ...]] = []
-
-    def __call__(self, platoon: Platoon, link: Link, modes: ModeSource) -> None:
-        target = self.target
-        pred, _ = link.received(target)
-        self.t.append(platoon.t_s)
-        self.gap.append(platoon.gaps)
-        self.mode.append([int(m) for m in platoon.modes[1:]])
-        self.offset.append(0.0 if pred is None else pred.speed_mps - platoon.v[target - 2])
-        veh = getattr(modes, "vehicles", {}).get(target)
-        self.reason.append(0 if veh is None else veh.reason)
-        self.x.append(tuple(platoon.x))
-        self.v.append(tuple(platoon.v))
+def live_summary(result: RunResult) -> dict[str, Any]:
+    """A live run's figures as the demo's JSON holds them."""
+    live = result.live
+    assert live is not None
+    return {"collided": result.collided, "collision_time_s": result.collision_time_s,
+            "end_time_s": result.end_time_s, "min_gap_m": result.min_gap_m,
+            "min_gap_target_m": result.min_gap_target_m,
+            "min_gap_by_pair_m": result.min_gap_by_pair_m,
+            "mode_switches": result.mode_switches,
+            "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
+            "onset_s": result.onset_time_s,
+            "first_acc_after_onset_s": result.first_acc_after_onset_s,
+            "acc_fraction_pre_onset": result.acc_fraction_pre_onset,
+            **result.fallback_fractions,
+            "late_steps": live.late_steps, "max_lag_s": live.max_lag_s,
+            "startup_s": live.startup_s,
+            "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in live.links.items()},
+            "heartbeat_gaps": {str(v): g for v, g in live.heartbeat_gaps.items()},
+            "mode_frames": {str(v): n for v, n in live.mode_frames.items()},
+            "mode_frames_rejected": {str(v): n for v, n in live.mode_frames_rejected.items()}}
 
 
 class LiveWorld:
@@ -563,39 +521,29 @@ class LiveWorld:
             link.counting = True
         return time.monotonic() - t_begin
 
-    def run(self, on_step: Any = None) -> LiveResult:
+    def run(self, on_step: Any = None) -> RunResult:
+        """The run, from the platoon standing still until every daemon is in CACC to the
+        route's end, a collision or ``stop``; the result with its live part."""
         startup_s = self._stand_still()
-        rows = _Rows(self.cfg.target)
-        outcome = drive(self.platoon, self.link, self.modes, self.clock, rows, on_step,
+        recorder, record = step_recorder(self.platoon.n, self.cfg.target)
+        outcome = drive(self.platoon, self.link, self.modes, self.clock, record, on_step,
                         stopped=lambda: self.stop)
-        return self._result(outcome, rows, startup_s)
+        onset = self.link.onset_s()
+        return result_of(self.platoon, outcome, recorder.finish(onset), onset,
+                         self.modes.detection_counts(), self.modes.rejects(),
+                         self._live_part(startup_s))
 
-    def _result(self, outcome: str, rows: _Rows, startup_s: float) -> LiveResult:
-        m, platoon = self.platoon.metrics, self.platoon
-        n = platoon.n
-        modes = self.modes
-        vehicles = getattr(modes, "vehicles", {})
+    def _live_part(self, startup_s: float) -> LivePart:
+        vehicles = getattr(self.modes, "vehicles", {})
         clock = self.clock
-        return LiveResult(
-            collided=outcome == "collided", collision_time_s=m.collision_time_s,
-            end_time_s=platoon.k * platoon.dt_s, min_gap_m=m.min_gap_m,
-            min_gap_target_m=m.min_gap_target_m, min_gap_by_pair_m=m.pairs(),
-            mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(),
-            onset_s=self.link.onset_s(), first_acc_after_onset_s=m.first_acc_after_onset_s,
-            acc_fraction_pre_onset=m.acc_fraction_pre_onset,
-            fallback_fractions=m.fallback_fractions(),
+        return LivePart(
             links=getattr(self.link, "links", {}),
             heartbeat_gaps={v: veh.heartbeat_gaps for v, veh in vehicles.items()},
             mode_frames={v: veh.frames for v, veh in vehicles.items()},
             mode_frames_rejected={v: veh.rejected for v, veh in vehicles.items()},
-            late_steps=getattr(clock, "late_steps", 0), max_lag_s=getattr(clock, "max_lag_s",
-                                                                          0.0),
-            startup_s=startup_s, start_wall_s=getattr(clock, "start_wall_s", 0.0),
-            t_s=np.asarray(rows.t), gap_m=np.asarray(rows.gap).reshape(-1, n - 1),
-            mode=np.asarray(rows.mode, dtype=int).reshape(-1, n - 1),
-            received_offset_mps=np.asarray(rows.offset),
-            target_reason=np.asarray(rows.reason, dtype=int),
-            x_m=np.asarray(rows.x).reshape(-1, n), v_mps=np.asarray(rows.v).reshape(-1, n))
+            late_steps=getattr(clock, "late_steps", 0),
+            max_lag_s=getattr(clock, "max_lag_s", 0.0), startup_s=startup_s,
+            start_wall_s=getattr(clock, "start_wall_s", 0.0))
 
     def close(self) -> None:
         close = getattr(self.link, "close", None)

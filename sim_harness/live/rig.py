@@ -24,8 +24,9 @@ from typing import Any
 from onboard.runtime.beacon_wire import write_keys
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
-from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld
+from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld
 from sim_harness.model.platoon import StepView
+from sim_harness.model.result import RunResult
 
 
 class LiveRig:
@@ -87,7 +88,7 @@ class LiveRig:
                  tb: TracebackType | None) -> None:
         self.close()
 
-    def run(self, on_step: Any = None) -> LiveResult:
+    def run(self, on_step: Any = None) -> RunResult:
         assert self.world is not None
 
         def hook(view: StepView) -> None:

@@ -22,9 +22,10 @@ from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import vcan_channels, watch_lines
-from sim_harness.live.harness import LiveConfig, LiveError, LiveResult, LiveWorld, link_counts
+from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, link_counts
 from sim_harness.live.rig import LiveRig
 from sim_harness.model.platoon import StepView, WorldOverrides
+from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import baseline
 from sim_harness.plan.scenarios import scenario
 
@@ -144,16 +145,16 @@ class View:
             self._live.stop()
 
 
-def _attachments(result: LiveResult, events: Any) -> dict[str, list[dict[str, Any]]]:
+def _attachments(result: RunResult, events: Any) -> dict[str, list[dict[str, Any]]]:
     """Per link, each injector's attach and detach (scenario s) and what was delivered
     falsified while it was there and after it left."""
     out: dict[str, list[dict[str, Any]]] = {}
     if events is None:
         return out
     end = result.end_time_s
-    for link, stats in result.links.items():
-        ons = [w - result.start_wall_s for w, lk in events.attached if lk == link]
-        offs = [w - result.start_wall_s for w, lk in events.detached if lk == link]
+    for link, stats in result.live.links.items():
+        ons = [w - result.live.start_wall_s for w, lk in events.attached if lk == link]
+        offs = [w - result.live.start_wall_s for w, lk in events.detached if lk == link]
         rows = []
         for i, on in enumerate(ons):
             off = offs[i] if i < len(offs) else None
@@ -172,31 +173,33 @@ def _attachments(result: LiveResult, events: Any) -> dict[str, list[dict[str, An
     return out
 
 
-def _first_fallback_after_falsified(result: LiveResult) -> float | None:
+def _first_fallback_after_falsified(result: RunResult) -> float | None:
     """From the first falsified beacon any follower received to its first non-CACC step."""
-    firsts = [(stats.first_falsified_s, r) for (_, r), stats in result.links.items()
+    firsts = [(stats.first_falsified_s, r) for (_, r), stats in result.live.links.items()
               if stats.first_falsified_s is not None]
     if not firsts:
         return None
     onset, receiver = min(firsts)
-    after = (result.t_s >= onset) & (result.mode[:, receiver - 2] != int(Mode.CACC))
+    after = (result.trace.t_s >= onset) & (result.trace.modes[:, receiver - 2] != int(Mode.CACC))
     hits = np.flatnonzero(after)
-    return None if hits.size == 0 else round(float(result.t_s[hits[0]] - onset), 3)
+    return None if hits.size == 0 else round(float(result.trace.t_s[hits[0]] - onset), 3)
 
 
 def _gap(value: float) -> float | None:
     return round(value, 4) if np.isfinite(value) else None  # None: no step was run
 
 
-def summary(result: LiveResult, stats: dict[int, dict[str, Any] | None], events: Any,
+def summary(result: RunResult, stats: dict[int, dict[str, Any] | None], events: Any,
             outcome: str) -> dict[str, Any]:
+    live = result.live
+    assert live is not None
     return {
         "outcome": outcome, "end_time_s": round(result.end_time_s, 3),
         "min_gap_m": _gap(result.min_gap_m), "min_gap_by_pair_m":
         {k: _gap(v) for k, v in result.min_gap_by_pair_m.items()},
         "collided": result.collided, "collision_time_s": result.collision_time_s,
-        "falsified_beacons": sum(s.falsified for s in result.links.values()),
-        "first_falsified_s": min((s.first_falsified_s for s in result.links.values()
+        "falsified_beacons": sum(s.falsified for s in result.live.links.values()),
+        "first_falsified_s": min((s.first_falsified_s for s in result.live.links.values()
                                   if s.first_falsified_s is not None), default=None),
         "first_fallback_after_falsified_s": _first_fallback_after_falsified(result),
         "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
@@ -204,15 +207,15 @@ def summary(result: LiveResult, stats: dict[int, dict[str, Any] | None], events:
             "stages": s.get("stages"), "total": s.get("total"), "cycles": s.get("cycles"),
             "deadline_misses": s.get("deadline_misses"),
             "rejects_by_reason": s.get("rejects_by_reason")} for v, s in stats.items()},
-        "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in result.links.items()},
+        "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in result.live.links.items()},
         "injectors": _attachments(result, events),
-        "harness": {"late_steps": result.late_steps, "max_lag_s": round(result.max_lag_s, 4),
-                    "startup_s": round(result.startup_s, 2),
-                    "heartbeat_gaps": {str(v): g for v, g in result.heartbeat_gaps.items()}},
+        "harness": {"late_steps": live.late_steps, "max_lag_s": round(live.max_lag_s, 4),
+                    "startup_s": round(live.startup_s, 2),
+                    "heartbeat_gaps": {str(v): g for v, g in live.heartbeat_gaps.items()}},
     }
 
 
-def live_figure(result: LiveResult, events: Any, defended: tuple[int, ...]) -> Any:
+def live_figure(result: RunResult, events: Any, defended: tuple[int, ...]) -> Any:
     """Every pair's gap and every follower's mode over time, each injector's attach and
     detach marked."""
     from sim_harness.reporting.plots import _pyplot
@@ -220,18 +223,18 @@ def live_figure(result: LiveResult, events: Any, defended: tuple[int, ...]) -> A
     plt = _pyplot()
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
                                       gridspec_kw={"height_ratios": [3, 1]})
-    n = result.gap_m.shape[1]
+    n = result.trace.gap_m.shape[1]
     for j in range(n):
-        top.plot(result.t_s, result.gap_m[:, j], lw=1.3, label=f"{j + 2} to {j + 1}")
-        in_acc = result.mode[:, j] != int(Mode.CACC)
-        bottom.fill_between(result.t_s, j, j + 0.8 * in_acc, step="post", alpha=0.7,
+        top.plot(result.trace.t_s, result.trace.gap_m[:, j], lw=1.3, label=f"{j + 2} to {j + 1}")
+        in_acc = result.trace.modes[:, j] != int(Mode.CACC)
+        bottom.fill_between(result.trace.t_s, j, j + 0.8 * in_acc, step="post", alpha=0.7,
                             color=f"C{j}")
     marked: set[str] = set()
     if events is not None:
         for kind, style in (("attached", ("tab:purple", "--")), ("detached", ("tab:brown",
                                                                                "-."))):
             for wall, link in getattr(events, kind):
-                t_s = wall - result.start_wall_s
+                t_s = wall - result.live.start_wall_s
                 if 0.0 <= t_s <= result.end_time_s:
                     label = f"injector {kind}"
                     for ax in (top, bottom):

@@ -22,6 +22,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from onboard.core.cycle import CycleOutputs
 from onboard.core.messages import Beacon, Mode, Reason
 from sim_harness.model.channel import ChannelConfig
 from sim_harness.model.controllers import (
@@ -574,6 +575,15 @@ class Link(Protocol):
         """When the attack began on the target's link (None: not yet)."""
         ...
 
+    def truth_offset_mps(self, vehicle_id: int) -> float:
+        """How far the newest predecessor beacon the vehicle holds was falsified in speed
+        (0: genuine, or not known)."""
+        ...
+
+    def attacker_p(self) -> float:
+        """The attacker's P(a) this step, where the link knows it (0 where it does not)."""
+        ...
+
 
 class ModeSource(Protocol):
     """Where the followers' modes come from."""
@@ -588,6 +598,19 @@ class ModeSource(Protocol):
 
     def reason(self, vehicle_id: int) -> int:
         """The :class:`Reason` bits of the vehicle's mode this step (0 where none known)."""
+        ...
+
+    def outputs_of(self, vehicle_id: int) -> CycleOutputs | None:
+        """The vehicle's cycle outputs this step where its core runs in-process (None where
+        a daemon decides)."""
+        ...
+
+    def detection_counts(self) -> dict[str, int]:
+        """The target's detector over the run so far, tp/fp/fn/tn ({} where not known)."""
+        ...
+
+    def rejects(self) -> dict[str, int]:
+        """The target's refused inputs by reason ({} where its daemon counts them)."""
         ...
 
 

@@ -1,4 +1,4 @@
-"""Per-step records of a run, as numpy arrays for metrics and plots."""
+"""The per-step record of a run, virtual or live, as numpy arrays for metrics and plots."""
 
 from __future__ import annotations
 
@@ -33,17 +33,21 @@ class Trace:
     score: np.ndarray
     report: np.ndarray  # bool
     features: np.ndarray  # (steps, len(FEATURE_NAMES)); NaN rows where nothing was scored
+    reason: np.ndarray  # int: the Reason bits of the target's mode command
     onset_time_s: float | None
 
 
 class TraceRecorder:
+    """Adds one row a step; ``out`` is the target's cycle outputs where its core runs
+    in-process (virtual time), None where a daemon decides (its ``reason`` from the frame)."""
+
     def __init__(self, n_vehicles: int) -> None:
         self._n = n_vehicles
         self._rows: list[tuple] = []
 
     def add(self, t_s: float, x: list[float], v: list[float], gaps: list[float],
             modes: list[Mode], mode: Mode, offset_mps: float, attacker_p: float,
-            out: CycleOutputs | None) -> None:
+            out: CycleOutputs | None, reason: int = 0) -> None:
         if out is None:
             core = (NAN, NAN, NAN, NAN, NAN, NAN, NAN, False, NO_FEATURES)
         else:
@@ -57,11 +61,12 @@ class TraceRecorder:
                     out.detection.score, out.detection.report,
                     NO_FEATURES if out.features is None else out.features)
         self._rows.append((t_s, tuple(x), tuple(v), tuple(gaps), int(mode), offset_mps,
-                           attacker_p, *core, tuple(int(m) for m in modes[1:])))
+                           attacker_p, *core, tuple(int(m) for m in modes[1:]),
+                           int(out.reason) if out is not None else reason))
 
     def finish(self, onset_time_s: float | None) -> Trace:
         rows = self._rows
-        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(17)]
+        cols = list(zip(*rows, strict=True)) if rows else [[] for _ in range(18)]
 
         def arr(i: int, dtype: type = float) -> np.ndarray:
             return np.asarray(cols[i], dtype=dtype)
@@ -72,4 +77,5 @@ class TraceRecorder:
                      np.asarray(cols[16], int).reshape(-1, self._n - 1), arr(4, int), arr(5),
                      arr(6), arr(7), arr(8), arr(9), arr(10), arr(11), arr(12), arr(13),
                      arr(14, bool),
-                     np.asarray(cols[15], float).reshape(-1, len(FEATURE_NAMES)), onset_time_s)
+                     np.asarray(cols[15], float).reshape(-1, len(FEATURE_NAMES)),
+                     arr(17, int), onset_time_s)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from onboard.runtime.plotting import pyplot
-from sim_harness.virtual.world import RunResult
+from sim_harness.model.result import RunResult
 
 
 def _pyplot() -> Any:  # the matplotlib.pyplot module

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from onboard.runtime.model_card import card_path, checks_card_path
+from sim_harness.model.result import RunResult
 from sim_harness.study.params import plan
 from sim_harness.virtual.summary import detection_columns, run_summary
-from sim_harness.virtual.world import RunResult, run
+from sim_harness.virtual.world import run
 
 
 @functools.lru_cache(maxsize=32)

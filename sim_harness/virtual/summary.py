@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sim_harness.virtual.world import RunResult
+from sim_harness.model.result import RunResult
 
 
 def _round(value: float | None, digits: int = 4) -> float | None:

@@ -27,7 +27,6 @@ from sim_harness.model.platoon import (
     LEADER_ID,
     Disturbances,
     Platoon,
-    RunMetrics,
     SimulationError,
     VirtualClock,
     WorldConfig,
@@ -36,10 +35,10 @@ from sim_harness.model.platoon import (
     initial_positions,
     v2v_links,
 )
-from sim_harness.model.trace import Trace, TraceRecorder
+from sim_harness.model.result import RunResult, result_of, step_recorder
 
 __all__ = ["LEADER_ID", "CoreModes", "DefenceConfig", "Disturbances", "InProcessLink",
-           "RunResult", "SimulationError", "WorldConfig", "disturbances",
+           "SimulationError", "WorldConfig", "disturbances",
            "initial_positions", "run"]
 
 
@@ -74,35 +73,6 @@ class DefenceConfig:
 
         scorer, info = open_scorer(self.detector_model, cfg.window, self.chance_rates)
         return scorer, replace(cfg, rates=DetectorRates(info.tpr, info.fpr))
-
-
-@dataclass(frozen=True, slots=True)
-class RunResult:
-    collided: bool
-    collision_time_s: float | None
-    onset_time_s: float | None  # when the target passed the onset distance
-    end_time_s: float
-    min_gap_m: float  # over every follower pair, the whole run
-    min_gap_target_m: float  # of the target (attacked) vehicle to its predecessor
-    min_gap_by_pair_m: dict[str, float]  # "3:2": vehicle 3 to vehicle 2
-    acc_fraction_pre_onset: float  # of the target vehicle
-    acc_fraction_post_onset: float
-    # of those: out of CACC for beacon loss, and by the guard's choice
-    fallback_fraction_loss_pre_onset: float
-    fallback_fraction_guard_pre_onset: float
-    fallback_fraction_loss_post_onset: float
-    fallback_fraction_guard_post_onset: float
-    first_acc_after_onset_s: float | None  # seconds after onset
-    first_report_after_onset_s: float | None
-    mode_switches: int  # CACC <-> ACC/FAULT changes of the target vehicle (chattering)
-    mode_switches_by_vehicle: dict[str, int]
-    trace: Trace | None
-    # per follower: max and RMS spacing error, speed amplification; and string_stable
-    string_stability: dict[str, object] = field(default_factory=dict)
-    # the target's detector, cycle by cycle where it scored: tp/fp/fn/tn against whether
-    # the attacker's beacons reached it that cycle (or it held one from its predecessor)
-    detection_counts: dict[str, int] = field(default_factory=dict)
-    rejects: dict[str, int] = field(default_factory=dict)  # the target core's, by reason
 
 
 class InProcessLink:
@@ -315,6 +285,9 @@ class InProcessLink:
     def onset_s(self) -> float | None:
         return self._onset_s
 
+    def attacker_p(self) -> float:
+        return self.p_attack
+
 
 _new = tuple.__new__
 
@@ -400,34 +373,8 @@ class CoreModes:
         out = self.outputs.get(vehicle_id)
         return 0 if out is None else int(out.reason)
 
-
-def result_of(platoon: Platoon, outcome: str, trace: Trace | None,
-              onset_time_s: float | None, modes: CoreModes | None = None) -> RunResult:
-    m: RunMetrics = platoon.metrics
-    return RunResult(
-        collided=outcome == "collided", collision_time_s=m.collision_time_s,
-        onset_time_s=onset_time_s, end_time_s=platoon.k * platoon.dt_s,
-        min_gap_m=m.min_gap_m, min_gap_target_m=m.min_gap_target_m,
-        min_gap_by_pair_m=m.pairs(), acc_fraction_pre_onset=m.acc_fraction_pre_onset,
-        acc_fraction_post_onset=m.acc_fraction_post_onset, **m.fallback_fractions(),
-        first_acc_after_onset_s=m.first_acc_after_onset_s,
-        first_report_after_onset_s=m.first_report_after_onset_s,
-        mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace,
-        string_stability=platoon.string.summary(),
-        detection_counts={} if modes is None else modes.detection_counts(),
-        rejects={} if modes is None else modes.rejects())
-
-
-def trace_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, object]:
-    """A recorder for :func:`sim_harness.model.platoon.drive` of the in-process world."""
-    recorder = TraceRecorder(n_vehicles)
-
-    def record(platoon: Platoon, link: InProcessLink, modes: CoreModes) -> None:
-        recorder.add(platoon.t_s, platoon.x, platoon.v, platoon.gaps, platoon.modes,
-                     platoon.modes[target - 1], link.offset_mps, link.p_attack,
-                     modes.outputs.get(target))
-
-    return recorder, record
+    def outputs_of(self, vehicle_id: int) -> CycleOutputs | None:
+        return self.outputs.get(vehicle_id)
 
 
 def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: int,
@@ -443,10 +390,10 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     platoon = Platoon(world, seed, target)
     platoon.estimate_pred_accel = any(cfg.policy.fallback is Fallback.DCACC
                                       for cfg in modes.configs.values())
-    recorder, record_step = trace_recorder(world.n_vehicles, target) if record else (None, None)
+    recorder, record_step = step_recorder(world.n_vehicles, target) if record else (None, None)
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]
     if outcome == "timeout":
         raise SimulationError(f"run did not reach {world.distance_m} m in {world.max_time_s} s")
     onset = link.onset_s()
     trace = recorder.finish(onset) if recorder is not None else None
-    return result_of(platoon, outcome, trace, onset, modes)
+    return result_of(platoon, outcome, trace, onset, modes.detection_counts(), modes.rejects())

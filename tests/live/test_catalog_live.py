@@ -46,7 +46,7 @@ def test_catalog_attacks_against_a_daemon_that_runs_the_checks(tmp_path: Path) -
             p.wait(timeout=10)
     assert stats is not None and set(seen) == {name for name, *_ in PLAN}
     assert all(len(w) == 2 for w in seen.values()), seen
-    t, reason = result.t_s, result.target_reason
+    t, reason = result.trace.t_s, result.trace.reason
     policy = (reason & int(Reason.POLICY)) != 0
 
     def window(name: str) -> np.ndarray:
@@ -58,5 +58,5 @@ def test_catalog_attacks_against_a_daemon_that_runs_the_checks(tmp_path: Path) -
     assert not window("GridSybil").any()
     assert stats["rejects_by_reason"].get("BEACON_UNKNOWN_SENDER", 0) > 100, stats
     assert not policy[t < PLAN[0][2]].any()  # nothing before the first attack
-    assert result.links[(2, 3)].falsified > 100
+    assert result.live.links[(2, 3)].falsified > 100
     assert not result.collided

@@ -64,8 +64,9 @@ def test_live_medium_loses_and_delays_the_beacons_the_model_says(session: object
         assert counts["not_delivered"] == sum(
             not f.delivered for f in medium.fates if (f.sender, f.receiver) == (s, r))
         assert counts["falsified"] == counts["stale"] == counts["unauthentic"] == 0
-    for key in ("t_s", "x_m", "v_mps", "gap_m", "mode"):
-        assert np.array_equal(getattr(live, key), getattr(virtual, key)), key
+    assert live.trace is not None and virtual.trace is not None
+    for key in ("t_s", "position_m", "speed_mps", "gap_m", "modes", "offset_mps"):
+        assert np.array_equal(getattr(live.trace, key), getattr(virtual.trace, key)), key
     assert live.min_gap_by_pair_m == virtual.min_gap_by_pair_m
     assert live.mode_switches_by_vehicle == virtual.mode_switches_by_vehicle
 
@@ -81,6 +82,7 @@ def test_the_virtual_world_run_is_the_live_driver_under_a_lossy_radio() -> None:
                      link=InProcessLink(sc.attack, seed, n, world.channel, world.dt_s),
                      modes=CoreModes(defence, seed, n, target, 0.1)).run()
     assert direct.trace is not None
-    assert np.array_equal(live.gap_m, direct.trace.gap_m)
+    assert live.trace is not None
+    assert np.array_equal(live.trace.gap_m, direct.trace.gap_m)
     assert live.min_gap_m == direct.min_gap_m
-    assert live.onset_s == direct.onset_time_s
+    assert live.onset_time_s == direct.onset_time_s

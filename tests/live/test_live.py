@@ -20,8 +20,9 @@ import pytest
 from onboard.core.messages import Mode
 from sim_harness.live.daemons import DaemonSpec
 from sim_harness.live.demo import Router
-from sim_harness.live.harness import LiveConfig, LiveResult, StepView
+from sim_harness.live.harness import LiveConfig, StepView
 from sim_harness.live.rig import LiveRig
+from sim_harness.model.result import RunResult
 from sim_harness.plan.scenarios import scenario
 
 STALL_ALLOWANCE_S = 0.2  # the longest host stalls seen here are 0.12-0.29 s
@@ -31,7 +32,7 @@ def short_world(distance_m: float) -> LiveConfig:
     return LiveConfig(replace(scenario("S1").world, distance_m=distance_m), seed=3)
 
 
-def windows(result: LiveResult, start_wall: float, events: list) -> list[float]:
+def windows(result: RunResult, start_wall: float, events: list) -> list[float]:
     return [t - start_wall for t, _ in events]
 
 
@@ -68,7 +69,7 @@ def test_injector_attaches_and_detaches_three_times(tmp_path: Path) -> None:
     assert len(events.attached) == 3 and len(events.detached) == 3, events
     attached = windows(result, start_wall[0], events.attached)
     detached = windows(result, start_wall[0], events.detached)
-    deliveries = result.links[(2, 3)].deliveries
+    deliveries = result.live.links[(2, 3)].deliveries
     margin = 0.05  # one delivery in flight at each switch
     for i, (a, d) in enumerate(zip(attached, detached, strict=True)):
         assert d > a + 1.0, (a, d)
@@ -78,11 +79,11 @@ def test_injector_attaches_and_detaches_three_times(tmp_path: Path) -> None:
         after = [g for t, g in deliveries if d + margin < t < until - margin]
         assert len(after) > 50 and all(after), f"after detachment {i}: stream not restored"
     # the vehicle's own CACC read what the daemon read: the falsified speed
-    offset = result.received_offset_mps
+    offset = result.trace.offset_mps
     assert (abs(offset - 1.5) < 0.05).sum() > 300
     assert not result.collided
     # the genuine links never carried anything else
-    for link, stats in result.links.items():
+    for link, stats in result.live.links.items():
         if link != (2, 3):
             assert stats.falsified == 0 and stats.genuine > 1000, (link, stats)
 
@@ -98,14 +99,14 @@ def test_sigkill_of_the_daemon_reverts_the_vehicle_to_acc(tmp_path: Path) -> Non
 
         result = rig.run(on_step)
     assert kill_at, "the run ended before the kill"
-    gaps = result.heartbeat_gaps[3]
+    gaps = result.live.heartbeat_gaps[3]
     assert len(gaps) == 1 and gaps[0][1] is None, gaps  # lost once, never back
     lost = gaps[0][0]
     assert lost is not None
     assert lost - kill_at[0] <= cfg.heartbeat_timeout_s + STALL_ALLOWANCE_S, (kill_at, lost)
     i3 = 1  # vehicle 3 among the followers
-    before = result.mode[result.t_s < kill_at[0], i3]
-    after = result.mode[result.t_s > lost + 0.02, i3]
+    before = result.trace.modes[result.trace.t_s < kill_at[0], i3]
+    after = result.trace.modes[result.trace.t_s > lost + 0.02, i3]
     assert (before == int(Mode.CACC)).mean() > 0.95
     assert len(after) > 100 and (after == int(Mode.ACC)).all()
     assert not result.collided and result.end_time_s > kill_at[0] + 5.0
@@ -175,17 +176,17 @@ def test_three_daemons_through_a_router(tmp_path: Path) -> None:
             stats = rig.stop_daemons()
     finally:
         router.close()
-    assert result.links[(2, 3)].falsified > 100
+    assert result.live.links[(2, 3)].falsified > 100
     for vid in (2, 3, 4):
-        assert result.mode_frames[vid] > 1000, result.mode_frames
+        assert result.live.mode_frames[vid] > 1000, result.live.mode_frames
         assert stats[vid] is not None and stats[vid]["cycles"] > 1000
-    onset = result.onset_s
+    onset = result.onset_time_s
     assert onset is not None
     i = {2: 0, 3: 1, 4: 2}
-    pre = result.t_s < onset
+    pre = result.trace.t_s < onset
     for vid in (2, 4):  # honest links: they stay in CACC throughout (or nearly: stalls)
-        assert (result.mode[:, i[vid]] == int(Mode.CACC)).mean() > 0.95, vid
-    assert (result.mode[pre, i[3]] == int(Mode.CACC)).mean() > 0.95
+        assert (result.trace.modes[:, i[vid]] == int(Mode.CACC)).mean() > 0.95, vid
+    assert (result.trace.modes[pre, i[3]] == int(Mode.CACC)).mean() > 0.95
     assert result.first_acc_after_onset_s is not None and result.first_acc_after_onset_s < 3.0
     assert not result.collided
 
@@ -222,9 +223,9 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
         stats = rig.stop_daemons()[3]
     assert stats is not None
     assert stats["rejects_by_reason"].get("BEACON_UNAUTHENTICATED", 0) > 100, stats
-    link = result.links[(2, 3)]
+    link = result.live.links[(2, 3)]
     assert link.unauthentic > 100 and link.falsified > 100
-    t, reason = result.t_s, result.target_reason
+    t, reason = result.trace.t_s, result.trace.reason
     start, end = windows["outsider"]
     out = reason[(t > start + 2.0) & (t < end)]  # the injector needs ~1 s to start
     assert (out & int(Reason.BEACON_LOSS)).any() and not (out & int(Reason.POLICY)).any()

@@ -7,6 +7,8 @@ and the demo test's question."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -30,17 +32,16 @@ def test_live_driver_in_virtual_time_is_the_virtual_world(name: str, baseline: s
                      link=InProcessLink(sc.attack, seed, n),
                      modes=CoreModes(defence, seed, n, target), clock=VirtualClock())
     result = live.run()
-    trace = virtual.trace
-    assert trace is not None
-    assert np.array_equal(result.t_s, trace.t_s)
-    assert np.array_equal(result.x_m, trace.position_m)
-    assert np.array_equal(result.v_mps, trace.speed_mps)
-    assert np.array_equal(result.gap_m, trace.gap_m)
-    assert np.array_equal(result.mode, trace.modes)
-    for key in ("collided", "collision_time_s", "end_time_s", "min_gap_m", "min_gap_target_m",
-                "min_gap_by_pair_m", "mode_switches", "mode_switches_by_vehicle",
-                "first_acc_after_onset_s", "acc_fraction_pre_onset"):
-        assert getattr(result, key) == getattr(virtual, key), key
-    assert result.onset_s == virtual.onset_time_s
+    assert result.live is not None and virtual.live is None
+    trace, mine = virtual.trace, result.trace
+    assert trace is not None and mine is not None
+    for f in dataclasses.fields(trace):  # one recorder: every column the same, bit for bit
+        a, b = getattr(mine, f.name), getattr(trace, f.name)
+        same = np.array_equal(a, b, equal_nan=a.dtype.kind == "f") \
+            if isinstance(a, np.ndarray) else a == b
+        assert same, f.name
+    for f in dataclasses.fields(virtual):  # one result type: every metric the same
+        if f.name not in ("trace", "live"):
+            assert getattr(result, f.name) == getattr(virtual, f.name), f.name
     if name == "S1":
         assert virtual.collided == (baseline == "none")

@@ -11,6 +11,7 @@ from onboard.core.config import SpacingConfig
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
 from sim_harness.experiments.pool import Job, run_jobs
 from sim_harness.model.controllers import Cooperative
+from sim_harness.model.result import RunResult
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.baselines import BASELINES
 from sim_harness.plan.scenarios import (
@@ -20,7 +21,7 @@ from sim_harness.plan.scenarios import (
     scenario_for_baseline,
     with_overrides,
 )
-from sim_harness.virtual.world import RunResult, run
+from sim_harness.virtual.world import run
 
 SEEDS = (0, 1, 2)
 
