@@ -19,9 +19,17 @@ from sim_harness.attack.catalog import ThreatError, parse_params
 from sim_harness.attack.strategy import AttackKind
 from sim_harness.model.channel import ChannelConfig
 from sim_harness.model.controllers import AccLaw, Cooperative
-from sim_harness.model.platoon import WorldOverrides, v2v_links
+from sim_harness.model.platoon import WorldOverrides
 from sim_harness.model.traffic import TrafficLevel
-from sim_harness.plan.scenarios import SCENARIOS, Scenario, ScenarioError, scenario, with_overrides
+from sim_harness.plan.scenarios import (
+    CLI_NAMES,
+    SCENARIOS,
+    Scenario,
+    ScenarioError,
+    check_run,
+    scenario,
+    with_overrides,
+)
 
 
 def vehicle_ids(text: str) -> tuple[int, ...]:
@@ -66,9 +74,6 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     try:
         base = scenario(args.scenario)
-        if args.onset_m is not None and args.onset_m >= base.world.distance_m:
-            raise UsageError(f"--onset-m {args.onset_m:g}: past the end of the route ({base.name} "
-                             f"ends after {base.world.distance_m:g} m driven)")
         sc = with_overrides(
             base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
             traffic=None if args.traffic is None else TrafficLevel(args.traffic),
@@ -82,11 +87,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
     except ValueError as err:  # e.g. the world's step against the radio's interval
         raise UsageError(str(err)) from None
-    a = sc.attack
-    if a.receiver_id not in v2v_links(sc.world.n_vehicles).get(a.sender_id, ()):
-        raise UsageError(f"--link {a.sender_id}->{a.receiver_id}: not a V2V link of the "
-                         f"{sc.world.n_vehicles}-platoon (predecessor->follower or "
-                         "leader->follower)")
+    try:
+        check_run(sc.world, sc.attack, args.defend, CLI_NAMES)
+    except ScenarioError as err:
+        raise UsageError(str(err)) from None
     return sc
 
 

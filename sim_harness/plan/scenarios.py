@@ -11,6 +11,7 @@ from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
 from sim_harness.model.controllers import AccLaw
 from sim_harness.model.maneuvers import LeaderManeuver, Maneuver
+from sim_harness.model.platoon import v2v_links
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.baselines import BaselineError
 from sim_harness.plan.baselines import baseline as baseline_of
@@ -112,6 +113,33 @@ def with_overrides(base: Scenario, *, gamma: float | None = None,
         raise ScenarioError(str(err)) from err
     world = base.world if traffic is None else replace(base.world, traffic=traffic)
     return replace(base, world=world, attack=attack)
+
+
+# how each command names the settings check_run judges: the CLI's flags, a study's names
+CLI_NAMES = {"onset_m": "--onset-m", "link": "--link", "defended": "--defend"}
+STUDY_NAMES = {"onset_m": "attack.onset_m", "link": "attack.sender_id->receiver_id",
+               "defended": "defended"}
+
+
+def check_run(world: WorldConfig, attack: AttackConfig, defended: tuple[int, ...],
+              names: Mapping[str, str] = STUDY_NAMES) -> None:
+    """The checks of a run's plan across its parts, once for every command: the attacked
+    link is one of the platoon's V2V links (predecessor->follower or leader->follower), the
+    defended vehicles are followers, and an onset by distance lies on the route. A
+    ScenarioError names the setting as the caller's ``names`` call it."""
+    n = world.n_vehicles
+    if attack.receiver_id not in v2v_links(n).get(attack.sender_id, ()):
+        raise ScenarioError(f"{names['link']} {attack.sender_id}->{attack.receiver_id}: not "
+                            f"a V2V link of the {n}-platoon (predecessor->follower or "
+                            "leader->follower)")
+    for vid in defended:
+        if not 2 <= vid <= n:
+            raise ScenarioError(f"{names['defended']} {vid}: not a follower of the "
+                                f"{n}-vehicle platoon")
+    if (world.duration_s is None and attack.kind is not AttackKind.NONE
+            and attack.onset_s is None and attack.onset_m >= world.distance_m):
+        raise ScenarioError(f"{names['onset_m']} {attack.onset_m:g}: past the end of the route "
+                            f"(it ends after {world.distance_m:g} m driven)")
 
 
 def defence_for(baseline: str, rule: DecisionRule = DecisionRule.SAMPLE,

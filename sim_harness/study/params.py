@@ -45,6 +45,7 @@ from sim_harness.plan.baselines import NAMES
 from sim_harness.plan.scenarios import (
     Scenario,
     ScenarioError,
+    check_run,
     defence_for,
     scenario,
     scenario_for_baseline,
@@ -233,18 +234,10 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
         raise StudyError(f"payoffs: {err}{hint}") from None
     if defender == "ideal":
         attack = replace(attack, kind=AttackKind.NONE)
-    if not (2 <= attack.receiver_id <= world.n_vehicles
-            and attack.sender_id == attack.receiver_id - 1):
-        raise StudyError(f"attack.sender_id/receiver_id {attack.sender_id}->"
-                         f"{attack.receiver_id}: must be a predecessor and its follower in "
-                         f"the {world.n_vehicles}-vehicle platoon")
-    for vid in defended:
-        if not 2 <= vid <= world.n_vehicles:
-            raise StudyError(f"defended: {vid} is not a follower of the "
-                             f"{world.n_vehicles}-vehicle platoon")
-    if attack.onset_m >= world.distance_m:
-        raise StudyError(f"attack.onset_m {attack.onset_m:g} is past the end of the route "
-                         f"(world.distance_m {world.distance_m:g})")
+    try:
+        check_run(world, attack, tuple(defended))
+    except ScenarioError as err:
+        raise StudyError(str(err)) from None
     defence = _set(defence, "cycle", cycle, "cycle")
     defence = replace(defence, defended=tuple(defended),
                       detector_model=_model(detector["model"]),

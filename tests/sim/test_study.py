@@ -366,3 +366,19 @@ def test_the_matrix_on_the_sweep_engine_is_the_pools_and_resumes(
     assert json.loads(capsys.readouterr().out) == pooled
     assert main(["matrix", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "give --sweep DIR" in capsys.readouterr().err
+
+
+def test_a_study_and_the_cli_judge_a_run_by_the_same_checks(capsys) -> None:
+    """One set of checks (plan.scenarios.check_run): a leader->follower link, which the world
+    drives, is a study's run as it is the CLI's; a link that is none is refused by both,
+    each naming the setting its own way, and so is an onset past the route's end."""
+    p = plan("S1", "game_am30", {"attack.sender_id": 1, "attack.receiver_id": 3}, 0)
+    assert (p.scenario.attack.sender_id, p.scenario.attack.receiver_id) == (1, 3)
+    assert main(["run", "S1", "--defender", "game_am30", "--link", "1->3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["game_am30"]["collided"] is False
+    with pytest.raises(StudyError, match=r"attack.sender_id->receiver_id 4->3: not a V2V link"):
+        plan("S1", "game_am30", {"attack.sender_id": 4, "attack.receiver_id": 3}, 0)
+    assert main(["run", "S1", "--link", "4->3"]) == 2
+    assert "--link 4->3: not a V2V link" in capsys.readouterr().err
+    with pytest.raises(StudyError, match=r"attack.onset_m 1000: past the end of the route"):
+        plan("S1", "rule", {"attack.onset_m": 1000.0}, 0)
