@@ -37,7 +37,7 @@ def one(job: tuple[str, str, float | None, int, str]) -> dict[str, Any]:
     return {"scenario": name, "baseline": baseline, "eps_max_m": eps, "seed": seed,
             "min_gap_m": r.min_gap_m, "collided": r.collided,
             "fallback_guard_pre_onset": r.fallback_fraction_guard_pre_onset,
-            "first_acc_after_onset_s": r.first_acc_after_onset_s}
+            "first_fallback_after_onset_s": r.first_fallback_after_onset_s}
 
 
 def main() -> int:

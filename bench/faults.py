@@ -80,8 +80,9 @@ def fault_row(name: str, what: str, r: RunResult, begin: float, end: float,
     return {"fault": name, "what": what, "begin_s": round(begin, 3), "end_s": round(end, 3),
             "safe_mode_reason": None if expect is None else
             ("HEARTBEAT_LOST" if expect == 0 else Reason(expect).name),
-            "acc_fraction_during": round(float((mode[(t >= begin) & (t < end)] != CACC).mean()),
-                                         3) if ((t >= begin) & (t < end)).any() else None,
+            "fallback_fraction_during": round(
+                float((mode[(t >= begin) & (t < end)] != CACC).mean()), 3)
+            if ((t >= begin) & (t < end)).any() else None,
             "reasons": reasons,
             "time_to_safe_s": None if safe is None or safe > end + 1.0 else round(safe - ref, 3),
             "time_to_recover_s": None if back is None else round(back - end, 3)}
@@ -186,7 +187,8 @@ def run_peer(workdir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     for b, e in [*plan.values(), (marks["stall"], marks["stall"] + 0.2)]:
         quiet &= ~((result.trace.t_s > b - 2.0) & (result.trace.t_s < e + 2.0))
     quiet &= result.trace.t_s > 1.0
-    extra = {"acc_fraction_quiet": round(float((result.trace.modes[quiet, 1] != CACC).mean()), 4),
+    extra = {"fallback_fraction_quiet":
+             round(float((result.trace.modes[quiet, 1] != CACC).mean()), 4),
              "quiet_reasons": sorted({Reason(int(x)).name for x in
                                       np.unique(result.trace.reason[quiet]) if x}),
              "killed_daemon_recording": check_recording(first.recording),
@@ -248,7 +250,8 @@ def main() -> int:
     for r in rows:
         safe = "-" if r["time_to_safe_s"] is None else f"{r['time_to_safe_s']:.3f}"
         back = "-" if r["time_to_recover_s"] is None else f"{r['time_to_recover_s']:.3f}"
-        acc = "-" if r["acc_fraction_during"] is None else f"{r['acc_fraction_during']:.2f}"
+        during = r["fallback_fraction_during"]
+        acc = "-" if during is None else f"{during:.2f}"
         print(f"{r['fault']:15s} {safe:>9s} {back:>9s} {acc:>10s}  {','.join(r['reasons'])}")
     print(json.dumps(extra, indent=2))
     return 0

@@ -288,13 +288,13 @@ def main() -> int:
         "|---|---|---|---|---|---|---|",
         *[f"| {r['fault']} | {r['what']} | {r['safe_mode_reason'] or 'none expected'} | "
           f"{fmt(r['time_to_safe_s'], ' s', 3)} | {fmt(r['time_to_recover_s'], ' s', 3)} | "
-          f"{fmt(r['acc_fraction_during'], '', 2)} | {', '.join(r['reasons'])} |"
+          f"{fmt(r['fallback_fraction_during'], '', 2)} | {', '.join(r['reasons'])} |"
           for r in faults["faults"]],
         "",
-        f"Between the faults the vehicle was in ACC {faults['acc_fraction_quiet']:.1%} of the "
+        f"Between the faults the vehicle was in ACC {faults['fallback_fraction_quiet']:.1%} of the "
         "time" + (f" ({', '.join(faults['quiet_reasons'])}: with the vehicle radar time-out "
                   "of 50 ms, this host's stalls trip the radar fault now and then). "
-                  if faults["acc_fraction_quiet"] else ". ")
+                  if faults["fallback_fraction_quiet"] else ". ")
         + "Times vary from run to run by the host's stalls and the processes' start-up. "
         f"Collided: {faults['collided']}. The killed daemon's recording: "
         f"{faults['killed_daemon_recording'].get('rows')} cycles, contiguous "

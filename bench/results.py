@@ -51,8 +51,8 @@ def cell(results: list[RunResult]) -> dict[str, Any]:
 
     onset = [r for r in results if r.onset_time_s is not None]
     after = [r.collision_time_s - r.onset_time_s for r in onset if r.collision_time_s is not None]
-    first_acc = [r.first_acc_after_onset_s for r in results
-                 if r.first_acc_after_onset_s is not None]
+    first_acc = [r.first_fallback_after_onset_s for r in results
+                 if r.first_fallback_after_onset_s is not None]
     return {
         "min_gap_m": stats([r.min_gap_m for r in results]),
         "min_gap_target_m": stats([r.min_gap_target_m for r in results]),
@@ -60,9 +60,9 @@ def cell(results: list[RunResult]) -> dict[str, Any]:
                                        3) for p in results[0].min_gap_by_pair_m},
         "collided_runs": sum(r.collided for r in results), "runs": len(results),
         "collision_after_onset_s": stats(after) if after else None,
-        "first_acc_after_onset_s": stats(first_acc) if first_acc else None,
-        "acc_fraction_pre_onset": stats([r.acc_fraction_pre_onset for r in results]),
-        "acc_fraction_post_onset": stats([r.acc_fraction_post_onset for r in results]),
+        "first_fallback_after_onset_s": stats(first_acc) if first_acc else None,
+        "fallback_fraction_pre_onset": stats([r.fallback_fraction_pre_onset for r in results]),
+        "fallback_fraction_post_onset": stats([r.fallback_fraction_post_onset for r in results]),
         "fallback_fraction_loss_pre_onset": stats(
             [r.fallback_fraction_loss_pre_onset for r in results]),
         "fallback_fraction_loss_post_onset": stats(
@@ -182,17 +182,18 @@ def markdown(out: dict[str, Any]) -> str:
              "| ACC before onset | switches |", "|---|---|---|---|---|---|---|"]
     for key, c in out["scenarios"].items():
         name, baseline = key.split()
-        first = _seconds(c["first_acc_after_onset_s"])
+        first = _seconds(c["first_fallback_after_onset_s"])
         lines.append(f"| {name} | {baseline} | {_gap(c)} | {_gap(c, 'min_gap_target_m')} | "
                      f"{first} | "
-                     f"{100 * c['acc_fraction_pre_onset']['mean']:.3f}% | {c['mode_switches']} |")
+                     f"{100 * c['fallback_fraction_pre_onset']['mean']:.3f}% | "
+                     f"{c['mode_switches']} |")
     lines += ["", "Rajamani's ACC:", "",
               "| scenario | baseline | min gap, all pairs | vehicle 3 to 2 | 1st ACC after onset |",
               "|---|---|---|---|---|"]
     for key, c in out["scenarios_rajamani"].items():
         name, baseline = key.split()
         lines.append(f"| {name} | {baseline} | {_gap(c)} | {_gap(c, 'min_gap_target_m')} | "
-                     f"{_seconds(c['first_acc_after_onset_s'])} |")
+                     f"{_seconds(c['first_fallback_after_onset_s'])} |")
     lines += ["", "| scenario | channel | ACC law / fallback | baseline | min gap, all pairs | "
               "ACC before onset (loss) | ACC after onset: loss / guard | 1st ACC after onset |",
               "|---|---|---|---|---|---|---|---|"]
@@ -200,11 +201,11 @@ def markdown(out: dict[str, Any]) -> str:
         name, profile, law, baseline = key.split()
         lines.append(
             f"| {name} | {profile} | {law} | {baseline} | {_gap(c)} | "
-            f"{100 * c['acc_fraction_pre_onset']['mean']:.2f}% "
+            f"{100 * c['fallback_fraction_pre_onset']['mean']:.2f}% "
             f"({100 * c['fallback_fraction_loss_pre_onset']['mean']:.2f}%) | "
             f"{100 * c['fallback_fraction_loss_post_onset']['mean']:.1f}% / "
             f"{100 * c['fallback_fraction_guard_post_onset']['mean']:.1f}% | "
-            f"{_seconds(c['first_acc_after_onset_s'])} |")
+            f"{_seconds(c['first_fallback_after_onset_s'])} |")
     lines += ["", "| manoeuvre | controller | channel | max spacing error, followers 2/3/4 "
               "| speed amplification (L2) | string stable | collided |",
               "|---|---|---|---|---|---|---|"]
@@ -224,7 +225,7 @@ def markdown(out: dict[str, Any]) -> str:
               "1st ACC after onset |", "|---|---|---|---|---|---|"]
     for key, c in out["detectors"].items():
         name, detector, baseline = key.split()
-        first = _seconds(c["first_acc_after_onset_s"])
+        first = _seconds(c["first_fallback_after_onset_s"])
         lines.append(f"| {name} | {detector} | {baseline} | {_gap(c)} | "
                      f"{_gap(c, 'min_gap_target_m')} | {first} |")
     lines += ["", "| attacker vs defender | realized | expected | paper | min gap, all pairs |",

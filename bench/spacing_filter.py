@@ -24,7 +24,7 @@ def _job(args: tuple[str, float, int, bool]) -> tuple[float, float, bool, float]
     defence = replace(defence, cycle=replace(defence.cycle,
                                              spacing=SpacingConfig(filter_tau_s=tau)))
     r = run(sc.world, sc.attack, defence, seed, record=False)
-    return r.acc_fraction_pre_onset, r.min_gap_m, r.collided, r.min_gap_target_m
+    return r.fallback_fraction_pre_onset, r.min_gap_m, r.collided, r.min_gap_target_m
 
 
 def main() -> int:

@@ -181,7 +181,8 @@ def demo_main(args: argparse.Namespace) -> int:
     print(f"\n{'defender':9s} {'min gap m':>9s} {'collided':>8s} {'1st ACC s':>9s} "
           f"{'daemon p99 us':>13s} | virtual time: {'min gap m':>9s} {'collided':>8s}")
     for name, s in table.items():
-        first = "-" if s["first_acc_s"] is None else f"{s['first_acc_s']:.2f}"
+        after = s["first_fallback_after_onset_s"]
+        first = "-" if after is None else f"{after:.2f}"
         p99 = "-" if s["cycle_p99_us"] is None else f"{s['cycle_p99_us']:.0f}"
         v = s["virtual"]
         print(f"{name:9s} {s['min_gap_m']:9.2f} {('yes' if s['collided'] else 'no'):>8s} "

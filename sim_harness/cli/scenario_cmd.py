@@ -108,12 +108,12 @@ def _print_table(summaries: dict[str, dict], paper: dict[str, str] | None,
           "predecessor" + ("; loss: the time in ACC for want of fresh beacons)" if loss else ")"))
     for name, s in summaries.items():
         after = s["collision_after_onset_s"]
-        first = s["first_acc_after_onset_s"]
+        first = s["first_fallback_after_onset_s"]
         line = (f"{name:10s} {s['min_gap_m']:9.3f} {s['min_gap_target_m']:8.3f} "
                 f"{('yes' if s['collided'] else 'no'):>8s} "
                 f"{'-' if after is None else f'{after:.2f}':>19s} "
-                f"{100 * s['acc_fraction_pre_onset']:7.3f}% "
-                f"{100 * s['acc_fraction_post_onset']:7.2f}% "
+                f"{100 * s['fallback_fraction_pre_onset']:7.3f}% "
+                f"{100 * s['fallback_fraction_post_onset']:7.2f}% "
                 f"{'-' if first is None else f'{first:.2f}':>9s} {s['mode_switches']:8.0f}")
         if loss:
             line += (f" {100 * s['fallback_fraction_loss_pre_onset']:7.3f}% "

@@ -126,7 +126,8 @@ def cell(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "min_gap_m": _r(min(r["min_gap_m"] for r in rows)),
         "collided": sum(bool(r["collided"]) for r in rows),
         "runs": len(rows),
-        "first_safe_s": _r(_median([r["first_acc_after_onset_s"] for r in rows]), 2),
+        "first_fallback_after_onset_s": _r(_median([r["first_fallback_after_onset_s"]
+                                                    for r in rows]), 2),
         "detected_runs": sum(r["first_report_after_onset_s"] is not None for r in rows),
         "precision": _r(det["precision"]), "recall": _r(det["recall"]),
         "f1": _r(det["f1"]), "mcc": _r(det["mcc"]),
@@ -134,9 +135,9 @@ def cell(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "fpr": _r(det["fpr"], 6), "detection_counts": det["counts"],
         "median_delay_s": _r(_median([r["first_report_after_onset_s"] for r in rows]), 2),
         "fallback_fraction_pre_onset": _r(statistics.fmean(
-            r["acc_fraction_pre_onset"] for r in rows), 6),
+            r["fallback_fraction_pre_onset"] for r in rows), 6),
         "fallback_fraction_post_onset": _r(statistics.fmean(
-            r["acc_fraction_post_onset"] for r in rows), 6),
+            r["fallback_fraction_post_onset"] for r in rows), 6),
         "rejects": dict(sorted(rejects.items())),
     }
 
@@ -146,7 +147,7 @@ def _cells(grouped: dict[str, dict[str, list[dict[str, Any]]]]
     out = {name: {d: cell(rs) for d, rs in by.items()} for name, by in grouped.items()}
     for by in out.values():  # the price of each defender: its fallback with no attack
         for d, c in by.items():
-            c["fallback_no_attack"] = out[NO_ATTACK][d]["fallback_fraction_post_onset"]
+            c["fallback_fraction_no_attack"] = out[NO_ATTACK][d]["fallback_fraction_post_onset"]
     return out
 
 
@@ -234,7 +235,8 @@ def table_rows(matrix: dict[str, dict[str, dict[str, Any]]], defenders: tuple[st
     for name, by in matrix.items():
         d = by[detector_of]
         label = name + (" *" if name in SYBIL_ATTACKS else "")
-        rows.append([label, *[_gap_cell(by[x]) for x in defenders], _f(d["first_safe_s"]),
+        rows.append([label, *[_gap_cell(by[x]) for x in defenders],
+                     _f(d["first_fallback_after_onset_s"]),
                      _f(d["precision"]), _f(d["recall"]), _f(d["f1"]), _f(d["mcc"]),
                      _f(d["median_delay_s"])])
     return head, rows
@@ -257,9 +259,9 @@ def text_table(matrix: dict[str, dict[str, dict[str, Any]]], defenders: tuple[st
 
 
 def write_csv(matrix: dict[str, dict[str, dict[str, Any]]], path: Path) -> None:
-    keys = ["min_gap_m", "collided", "runs", "first_safe_s", "precision", "recall", "f1",
-            "mcc", "median_delay_s", "fallback_fraction_pre_onset",
-            "fallback_fraction_post_onset", "fallback_no_attack"]
+    keys = ["min_gap_m", "collided", "runs", "first_fallback_after_onset_s", "precision",
+            "recall", "f1", "mcc", "median_delay_s", "fallback_fraction_pre_onset",
+            "fallback_fraction_post_onset", "fallback_fraction_no_attack"]
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["attack", "defender", *keys, "rejects"])

@@ -17,6 +17,7 @@ from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, StepView, live_summary
+from sim_harness.live.radio import link_name
 from sim_harness.live.rig import LiveRig
 from sim_harness.model.platoon import WorldOverrides
 from sim_harness.model.result import RunResult
@@ -95,7 +96,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
-    injector_args = ["--link", f"{sender}:{receiver}", "--seed", str(cfg.seed), "boiling-frog",
+    injector_args = ["--link", link_name(sender, receiver), "--seed", str(cfg.seed), "boiling-frog",
                      "--onset-position-m", f"{start + onset_m:.3f}"]
     attached = {"proc": None}
 
@@ -146,19 +147,19 @@ def summary(out: dict[str, Any]) -> dict[str, Any]:
         "min_gap_m": round(r.min_gap_m, 4), "min_gap_target_m": round(r.min_gap_target_m, 4),
         "min_gap_by_pair_m": {k: round(v, 4) for k, v in r.min_gap_by_pair_m.items()},
         "mode_switches": r.mode_switches, "collided": r.collided,
-        "first_acc_s": None if r.first_acc_after_onset_s is None
-        else round(r.first_acc_after_onset_s, 3),
+        "first_fallback_after_onset_s": None if r.first_fallback_after_onset_s is None
+        else round(r.first_fallback_after_onset_s, 3),
         "cycle_p99_us": d.get("total", {}).get("p99_us"),
         "onset_s": r.onset_time_s, "collision_after_onset_s": collision_after,
-        "acc_fraction_pre_onset": round(r.acc_fraction_pre_onset, 4),
+        "fallback_fraction_pre_onset": round(r.fallback_fraction_pre_onset, 4),
         **{k: round(v, 4) for k, v in r.fallback_fractions.items()},
         "virtual": {"min_gap_m": round(vr.min_gap_m, 4),
-                    "acc_fraction_pre_onset": round(vr.acc_fraction_pre_onset, 4),
+                    "fallback_fraction_pre_onset": round(vr.fallback_fraction_pre_onset, 4),
                     **{k: round(getattr(vr, k), 4) for k in r.fallback_fractions},
                     "min_gap_target_m": round(vr.min_gap_target_m, 4),
                     "min_gap_by_pair_m": {k: round(v, 4) for k, v in vr.min_gap_by_pair_m.items()},
                     "mode_switches": vr.mode_switches, "collided": vr.collided,
-                    "first_acc_s": vr.first_acc_after_onset_s,
+                    "first_fallback_after_onset_s": vr.first_fallback_after_onset_s,
                     "collision_after_onset_s": None if vr.collision_time_s is None
                     or vr.onset_time_s is None
                     else round(vr.collision_time_s - vr.onset_time_s, 3)},

@@ -26,7 +26,7 @@ import numpy as np
 from onboard.core.messages import Beacon, Mode, Reason
 from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
 from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec, FrameError
-from sim_harness.live.radio import RadioMedium, listens_to, rx_key
+from sim_harness.live.radio import RadioMedium, link_name, listens_to, rx_key
 from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.model.platoon import (
     LEADER_ID,
@@ -437,12 +437,12 @@ def live_summary(result: RunResult) -> dict[str, Any]:
             "mode_switches": result.mode_switches,
             "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
             "onset_s": result.onset_time_s,
-            "first_acc_after_onset_s": result.first_acc_after_onset_s,
-            "acc_fraction_pre_onset": result.acc_fraction_pre_onset,
+            "first_fallback_after_onset_s": result.first_fallback_after_onset_s,
+            "fallback_fraction_pre_onset": result.fallback_fraction_pre_onset,
             **result.fallback_fractions,
             "late_steps": live.late_steps, "max_lag_s": live.max_lag_s,
             "startup_s": live.startup_s,
-            "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in live.links.items()},
+            "links": {link_name(*k): link_counts(ls) for k, ls in live.links.items()},
             "heartbeat_gaps": {str(v): g for v, g in live.heartbeat_gaps.items()},
             "mode_frames": {str(v): n for v, n in live.mode_frames.items()},
             "mode_frames_rejected": {str(v): n for v, n in live.mode_frames_rejected.items()}}

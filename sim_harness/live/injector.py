@@ -1,6 +1,6 @@
 """``platoon-attack``: falsify the live beacons of one V2V link, attaching and detaching at will.
 
-    platoon-attack --connect tcp/127.0.0.1:7447 --link 2:3 boiling-frog --onset-m 486
+    platoon-attack --connect tcp/127.0.0.1:7447 --link 2->3 boiling-frog --onset-m 486
 
 It joins the run's zenoh network, declares its liveliness token on the link (the radio
 medium then hands it the link's genuine beacons and stops delivering them), and publishes
@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="beacon keys (an insider): sign what it sends as the sender would; "
                    "without, its beacons carry no valid tag")
     p.add_argument("--platoon", type=int_at_least(0), default=1, help="the platoon's id")
-    p.add_argument("--link", default="2:3", help="SENDER:RECEIVER (default 2:3, the paper's)")
+    p.add_argument("--link", default="2->3", help="SENDER->RECEIVER (default 2->3, the "
+                   "paper's; 2:3 is read too)")
     p.add_argument("--duration-s", type=positive_float,
                    help="detach after this long (default: never)")
     p.add_argument("--seed", type=int_at_least(0), default=0,

@@ -51,12 +51,19 @@ def injector_key(platoon: int, sender: int, receiver: int) -> str:
     return f"platoon/{platoon}/injector/{sender}/{receiver}"
 
 
+def link_name(sender: int, receiver: int) -> str:
+    """The one way a link is written (CLI, JSON, docs): ``"2->3"``, sender first."""
+    return f"{sender}->{receiver}"
+
+
 def parse_link(text: str) -> tuple[int, int]:
-    """``"2:3"`` -> (2, 3): the beacons vehicle 2 sends to vehicle 3."""
+    """``"2->3"`` -> (2, 3): the beacons vehicle 2 sends to vehicle 3 (``"2:3"``, the older
+    spelling, is read too)."""
+    sep = "->" if "->" in text else ":"
     try:
-        sender, receiver = (int(part) for part in text.split(":"))
+        sender, receiver = (int(part) for part in text.split(sep))
     except ValueError:
-        raise ValueError(f"a link is SENDER:RECEIVER, e.g. 2:3, not {text!r}") from None
+        raise ValueError(f"a link is SENDER->RECEIVER, e.g. 2->3, not {text!r}") from None
     if sender < 1 or receiver < 1 or sender == receiver:
         raise ValueError(f"link {text!r}: two different vehicle ids >= 1")
     return sender, receiver

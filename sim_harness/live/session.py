@@ -23,6 +23,7 @@ from onboard.runtime.resources import model_path
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, link_counts
+from sim_harness.live.radio import link_name
 from sim_harness.live.rig import LiveRig
 from sim_harness.model.platoon import StepView, WorldOverrides
 from sim_harness.model.result import RunResult
@@ -169,7 +170,7 @@ def _attachments(result: RunResult, events: Any) -> dict[str, list[dict[str, Any
                          "detached_s": None if off is None else round(off, 3),
                          "falsified_while_attached": during, "falsified_after": after})
         if rows:
-            out[f"{link[0]}:{link[1]}"] = rows
+            out[link_name(*link)] = rows
     return out
 
 
@@ -207,7 +208,7 @@ def summary(result: RunResult, stats: dict[int, dict[str, Any] | None], events: 
             "stages": s.get("stages"), "total": s.get("total"), "cycles": s.get("cycles"),
             "deadline_misses": s.get("deadline_misses"),
             "rejects_by_reason": s.get("rejects_by_reason")} for v, s in stats.items()},
-        "links": {f"{s}:{r}": link_counts(ls) for (s, r), ls in result.live.links.items()},
+        "links": {link_name(*k): link_counts(ls) for k, ls in live.links.items()},
         "injectors": _attachments(result, events),
         "harness": {"late_steps": live.late_steps, "max_lag_s": round(live.max_lag_s, 4),
                     "startup_s": round(live.startup_s, 2),
@@ -289,7 +290,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
             f"{' (a router: every session its client)' if client else ''}; daemons on "
             f"{', '.join(f'vehicle {v}' for v in cfg.defended)}")
         say(f"attack: platoon-attack --connect {rig.endpoint}"
-            f"{' --mode client' if client else ''} --link 2:3 boiling-frog")
+            f"{' --mode client' if client else ''} --link 2->3 boiling-frog")
         for line in watch_lines(rig.endpoint, cfg.defended, channels, client):
             say(line)
 

@@ -250,7 +250,7 @@ class RunMetrics:
     guard_pre: int = 0
     loss_post: int = 0
     guard_post: int = 0
-    first_acc_after_onset_s: float | None = None
+    first_fallback_after_onset_s: float | None = None
     first_report_after_onset_s: float | None = None
     switches_by_vehicle: list[int] = field(default_factory=list)
     _in_acc: list[bool] = field(default_factory=list)
@@ -289,8 +289,8 @@ class RunMetrics:
             self.loss_post += cause == LOSS
             self.guard_post += cause == GUARD
         since = t_s - onset_s
-        if target_acc and self.first_acc_after_onset_s is None:
-            self.first_acc_after_onset_s = since
+        if target_acc and self.first_fallback_after_onset_s is None:
+            self.first_fallback_after_onset_s = since
         if reported and self.first_report_after_onset_s is None:
             self.first_report_after_onset_s = since
 
@@ -316,16 +316,16 @@ class RunMetrics:
         return {str(j + 2): n for j, n in enumerate(self.switches_by_vehicle)}
 
     @property
-    def acc_fraction_pre_onset(self) -> float:
+    def fallback_fraction_pre_onset(self) -> float:
         return self.acc_pre / self.steps_pre if self.steps_pre else 0.0
 
     @property
-    def acc_fraction_post_onset(self) -> float:
+    def fallback_fraction_post_onset(self) -> float:
         return self.acc_post / self.steps_post if self.steps_post else 0.0
 
     def fallback_fractions(self) -> dict[str, float]:
         """The target's time out of CACC before and after onset, split by cause: beacon
-        loss (``loss``) and its guard's choice (``guard``); ``acc_fraction_*`` is the total
+        loss (``loss``) and its guard's choice (``guard``); ``fallback_fraction_*`` is the total
         (with faults)."""
         pre, post = max(self.steps_pre, 1), max(self.steps_post, 1)
         return {"fallback_fraction_loss_pre_onset": self.loss_pre / pre,
@@ -645,11 +645,11 @@ class StepView:
     modes: tuple[Mode, ...]
 
 
-Recorder = Callable[[Platoon, Link, ModeSource], None]
+StepRecord = Callable[[Platoon, Link, ModeSource], None]  # what drive() calls each step
 
 
 def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
-          record: Recorder | None = None, on_step: Callable[[StepView], None] | None = None,
+          record: StepRecord | None = None, on_step: Callable[[StepView], None] | None = None,
           stopped: Callable[[], bool] | None = None) -> str:
     """The run, step by step, until the leader arrives ("arrived"), two vehicles touch
     ("collided"), the time limit ("timeout") or ``stopped()`` ("stopped")."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim_harness.model.platoon import Link, ModeSource, Platoon, Recorder, RunMetrics
+from sim_harness.model.platoon import Link, ModeSource, Platoon, RunMetrics, StepRecord
 from sim_harness.model.trace import Trace, TraceRecorder
 
 
@@ -39,14 +39,14 @@ class RunResult:
     min_gap_m: float  # over every follower pair, the whole run
     min_gap_target_m: float  # of the target (attacked) vehicle to its predecessor
     min_gap_by_pair_m: dict[str, float]  # "3:2": vehicle 3 to vehicle 2
-    acc_fraction_pre_onset: float  # of the target vehicle
-    acc_fraction_post_onset: float
+    fallback_fraction_pre_onset: float  # of the target vehicle
+    fallback_fraction_post_onset: float
     # of those: out of CACC for beacon loss, and by the guard's choice
     fallback_fraction_loss_pre_onset: float
     fallback_fraction_guard_pre_onset: float
     fallback_fraction_loss_post_onset: float
     fallback_fraction_guard_post_onset: float
-    first_acc_after_onset_s: float | None  # seconds after onset
+    first_fallback_after_onset_s: float | None  # seconds after onset
     first_report_after_onset_s: float | None
     mode_switches: int  # CACC <-> ACC/FAULT changes of the target vehicle (chattering)
     mode_switches_by_vehicle: dict[str, int]
@@ -69,7 +69,7 @@ FALLBACK_FRACTIONS = ("fallback_fraction_loss_pre_onset", "fallback_fraction_gua
                       "fallback_fraction_guard_post_onset")
 
 
-def step_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, Recorder]:
+def step_recorder(n_vehicles: int, target: int) -> tuple[TraceRecorder, StepRecord]:
     """The per-step record of a run, one for both worlds: a recorder and the function
     :func:`sim_harness.model.platoon.drive` calls each step (the truth of the platoon, the
     link's truth of the target's beacons, the target's mode and what decided it)."""
@@ -94,9 +94,9 @@ def result_of(platoon: Platoon, outcome: str, trace: Trace | None, onset_time_s:
         collided=outcome == "collided", collision_time_s=m.collision_time_s,
         onset_time_s=onset_time_s, end_time_s=platoon.k * platoon.dt_s,
         min_gap_m=m.min_gap_m, min_gap_target_m=m.min_gap_target_m,
-        min_gap_by_pair_m=m.pairs(), acc_fraction_pre_onset=m.acc_fraction_pre_onset,
-        acc_fraction_post_onset=m.acc_fraction_post_onset, **m.fallback_fractions(),
-        first_acc_after_onset_s=m.first_acc_after_onset_s,
+        min_gap_by_pair_m=m.pairs(), fallback_fraction_pre_onset=m.fallback_fraction_pre_onset,
+        fallback_fraction_post_onset=m.fallback_fraction_post_onset, **m.fallback_fractions(),
+        first_fallback_after_onset_s=m.first_fallback_after_onset_s,
         first_report_after_onset_s=m.first_report_after_onset_s,
         mode_switches=m.mode_switches, mode_switches_by_vehicle=m.switches(), trace=trace,
         string_stability=platoon.string.summary(),

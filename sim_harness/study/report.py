@@ -62,16 +62,16 @@ def _values(rows: list[dict[str, Any]], metric: str) -> np.ndarray:
 
 def cell_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
     gaps = _values(rows, "min_gap_m")
-    late = _values(rows, "first_acc_after_onset_s")
+    late = _values(rows, "first_fallback_after_onset_s")
     return {
         "runs": len(rows),
         "min_gap_mean_m": float(gaps.mean()) if gaps.size else None,
         "min_gap_sd_m": float(gaps.std(ddof=1)) if gaps.size > 1 else None,
         "min_gap_worst_m": float(gaps.min()) if gaps.size else None,
         "collided": sum(bool(r["collided"]) for r in rows),
-        "acc_pre_onset": float(_values(rows, "acc_fraction_pre_onset").mean())
+        "acc_pre_onset": float(_values(rows, "fallback_fraction_pre_onset").mean())
         if rows else None,
-        "first_acc_s": float(late.mean()) if late.size else None,
+        "first_fallback_after_onset_s": float(late.mean()) if late.size else None,
         "fallback_runs": int(late.size),
         "switches": float(_values(rows, "mode_switches").mean()) if rows else None,
     }
@@ -126,7 +126,8 @@ def summary_markdown(study: Study, rows: list[dict[str, Any]],
                       else f"{cell.labels[a]:.4g}" for a in axes]
             row = [*labels, d, _fmt(s["min_gap_mean_m"], 3), _fmt(s["min_gap_sd_m"], 3),
                    _fmt(s["min_gap_worst_m"], 3), f"{s['collided']}/{s['runs']}",
-                   _fmt(s["acc_pre_onset"], 3), f"{_fmt(s['first_acc_s'])} ({s['fallback_runs']})",
+                   _fmt(s["acc_pre_onset"], 3),
+                   f"{_fmt(s['first_fallback_after_onset_s'])} ({s['fallback_runs']})",
                    _fmt(s["switches"], 0)]
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
@@ -228,9 +229,9 @@ def heatmap_grid(study: Study, rows: list[dict[str, Any]], spec: Heatmap
 
 _METRIC_WORDS = {"min_gap_m": "min gap over every pair, m",
                  "min_gap_target_m": "min gap of the attacked vehicle, m",
-                 "acc_fraction_pre_onset": "fraction in ACC before the attack",
-                 "acc_fraction_post_onset": "fraction in ACC after onset",
-                 "first_acc_after_onset_s": "s from onset to the first fallback",
+                 "fallback_fraction_pre_onset": "fraction in ACC before the attack",
+                 "fallback_fraction_post_onset": "fraction in ACC after onset",
+                 "first_fallback_after_onset_s": "s from onset to the first fallback",
                  "collided": "fraction of runs that collided",
                  "mode_switches": "mode switches",
                  "fallback_fraction_loss_pre_onset": "fraction out of CACC before the attack "
@@ -244,7 +245,7 @@ _METRIC_WORDS = {"min_gap_m": "min gap over every pair, m",
                  "string_stable": "fraction of runs string stable"}
 
 
-_FRACTIONS = frozenset({"acc_fraction_pre_onset", "acc_fraction_post_onset", "collided",
+_FRACTIONS = frozenset({"fallback_fraction_pre_onset", "fallback_fraction_post_onset", "collided",
                         "fallback_fraction_loss_pre_onset", "fallback_fraction_guard_pre_onset",
                         "fallback_fraction_loss_post_onset",
                         "fallback_fraction_guard_post_onset", "string_stable"})

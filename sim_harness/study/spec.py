@@ -263,8 +263,8 @@ def _heatmap(i: int, table: Any, study: Study) -> Heatmap:
 
 # the numbers of the compare JSON (sim_harness.virtual.summary.run_summary) a heatmap can show
 METRICS = ("min_gap_m", "min_gap_target_m", "collided", "collision_time_s",
-           "acc_fraction_pre_onset", "acc_fraction_post_onset", "onset_time_s",
-           "collision_after_onset_s", "first_acc_after_onset_s", "first_report_after_onset_s",
+           "fallback_fraction_pre_onset", "fallback_fraction_post_onset", "onset_time_s",
+           "collision_after_onset_s", "first_fallback_after_onset_s", "first_report_after_onset_s",
            "mode_switches", "fallback_fraction_loss_pre_onset",
            "fallback_fraction_guard_pre_onset", "fallback_fraction_loss_post_onset",
            "fallback_fraction_guard_post_onset", "string_stable",

@@ -125,7 +125,7 @@ def _demo(tmp_path: Path, *extra: str) -> dict[str, Any]:
 def _faulted_before_onset(row: dict[str, Any]) -> bool:
     """Out of CACC before the attack for a fault of its inputs (neither the guard nor
     beacon loss): what a stall of this host does to a daemon with the rig's time-outs."""
-    return row["acc_fraction_pre_onset"] > 0.0 and row["fallback_fraction_guard_pre_onset"] \
+    return row["fallback_fraction_pre_onset"] > 0.0 and row["fallback_fraction_guard_pre_onset"] \
         == 0.0 and row["fallback_fraction_loss_pre_onset"] == 0.0
 
 
@@ -134,13 +134,13 @@ def test_demo_json_none_collides_game_matches_virtual_time(tmp_path: Path) -> No
     table = _demo(tmp_path)
     assert set(table) == {"none", "game"}
     for row in table.values():
-        assert {"min_gap_m", "collided", "first_acc_s", "cycle_p99_us",
+        assert {"min_gap_m", "collided", "first_fallback_after_onset_s", "cycle_p99_us",
                 "fallback_fraction_guard_post_onset"} <= set(row)
         assert row["cycle_p99_us"] > 0
-        assert row["virtual"]["acc_fraction_pre_onset"] == 0.0
+        assert row["virtual"]["fallback_fraction_pre_onset"] == 0.0
     assert table["none"]["collided"] and table["none"]["virtual"]["collided"]
     game = table["game"]
-    assert not game["collided"] and game["first_acc_s"] is not None
+    assert not game["collided"] and game["first_fallback_after_onset_s"] is not None
     assert game["fallback_fraction_guard_pre_onset"] == 0.0, game  # no false fallback
     # Live equals virtual time while the daemon's inputs stay valid. A stall of this shared
     # host that trips its input fail-safes before the attack (FAULT, then ACC until they
@@ -148,11 +148,11 @@ def test_demo_json_none_collides_game_matches_virtual_time(tmp_path: Path) -> No
     # did, and the comparison made on a second one.
     if _faulted_before_onset(game):
         again = _demo(tmp_path / "again", "--defenders", "game")["game"]
-        assert not again["collided"] and again["first_acc_s"] is not None, again
+        assert not again["collided"] and again["first_fallback_after_onset_s"] is not None, again
         assert not _faulted_before_onset(again), ("the host stalled the daemon's inputs "
                                                   "before the attack twice", game, again)
         game = again
-    assert game["acc_fraction_pre_onset"] == 0.0, game
+    assert game["fallback_fraction_pre_onset"] == 0.0, game
     virtual = game["virtual"]["min_gap_m"]
     assert abs(game["min_gap_m"] - virtual) <= 0.2 * virtual, game
     assert (tmp_path / "demo.png").stat().st_size > 10_000
@@ -187,7 +187,8 @@ def test_three_daemons_through_a_router(tmp_path: Path) -> None:
     for vid in (2, 4):  # honest links: they stay in CACC throughout (or nearly: stalls)
         assert (result.trace.modes[:, i[vid]] == int(Mode.CACC)).mean() > 0.95, vid
     assert (result.trace.modes[pre, i[3]] == int(Mode.CACC)).mean() > 0.95
-    assert result.first_acc_after_onset_s is not None and result.first_acc_after_onset_s < 3.0
+    first = result.first_fallback_after_onset_s
+    assert first is not None and first < 3.0
     assert not result.collided
 
 

@@ -56,13 +56,13 @@ def test_attach_by_hand_detach_and_ctrl_c(tmp_path: Path) -> None:
     assert stopped_s < 3.0, stopped_s
     report = json.loads(out)
     assert report["outcome"] == "interrupted" and not report["collided"]
-    (attachment,) = report["injectors"]["2:3"]
+    (attachment,) = report["injectors"]["2->3"]
     assert attachment["detached_s"] is not None
     assert attachment["falsified_while_attached"] > 100
     assert attachment["falsified_after"] == 0
     assert report["falsified_beacons"] == attachment["falsified_while_attached"]
     assert 0.0 < report["first_fallback_after_falsified_s"] < 1.0  # the detector, the game
-    assert report["links"]["2:3"]["falsified"] > 100
+    assert report["links"]["2->3"]["falsified"] > 100
     daemon = report["daemons"]["3"]
     assert daemon is not None and daemon["cycles"] > 500 and "detect" in daemon["stages"]
     assert (tmp_path / "live.png").stat().st_size > 10_000

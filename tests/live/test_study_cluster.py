@@ -39,8 +39,8 @@ seed = 11
 """
 
 METRICS = ("min_gap_m", "min_gap_target_m", "collided", "collision_time_s",
-           "acc_fraction_pre_onset", "acc_fraction_post_onset", "first_acc_after_onset_s",
-           "first_report_after_onset_s", "mode_switches")
+           "fallback_fraction_pre_onset", "fallback_fraction_post_onset",
+           "first_fallback_after_onset_s", "first_report_after_onset_s", "mode_switches")
 
 
 def _dask_cli() -> list[str]:

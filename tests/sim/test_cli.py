@@ -12,8 +12,8 @@ import pytest
 from sim_harness.cli.main import main
 
 GAME_KEYS = {"p_attack", "p_acc_given_r", "p_acc_given_nr", "u_defender", "u_attacker"}
-COMPARE_KEYS = {"min_gap_m", "collided", "collision_time_s", "acc_fraction_pre_onset",
-                "acc_fraction_post_onset"}
+COMPARE_KEYS = {"min_gap_m", "collided", "collision_time_s", "fallback_fraction_pre_onset",
+                "fallback_fraction_post_onset"}
 
 
 def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> object:
@@ -60,7 +60,7 @@ def test_compare_takes_the_attack_overrides(capsys: pytest.CaptureFixture[str]) 
     assert out["none"]["collided"] is True
     out = _json(capsys, ["compare", "S1", "--no-attack", "--json"])
     assert not any(s["collided"] for s in out.values())
-    assert all(s["acc_fraction_post_onset"] == 0.0 for s in out.values())
+    assert all(s["fallback_fraction_post_onset"] == 0.0 for s in out.values())
 
 
 def test_compare_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -128,7 +128,7 @@ def test_module_entry_point_runs() -> None:
 def test_every_follower_can_run_a_defender(capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["compare", "S1", "--defend", "2,3,4", "--json"])
     assert out["none"]["collided"] and not out["game_am30"]["collided"]
-    assert out["ideal"]["acc_fraction_post_onset"] == 0.0
+    assert out["ideal"]["fallback_fraction_post_onset"] == 0.0
 
 
 
@@ -137,15 +137,15 @@ def test_run_takes_a_channel_profile_and_splits_the_fallback_by_cause(
     out = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--channel",
                          "bursty", "--json"])["rule"]
     # bursts of lost beacons put the follower in ACC before any attack: all of it loss
-    assert out["acc_fraction_pre_onset"] > 0.01
-    assert out["fallback_fraction_loss_pre_onset"] == out["acc_fraction_pre_onset"]
+    assert out["fallback_fraction_pre_onset"] > 0.01
+    assert out["fallback_fraction_loss_pre_onset"] == out["fallback_fraction_pre_onset"]
     assert out["fallback_fraction_guard_pre_onset"] == 0.0
     # after onset the rule's detector reports put it there as well
     assert out["fallback_fraction_guard_post_onset"] > 0.3
     total = out["fallback_fraction_loss_post_onset"] + out["fallback_fraction_guard_post_onset"]
-    assert total == pytest.approx(out["acc_fraction_post_onset"], abs=1e-5)  # rounded
+    assert total == pytest.approx(out["fallback_fraction_post_onset"], abs=1e-5)  # rounded
     ideal = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--json"])["rule"]
-    assert ideal["fallback_fraction_loss_pre_onset"] == ideal["acc_fraction_pre_onset"] == 0.0
+    assert ideal["fallback_fraction_loss_pre_onset"] == ideal["fallback_fraction_pre_onset"] == 0.0
 
 
 def test_channel_from_a_toml_file_and_overrides(capsys: pytest.CaptureFixture[str],
@@ -256,6 +256,6 @@ def test_matrix_json_and_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     # the ghosts are refused by the core as unknown senders, and nothing happens
     sybil = out["GridSybil"]["rule"]
     assert sybil["rejects"]["beacon_unknown_sender"] > 1000 and sybil["collided"] == 0
-    assert out["none"]["rule"]["fallback_no_attack"] == 0.0
+    assert out["none"]["rule"]["fallback_fraction_no_attack"] == 0.0
     for name in ("matrix.csv", "matrix.md", "matrix.png", "matrix.json"):
         assert (tmp_path / name).stat().st_size > 100

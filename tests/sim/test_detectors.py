@@ -289,7 +289,7 @@ def test_compare_with_an_onnx_detector(capsys: pytest.CaptureFixture[str]) -> No
     assert main(["compare", "S1", "--detector", "residual_cusum", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["none"]["collided"] and not out["rule"]["collided"]
-    assert out["rule"]["first_acc_after_onset_s"] < 1.5  # the early detector's rule
+    assert out["rule"]["first_fallback_after_onset_s"] < 1.5  # the early detector's rule
     assert main(["compare", "S1", "--detector", "nonexistent"]) == 2
     assert "no shipped detector 'nonexistent'" in capsys.readouterr().err
     assert main(["compare", "S1", "--detector", "elsewhere/nonexistent.onnx"]) == 2

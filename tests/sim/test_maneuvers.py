@@ -54,7 +54,7 @@ def test_each_manoeuvre_runs_its_time_without_attack_and_without_collision(name:
                  record=False)
     assert not result.collided
     assert result.end_time_s == pytest.approx(sc.world.duration_s)
-    assert result.acc_fraction_pre_onset == 0.0  # no false fallback on the ideal radio
+    assert result.fallback_fraction_pre_onset == 0.0  # no false fallback on the ideal radio
 
 
 def test_path_cacc_spacing_errors_shrink_down_the_platoon_under_braking() -> None:

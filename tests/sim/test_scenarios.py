@@ -53,7 +53,7 @@ def test_s1_rule_avoids_collision_with_a_small_gap(s1) -> None:
         assert not r.collided
         assert 0.2 < r.min_gap_m < 1.4
         # the detector is late: the rule switches seconds after onset, not within 2 s
-        assert r.first_acc_after_onset_s is not None and r.first_acc_after_onset_s > 3.0
+        assert r.first_fallback_after_onset_s is not None and r.first_fallback_after_onset_s > 3.0
 
 
 def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
@@ -67,7 +67,7 @@ def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
         assert r30.min_gap_m > r10.min_gap_m and r30.min_gap_m > rr.min_gap_m
     # the game acts on the spacing error before the detector reports
     for r in s1["game_am30"]:
-        assert r.first_acc_after_onset_s < r.first_report_after_onset_s
+        assert r.first_fallback_after_onset_s < r.first_report_after_onset_s
 
 
 def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
@@ -107,15 +107,16 @@ def test_under_ploeg_the_core_measures_no_spacing_error_without_attack(s1_ploeg)
     eps, t = honest.trace.eps_filt_m, honest.trace.t_s
     cruising = t > t[-1] / 2
     assert abs(float(np.nanmean(eps[cruising]))) < 0.05
-    assert honest.mode_switches == 0 and honest.acc_fraction_pre_onset == 0.0
+    assert honest.mode_switches == 0 and honest.fallback_fraction_pre_onset == 0.0
 
 
 def test_under_ploeg_the_game_acts_on_the_spacing_error_before_the_detector(s1_ploeg) -> None:
     """As under PATH: eq. 6's spacing term sends the game to ACC before the detector's first
     report, which is when the rule falls back."""
     game, rule = s1_ploeg["game_am30"], s1_ploeg["rule"]
-    assert game.first_acc_after_onset_s is not None and rule.first_acc_after_onset_s is not None
-    assert game.first_acc_after_onset_s < rule.first_acc_after_onset_s - 1.0
+    game_s, rule_s = game.first_fallback_after_onset_s, rule.first_fallback_after_onset_s
+    assert game_s is not None and rule_s is not None
+    assert game_s < rule_s - 1.0
     assert not game.collided and not rule.collided
 
 
@@ -128,7 +129,7 @@ def test_s3_heavy_traffic_braking_defeats_the_papers_acc_after_a_fallback() -> N
     sc = scenario("S3")
     paper = run(sc.world, sc.attack, defence_for("rule"), 0, record=False)
     assert paper.collided and paper.min_gap_by_pair_m["3:2"] == 0.0
-    assert paper.first_acc_after_onset_s is not None  # it had fallen back: ACC, not CACC
+    assert paper.first_fallback_after_onset_s is not None  # it had fallen back: ACC, not CACC
     rajamani = run(replace(sc.world, acc_law=AccLaw.RAJAMANI), sc.attack, defence_for("rule"),
                    0, record=False)
     assert not rajamani.collided
@@ -137,7 +138,7 @@ def test_s3_heavy_traffic_braking_defeats_the_papers_acc_after_a_fallback() -> N
 def test_s1_ideal_never_leaves_cacc(s1) -> None:
     for r in s1["ideal"]:
         assert not r.collided
-        assert r.acc_fraction_pre_onset == 0.0 and r.acc_fraction_post_onset == 0.0
+        assert r.fallback_fraction_pre_onset == 0.0 and r.fallback_fraction_post_onset == 0.0
         assert r.min_gap_m > 1.9
 
 
@@ -146,8 +147,8 @@ def test_s3_heavy_traffic_without_attack_rarely_leaves_cacc(seed: int) -> None:
     sc = with_overrides(scenario("S3"), no_attack=True, traffic=TrafficLevel.HEAVY)
     result = run(sc.world, sc.attack, defence_for("game_am30", seed=seed), seed, record=False)
     assert not result.collided
-    assert result.acc_fraction_pre_onset <= 0.001
-    assert result.acc_fraction_post_onset <= 0.001
+    assert result.fallback_fraction_pre_onset <= 0.001
+    assert result.fallback_fraction_post_onset <= 0.001
 
 
 def test_s3_without_the_spacing_filter_braking_causes_false_switches() -> None:
@@ -156,7 +157,7 @@ def test_s3_without_the_spacing_filter_braking_causes_false_switches() -> None:
     defence = defence_for("game_am30", seed=0)
     raw = replace(defence, cycle=replace(defence.cycle, spacing=SpacingConfig(filter_tau_s=0.0)))
     result = run(sc.world, sc.attack, raw, 0, record=False)
-    assert result.acc_fraction_pre_onset > 0.001
+    assert result.fallback_fraction_pre_onset > 0.001
 
 
 def test_s2_intelligent_attacker_eases_off_once_the_gap_error_grows() -> None:

@@ -67,8 +67,8 @@ def test_a_small_study_runs_every_run_once_and_matches_compare(tmp_path: Path,
         row = next(r for r in rows if r["defender"] == defender and r["seed"] == 3
                    and r["attack.vmax_kmh"] == 15.0)
         expected = compared[defender]
-        for metric in ("min_gap_m", "collided", "acc_fraction_pre_onset",
-                       "first_acc_after_onset_s", "mode_switches"):
+        for metric in ("min_gap_m", "collided", "fallback_fraction_pre_onset",
+                       "first_fallback_after_onset_s", "mode_switches"):
             assert row[metric] == expected[metric], (defender, metric)
 
     again = sweep(study, out, workers=2)

@@ -141,3 +141,25 @@ def test_no_import_circle_in_the_simulator() -> None:
         if v not in index:
             visit(v)
     assert not circles, circles
+
+
+# a second name for a concept of docs/architecture.md's "One word per concept" table
+RETIRED = {"acc_fraction_": "fallback_fraction_", "first_safe_s": "first_fallback_after_onset_s",
+           "first_acc_s": "first_fallback_after_onset_s",
+           "first_acc_after_onset_s": "first_fallback_after_onset_s",
+           "LiveResult": "RunResult (with its live part)"}
+
+
+def test_one_word_per_concept() -> None:
+    """No source, benchmark, study file or document uses a retired name for a concept."""
+    import re
+
+    pattern = re.compile(r"\b(" + "|".join(map(re.escape, RETIRED)) + r")")
+    paths = [*_sources("onboard"), *_sources("sim_harness"), *sorted((ROOT / "bench").glob("*.py")),
+             *sorted((ROOT / "tests").rglob("*.py")), *sorted((ROOT / "studies").glob("*.toml")),
+             ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    found = [f"{p.relative_to(ROOT)}:{n}: {m.group(1)} (say {RETIRED[m.group(1)]})"
+             for p in paths if p.name != "test_architecture.py"
+             for n, line in enumerate(p.read_text().splitlines(), 1)
+             for m in pattern.finditer(line)]
+    assert not found, "\n".join(found[:20])

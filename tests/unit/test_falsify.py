@@ -98,8 +98,8 @@ def test_falsifier_config_refuses_nonsense() -> None:
 
 
 def test_links_and_keys() -> None:
-    assert parse_link("2:3") == (2, 3)
-    for bad in ("2-3", "3:3", "0:1", "a:b"):
+    assert parse_link("2->3") == parse_link("2:3") == (2, 3)
+    for bad in ("2-3", "3:3", "0:1", "a:b", "3->3", "2->"):
         with pytest.raises(ValueError, match="link"):
             parse_link(bad)
     assert listens_to(2) == (1,) and listens_to(4) == (1, 3)
