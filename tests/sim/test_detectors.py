@@ -264,15 +264,38 @@ def test_committed_residual_detector_meets_its_card_on_fresh_runs(fresh_test_run
     assert metrics["median_delay_s"] <= 1.1
 
 
+def _per_run(reported: np.ndarray, runs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    return np.array([reported[(runs == r) & rows].mean() for r in np.unique(runs)])
+
+
+def _three_sigma(per_run: np.ndarray, card_runs: int, rate: float, samples: int) -> float:
+    """Three standard errors of the difference between two means of per-run rates, the
+    fresh runs' and the card's (``card_runs`` runs, the same spread between runs assumed):
+    detections cluster within runs, so the runs, not the samples, are what varies; never
+    below the binomial error of ``rate`` over ``samples`` (a spread of zero over few runs)."""
+    spread = float(per_run.var(ddof=1)) * (1 / len(per_run) + 1 / card_runs)
+    return 3.0 * max(np.sqrt(spread), np.sqrt(rate * (1 - rate) / samples))
+
+
 @pytest.mark.parametrize("model", [PAPER, PAPER_CACC, RESIDUAL_ALL], ids=lambda p: p.stem)
 def test_committed_models_meet_their_cards_on_fresh_runs(fresh_test_runs: dict, model: Path
                                                          ) -> None:
+    """The card's recall within three standard errors (from the runs' own spread) of what
+    the model does on fresh runs, and no more false alarms than that bound allows above the
+    card's: paper_dnn 0.953 against its card's 0.873 (bound 0.087), paper_dnn_cacc 0.998
+    against 0.996 (0.005), residual_cusum_all 0.775 against 0.767 (0.034)."""
     scorer = OnnxScorer(model, CycleConfig().window)
-    metrics = evaluate(scorer.score_batch(matrix(fresh_test_runs, scorer.card.features)),
-                       scorer.threshold, fresh_test_runs)
+    scores = scorer.score_batch(matrix(fresh_test_runs, scorer.card.features))
+    metrics = evaluate(scores, scorer.threshold, fresh_test_runs)
     card = scorer.card.raw["metrics"]["test"]
-    assert metrics["attack_recall"] == pytest.approx(card["attack_recall"], abs=0.15)
-    assert metrics["benign_false_alarm_rate"] <= 10 * card["benign_false_alarm_rate"] + 1e-3
+    reported, runs = scores >= scorer.threshold, fresh_test_runs["run"]
+    attacked = fresh_test_runs["label"] == 1
+    recall, alarms = card["attack_recall"], card["benign_false_alarm_rate"]
+    assert abs(metrics["attack_recall"] - recall) <= _three_sigma(
+        _per_run(reported, runs, attacked), card["attacked_runs"], recall, int(attacked.sum()))
+    assert metrics["benign_false_alarm_rate"] <= alarms + _three_sigma(
+        _per_run(reported, runs, ~attacked), card["attacked_runs"], alarms,
+        int((~attacked).sum()))
 
 
 def test_eval_cli_json(capsys: pytest.CaptureFixture[str]) -> None:

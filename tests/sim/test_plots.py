@@ -19,10 +19,14 @@ from sim_harness.experiments.pool import Job, run_jobs
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.scenarios import scenario
 from sim_harness.reporting.plots import _pyplot, coinciding, compare_figures
+from tests.support.runs import s1_runs
 
 
 def _runs(detector: str | None = None) -> dict:
     names = ("none", "rule", "game_am10", "game_am30")
+    if detector is None:  # seed 0 of the session's S1 runs
+        shared = s1_runs()
+        return {n: shared[n][0] for n in names}
     results = run_jobs([Job(scenario("S1"), n, 0, detector_model=detector) for n in names],
                        progress=lambda _: None)
     return dict(zip(names, results, strict=True))

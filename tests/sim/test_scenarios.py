@@ -13,7 +13,6 @@ from sim_harness.experiments.pool import Job, run_jobs
 from sim_harness.model.controllers import Cooperative
 from sim_harness.model.result import RunResult
 from sim_harness.model.traffic import TrafficLevel
-from sim_harness.plan.baselines import BASELINES
 from sim_harness.plan.scenarios import (
     ScenarioError,
     defence_for,
@@ -22,19 +21,13 @@ from sim_harness.plan.scenarios import (
     with_overrides,
 )
 from sim_harness.virtual.world import run
-
-SEEDS = (0, 1, 2)
+from tests.support.runs import S1_SEEDS, s1_runs
 
 
 @pytest.fixture(scope="module")
 def s1() -> dict[str, list[RunResult]]:
-    sc = scenario("S1")
-    jobs = [Job(sc, b, seed, record=False) for b in BASELINES for seed in SEEDS]
-    results = run_jobs(jobs, progress=lambda _: None)
-    out: dict[str, list[RunResult]] = {}
-    for job, result in zip(jobs, results, strict=True):
-        out.setdefault(job.baseline, []).append(result)
-    return out
+    """S1's baselines over seeds 0-2, made once a session (tests.support.runs)."""
+    return {name: list(rs) for name, rs in s1_runs().items()}
 
 
 def _mean_gap(results: list[RunResult]) -> float:
@@ -76,7 +69,7 @@ def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
     base = scenario("S1")
     sc = replace(base, world=replace(base.world, acc_law=AccLaw.RAJAMANI))
     jobs = [Job(sc, b, seed, record=False) for b in ("rule", "game_am10", "game_am30")
-            for seed in SEEDS]
+            for seed in S1_SEEDS]
     results = run_jobs(jobs, progress=lambda _: None)
     gaps = {b: [r.min_gap_m for j, r in zip(jobs, results, strict=True) if j.baseline == b]
             for b in ("rule", "game_am10", "game_am30")}
@@ -84,7 +77,7 @@ def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
         assert r30 > r10 > rr
     # a 1.2 s time gap opens the gap after the switch: the game keeps more than under the
     # paper's constant 2 m law
-    assert sum(gaps["game_am30"]) / len(SEEDS) > 1.4
+    assert sum(gaps["game_am30"]) / len(S1_SEEDS) > 1.4
 
 
 @pytest.fixture(scope="module")
