@@ -83,7 +83,7 @@ class Attacker:
                                           interval_s or PAPER_BEACON_INTERVAL_S,
                                           self._gamma * self._steps(interval_s))
         self._listens = self.threat.listens
-        self._speed_ramp = cfg.threat == "BoilingFrog" and params["field"] == "speed"
+        self.speed_ramp = cfg.threat == "BoilingFrog" and params["field"] == "speed"
         self.receiver_m: float | None = None  # the receiver's position, as last heard
         self._receiver_v: float = 0.0
         self._eps_m: float | None = None  # its filtered estimate of the spacing error
@@ -157,7 +157,7 @@ class Attacker:
         status.falsified += 1
         if not out:
             status.suppressed += 1
-        if self._speed_ramp:
+        if self.speed_ramp:
             status.offset_mps = threat.offset
         else:
             status.offset_mps = out[0].speed_mps - genuine.speed_mps if out else 0.0

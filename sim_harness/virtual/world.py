@@ -17,7 +17,7 @@ from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
 from onboard.core.detector import Scorer
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, Mode, RadarSample, Reject
 from sim_harness.attack.attacker import Attacker, Onset
-from sim_harness.attack.catalog import ATTACK_CODES, make_threat
+from sim_harness.attack.catalog import ATTACK_CODES
 from sim_harness.attack.strategy import (
     AttackConfig,
 )
@@ -111,10 +111,6 @@ class InProcessLink:
         # made at the first step
         self._attack_cfg = replace(attack, seed=seed * 7919 + 1)
         self.attacker: Attacker | None = None
-        self.threat = make_threat(attack.threat, attack.resolved(), self._attack_cfg.seed,
-                                  self.air.cfg.beacon_interval_s)  # until the first step
-        self._speed_ramp = attack.threat == "BoilingFrog" \
-            and attack.resolved()["field"] == "speed"
         self._attacked = frozenset(links[sender]) if attack.all_links else frozenset({target})
         self._links = list(self.air.links.items())
         # the newest beacon each follower holds from its predecessor and from the leader,
@@ -131,7 +127,7 @@ class InProcessLink:
     @property
     def attacked_steps(self) -> int:
         """Beacons the attacker transformed so far."""
-        return self.threat.attacked
+        return 0 if self.attacker is None else self.attacker.threat.attacked
 
     def _attacker(self, platoon: Platoon) -> Attacker:
         attacker = self.attacker
@@ -140,7 +136,6 @@ class InProcessLink:
             onset = Onset(attack.onset_s, platoon.start_x[self.target - 1] + attack.onset_m)
             attacker = self.attacker = Attacker(self._attack_cfg, onset, 0.0,
                                                 self.air.cfg.beacon_interval_s)
-            self.threat = attacker.threat
         return attacker
 
     def _passed_onset(self, platoon: Platoon) -> None:
@@ -222,12 +217,13 @@ class InProcessLink:
         attacker's and how far its speed was falsified), or None: the genuine beacon."""
         if sender != self.sender:
             return None
-        assert self.attacker is not None
-        out = self.attacker.emit(beacon, number, t_s)
+        attacker = self.attacker
+        assert attacker is not None
+        out = attacker.emit(beacon, number, t_s)
         if out is None:
             return None
-        if self._speed_ramp:  # exactly the ramp's offset (the stochastic detector's truth)
-            return [(b, True, self.threat.offset) for b in out]
+        if attacker.speed_ramp:  # exactly the ramp's offset (the stochastic detector's truth)
+            return [(b, True, attacker.threat.offset) for b in out]
         return [(b, b is not beacon, b.speed_mps - beacon.speed_mps
                  if b.sender_id == sender else 0.0) for b in out]
 
