@@ -15,25 +15,20 @@ import os
 import platform
 import statistics
 import time
-from dataclasses import replace
 
 from onboard.core.cycle import step
-from sim_harness.experiments.pool import Job, run_jobs
-from sim_harness.model.channel import PROFILES
-from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.experiments.pool import job, run_jobs
+from sim_harness.plan.scenarios import scenario
 from sim_harness.virtual import world as world_module
 from sim_harness.virtual.world import run
 
 
 def one_run(name: str, baseline: str, seed: int, record: bool, channel: str = "ideal",
             defended: tuple[int, ...] = (3,)) -> dict[str, float]:
-    sc = scenario(name)
-    if baseline == "ideal":
-        sc = with_overrides(sc, no_attack=True)
-    sc = replace(sc, world=replace(sc.world, channel=PROFILES[channel]))
-    defence = defence_for(baseline, seed=seed, defended=defended)
+    p = job(name, baseline, seed, {"channel.profile": channel, "defended": list(defended)},
+            record).plan
     t0 = time.perf_counter()
-    result = run(sc.world, sc.attack, defence, seed, record=record)
+    result = run(p.scenario.world, p.scenario.attack, p.defence, seed, record=record)
     wall = time.perf_counter() - t0
     return {"sim_s": result.end_time_s, "wall_s": wall,
             "real_time_factor": result.end_time_s / wall}
@@ -121,8 +116,8 @@ def main() -> int:
     report["single_run"] = single
     report["where_the_time_goes"] = split(args.seeds)
 
-    sc = scenario("S3")
-    jobs = [Job(sc, "game_am30", seed, record=False) for seed in range(4 * (os.cpu_count() or 1))]
+    jobs = [job("S3", "game_am30", seed, record=False)
+            for seed in range(4 * (os.cpu_count() or 1))]
     t0 = time.perf_counter()
     results = run_jobs(jobs, progress=lambda _: None)
     wall = time.perf_counter() - t0

@@ -13,27 +13,22 @@ import argparse
 import json
 import statistics
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from typing import Any
 
+from sim_harness.experiments.pool import run_job
 from sim_harness.model.channel import PROFILES
-from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
-from sim_harness.virtual.world import run
 
 EPS_MAX_M = (0.1, 0.2, 0.3, 0.5)
 
 
 def one(job: tuple[str, str, float | None, int, str]) -> dict[str, Any]:
     name, baseline, eps, seed, channel = job
-    sc = scenario(name)
+    overrides: dict[str, Any] = {"channel.profile": channel}
     if name == "S3":
-        sc = with_overrides(sc, no_attack=True)
-    world = replace(sc.world, channel=PROFILES[channel])
-    defence = defence_for(baseline, seed=seed)
+        overrides["attack.kind"] = "none"
     if eps is not None:
-        payoffs = replace(defence.cycle.payoffs, eps_max_m=eps)
-        defence = replace(defence, cycle=replace(defence.cycle, payoffs=payoffs))
-    r = run(world, sc.attack, defence, seed, record=False)
+        overrides["payoffs.eps_max_m"] = eps
+    r = run_job(job(name, baseline, seed, overrides, record=False))
     return {"scenario": name, "baseline": baseline, "eps_max_m": eps, "seed": seed,
             "min_gap_m": r.min_gap_m, "collided": r.collided,
             "fallback_guard_pre_onset": r.fallback_fraction_guard_pre_onset,

@@ -17,19 +17,16 @@ import json
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from onboard.core.config import DecisionRule, Fallback
+from onboard.core.config import Fallback
 from onboard.runtime.resources import model_path
 from sim_harness.cli.scenario_cmd import table1_rows
-from sim_harness.experiments.pool import Job, run_jobs
-from sim_harness.model.channel import PROFILES
+from sim_harness.experiments.pool import Job, job, run_jobs
 from sim_harness.model.controllers import AccLaw, Cooperative
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import BASELINES, DEFENDED
-from sim_harness.plan.scenarios import Scenario, scenario, with_overrides
 
 POLICIES = (("sample", 0.0), ("sample", 1.0), ("threshold", 0.0), ("threshold", 1.0))
 DETECTORS = ("paper_dnn", "residual_cusum")
@@ -81,10 +78,6 @@ def cell(results: list[RunResult]) -> dict[str, Any]:
     }
 
 
-def _with(sc: Scenario, **world: Any) -> Scenario:
-    return replace(sc, world=replace(sc.world, **world))
-
-
 def batch(jobs: list[Job], keys: list[tuple[str, ...]], label: str
           ) -> dict[tuple[str, ...], list[RunResult]]:
     t0 = time.monotonic()
@@ -103,7 +96,7 @@ def measure(seeds: int) -> dict[str, Any]:
     for name in ("S1", "S2", "S3"):
         for baseline in BASELINES:
             for seed in range(seeds):
-                jobs.append(Job(scenario(name), baseline, seed, record=False))
+                jobs.append(job(name, baseline, seed, record=False))
                 keys.append((name, baseline))
     out["scenarios"] = {f"{k[0]} {k[1]}": cell(v)
                         for k, v in batch(jobs, keys, "S1-S3 baselines").items()}
@@ -111,7 +104,7 @@ def measure(seeds: int) -> dict[str, Any]:
     for name in ("S1", "S2", "S3"):
         for baseline in BASELINES:
             for seed in range(seeds):
-                jobs.append(Job(_with(scenario(name), acc_law=AccLaw.RAJAMANI), baseline, seed,
+                jobs.append(job(name, baseline, seed, {"world.acc_law": "rajamani"},
                                 record=False))
                 keys.append((name, baseline))
     out["scenarios_rajamani"] = {f"{k[0]} {k[1]}": cell(v) for k, v in batch(
@@ -119,11 +112,13 @@ def measure(seeds: int) -> dict[str, Any]:
     jobs, keys = [], []
     for name, law, fallback, radar_m in CHANNEL_SETS:
         for profile in CHANNELS:
-            sc = _with(scenario(name), channel=PROFILES[profile], acc_law=law,
-                       radar_range_m=radar_m)
+            overrides = {"channel.profile": profile, "world.acc_law": law.value,
+                         "policy.fallback": fallback.value}
+            if radar_m is not None:
+                overrides["world.radar_range_m"] = radar_m
             for baseline in BASELINES:
                 for seed in range(seeds):
-                    jobs.append(Job(sc, baseline, seed, record=False, fallback=fallback))
+                    jobs.append(job(name, baseline, seed, overrides, record=False))
                     keys.append((name, profile, f"{law.value}/{fallback.value}", baseline))
     out["channels"] = {" ".join(k): cell(v)
                        for k, v in batch(jobs, keys, "channel profiles").items()}
@@ -131,10 +126,10 @@ def measure(seeds: int) -> dict[str, Any]:
     for name in MANOEUVRES:
         for law in Cooperative:
             for profile in ("ideal", "plexe"):
-                sc = with_overrides(_with(scenario(name), cooperative=law,
-                                          channel=PROFILES[profile]), no_attack=True)
+                overrides = {"world.cooperative": law.value, "channel.profile": profile,
+                             "attack.kind": "none"}
                 for seed in range(seeds):
-                    jobs.append(Job(sc, "none", seed, record=False))
+                    jobs.append(job(name, "none", seed, overrides, record=False))
                     keys.append((name, law.value, profile))
     out["manoeuvres"] = {" ".join(k): cell(v)
                          for k, v in batch(jobs, keys, "manoeuvres").items()}
@@ -142,7 +137,8 @@ def measure(seeds: int) -> dict[str, Any]:
     for rule, dwell in POLICIES:
         for baseline in ("game_am10", "game_am30"):
             for seed in range(seeds):
-                jobs.append(Job(scenario("S1"), baseline, seed, DecisionRule(rule), dwell,
+                jobs.append(job("S1", baseline, seed,
+                                {"policy.rule": rule, "policy.acc_dwell_s": dwell},
                                 record=False))
                 keys.append((rule, str(dwell), baseline))
     out["policies"] = {" ".join(k): cell(v) for k, v in batch(jobs, keys, "policies").items()}
@@ -151,8 +147,9 @@ def measure(seeds: int) -> dict[str, Any]:
         for detector in DETECTORS:
             for baseline in DETECTOR_BASELINES:
                 for seed in range(seeds):
-                    jobs.append(Job(scenario(name), baseline, seed, record=False,
-                                    detector_model=str(model_path(detector))))
+                    jobs.append(job(name, baseline, seed,
+                                    {"detector.model": str(model_path(detector))},
+                                    record=False))
                     keys.append((name, detector, baseline))
     out["detectors"] = {" ".join(k): cell(v)
                         for k, v in batch(jobs, keys, "ONNX detectors").items()}

@@ -8,22 +8,18 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 
-from onboard.core.config import SpacingConfig
-from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
-from sim_harness.virtual.world import run
+from sim_harness.experiments.pool import job, run_job
 
 TAUS_S = (0.0, 0.2, 0.5, 1.0, 2.0)
 
 
 def _job(args: tuple[str, float, int, bool]) -> tuple[float, float, bool, float]:
     name, tau, seed, attack = args
-    sc = scenario(name) if attack else with_overrides(scenario(name), no_attack=True)
-    defence = defence_for("game_am30", seed=seed)
-    defence = replace(defence, cycle=replace(defence.cycle,
-                                             spacing=SpacingConfig(filter_tau_s=tau)))
-    r = run(sc.world, sc.attack, defence, seed, record=False)
+    overrides: dict[str, object] = {"spacing.filter_tau_s": tau}
+    if not attack:
+        overrides["attack.kind"] = "none"
+    r = run_job(job(name, "game_am30", seed, overrides, record=False))
     return r.fallback_fraction_pre_onset, r.min_gap_m, r.collided, r.min_gap_target_m
 
 

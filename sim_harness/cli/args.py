@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from dataclasses import replace
+from typing import Any
 
 from onboard.core.checks import CHECK_DETECTORS
 from onboard.core.config import DecisionRule, Fallback
@@ -17,19 +17,12 @@ from onboard.runtime.cliutil import (
 )
 from sim_harness.attack.catalog import ThreatError, parse_params
 from sim_harness.attack.strategy import AttackKind
+from sim_harness.experiments.pool import Job
 from sim_harness.model.channel import ChannelConfig
 from sim_harness.model.controllers import AccLaw, Cooperative
-from sim_harness.model.platoon import WorldOverrides
 from sim_harness.model.traffic import TrafficLevel
-from sim_harness.plan.scenarios import (
-    CLI_NAMES,
-    SCENARIOS,
-    Scenario,
-    ScenarioError,
-    check_run,
-    scenario,
-    with_overrides,
-)
+from sim_harness.plan.params import PlanError, coerce, plan
+from sim_harness.plan.scenarios import CLI_NAMES, SCENARIOS
 
 
 def vehicle_ids(text: str) -> tuple[int, ...]:
@@ -71,27 +64,76 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
 
 
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The scenario flags as the plan's dotted overrides (``platoon-sim sweep --parameters``
+    lists every name): ``--gamma`` is ``attack.gamma``, ``--traffic`` ``world.traffic``,
+    ``--attack-param K=V`` ``threat.K``, ``--channel`` ``channel.profile`` and its
+    parameters, ``--detector`` ``detector.model``, and so on. What a flag names (a detector,
+    a channel file, chance rates) is checked here, so its error names the flag."""
+    out: dict[str, Any] = {}
+
+    def put(name: str, value: object) -> None:
+        if value is not None:
+            out[name] = value
+
+    put("attack.gamma", args.gamma)
+    put("attack.vmax_kmh", args.vmax_kmh)
+    put("attack.onset_m", args.onset_m)
+    put("attack.onset_s", args.onset_s)
+    put("world.traffic", args.traffic)
+    put("attack.kind", "none" if args.no_attack else args.attacker)
+    put("attack.threat", args.attack)
     try:
-        base = scenario(args.scenario)
-        sc = with_overrides(
-            base, gamma=args.gamma, vmax_kmh=args.vmax_kmh, onset_m=args.onset_m,
-            traffic=None if args.traffic is None else TrafficLevel(args.traffic),
-            attacker=None if args.attacker is None else AttackKind(args.attacker),
-            no_attack=args.no_attack, threat=args.attack,
-            threat_params=parse_params(args.attack_param), onset_s=args.onset_s,
-            all_links=args.all_links, link=args.link)
-    except (ScenarioError, ThreatError) as err:
-        raise UsageError(f"{err}") from err
-    try:
-        sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
-    except ValueError as err:  # e.g. the world's step against the radio's interval
+        for key, value in parse_params(args.attack_param).items():
+            out[f"threat.{key}"] = _toml_value(value)
+    except ThreatError as err:
         raise UsageError(str(err)) from None
+    if args.all_links:
+        out["attack.all_links"] = True
+    if args.link is not None:
+        out["attack.sender_id"], out["attack.receiver_id"] = args.link
+    out["policy.rule"] = args.policy
+    out["policy.acc_dwell_s"] = args.dwell_s
+    out["policy.fallback"] = args.fallback
+    out["defended"] = args.defend
+    model = detector_model_from_args(args)
+    out["detector.model"] = "stochastic" if model is None else model
+    out["detector.chance_rates"] = chance_rates_from_args(args, model)
+    out.update(world_overrides(args))
+    return out
+
+
+def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The world's flags as overrides: the radio (``--channel``, ``--channel-set``) and the
+    laws (``--controller``, ``--acc``, ``--radar-range-m``)."""
+    out = channel_overrides(args)
+    for name, value in (("world.cooperative", args.controller), ("world.acc_law", args.acc),
+                        ("world.radar_range_m", args.radar_range_m)):
+        if value is not None:
+            out[name] = value
+    return out
+
+
+def channel_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``--channel`` and ``--channel-set`` as ``channel.profile`` and ``channel.<key>``
+    overrides (none for the default ideal radio); a bad one is refused naming --channel."""
+    if args.channel == "ideal" and not args.channel_set:
+        return {}
+    channel_from_args(args)  # its errors name --channel
+    table = channel_table_from_args(args)
+    out: dict[str, Any] = {"channel.profile": table.pop("profile", "ideal")}
+    out.update({f"channel.{key}": value for key, value in table.items()})
+    return out
+
+
+def cli_job(scenario_name: str, defender: str, seed: int, overrides: dict[str, Any],
+            record: bool = True) -> Job:
+    """The run of one defender and seed, through the one plan; its errors as the CLI's."""
     try:
-        check_run(sc.world, sc.attack, args.defend, CLI_NAMES)
-    except ScenarioError as err:
+        coerced = {name: coerce(name, value) for name, value in overrides.items()}
+        return Job(plan(scenario_name, defender, coerced, seed, CLI_NAMES), record)
+    except PlanError as err:
         raise UsageError(str(err)) from None
-    return sc
 
 
 def attack_link(text: str) -> tuple[int, int]:
@@ -134,15 +176,6 @@ def add_controller_arguments(p: argparse.ArgumentParser, fallback: bool = True) 
         p.add_argument("--fallback", choices=[f.value for f in Fallback], default="acc",
                        help="what a follower drives when it leaves CACC: acc, or dcacc "
                        "(Ploeg's degraded CACC on the radar, 1 s time gap); default acc")
-
-
-def world_overrides_from_args(args: argparse.Namespace) -> WorldOverrides:
-    """--channel (with --channel-set), --controller, --acc and --radar-range-m."""
-    return WorldOverrides(
-        channel=channel_from_args(args),
-        cooperative=Cooperative(args.controller) if args.controller else None,
-        acc_law=AccLaw(args.acc) if args.acc else None,
-        radar_range_m=args.radar_range_m)
 
 
 def add_detector_argument(p: argparse.ArgumentParser, live: bool = False,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
@@ -13,7 +12,7 @@ from sim_harness.attack.catalog import ThreatError
 from sim_harness.cli.args import (
     add_channel_arguments,
     add_controller_arguments,
-    world_overrides_from_args,
+    world_overrides,
 )
 from sim_harness.experiments.matrix import DEFENDERS, attack_names
 from sim_harness.experiments.veremi import ExportSpec, export, manifest_digest
@@ -43,7 +42,6 @@ def export_main(args: argparse.Namespace) -> int:
     try:
         attacks = attack_names(args.attacks)
         sc = scenario(args.scenario)
-        sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
     except (ThreatError, ScenarioError, ValueError) as err:
         raise UsageError(str(err)) from None
     out: Path = args.out
@@ -54,8 +52,8 @@ def export_main(args: argparse.Namespace) -> int:
     def progress(message: str) -> None:
         print(f"dataset: {message}", file=sys.stderr)
 
-    manifest = export(ExportSpec(sc, attacks, args.runs, args.seed, args.defender), out,
-                      progress)
+    manifest = export(ExportSpec(sc.name, attacks, args.runs, args.seed, args.defender,
+                                 world_overrides(args)), out, progress)
     files = sum(len(r["files"]) for r in manifest["runs"])
     print(f"wrote {out}: {len(manifest['runs'])} runs, {files} files in "
           f"{time.monotonic() - started:.0f} s; sha256 {manifest_digest(out)[:16]}")

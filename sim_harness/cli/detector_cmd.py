@@ -181,10 +181,9 @@ def build_main(args: argparse.Namespace) -> int:
     from sim_harness.cli.threat_cmd import matrix_progress
     from sim_harness.detectors.characterise import characterise, write_rates
     from sim_harness.experiments.matrix import MatrixSpec
-    from sim_harness.plan.scenarios import scenario
 
     for target in targets:  # the cards' per-attack rates, at the defaults of characterise
-        spec = MatrixSpec(scenario("S1"), detector_model=str(target))
+        spec = MatrixSpec("S1", detector_model=str(target))
         section = characterise(spec, progress=matrix_progress(
             (len(spec.attacks) + 1) * spec.seeds, f"characterising {target.stem}"))
         print(f"wrote {write_rates(str(target), section)}: rates by attack")
@@ -193,7 +192,7 @@ def build_main(args: argparse.Namespace) -> int:
 
 def characterise_main(args: argparse.Namespace) -> int:
     from sim_harness.attack.catalog import SYBIL_ATTACKS, ThreatError
-    from sim_harness.cli.args import channel_from_args, detector_model_from_args
+    from sim_harness.cli.args import channel_overrides, detector_model_from_args
     from sim_harness.detectors.characterise import characterise, describe, write_rates
     from sim_harness.experiments.matrix import MatrixSpec, attack_names
     from sim_harness.plan.scenarios import ScenarioError, scenario
@@ -209,14 +208,12 @@ def characterise_main(args: argparse.Namespace) -> int:
         sc = scenario(args.scenario)
     except (ThreatError, ScenarioError) as err:
         raise UsageError(str(err)) from None
-    from dataclasses import replace
-
-    sc = replace(sc, world=replace(sc.world, channel=channel_from_args(args)))
     from sim_harness.cli.threat_cmd import matrix_progress
 
     progress = matrix_progress((len(attacks) + 1) * args.seeds, args.model)
-    section = characterise(MatrixSpec(sc, attacks, seeds=args.seeds, seed=args.seed,
-                                      detector_model=model), args.channel,
+    section = characterise(MatrixSpec(sc.name, attacks, seeds=args.seeds, seed=args.seed,
+                                      detector_model=model,
+                                      overrides=channel_overrides(args)), args.channel,
                            None if args.json else progress, args.workers)
     written = write_rates(model, section) if args.write else None
     if args.json:

@@ -14,7 +14,7 @@ from sim_harness.cli.args import (
     add_detector_argument,
     detector_model_from_args,
     vehicle_ids,
-    world_overrides_from_args,
+    world_overrides,
 )
 from sim_harness.plan.baselines import LIVE_DEFENDERS
 
@@ -152,7 +152,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          onset_m=args.onset_m, distance_m=args.distance_m,
                          model=Path(model), can=args.can,
                          rig_timeouts=args.timeouts == "rig",
-                         world=world_overrides_from_args(args), fallback=args.fallback,
+                         overrides=world_overrides(args), fallback=args.fallback,
                          can_log=_absolute(args.can_log),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
                          router=router.endpoint if router else args.router)
@@ -230,7 +230,7 @@ def live_main(args: argparse.Namespace) -> int:
                             distance_m=args.distance_m, listen=args.listen,
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
-                            world=world_overrides_from_args(args), fallback=args.fallback,
+                            overrides=world_overrides(args), fallback=args.fallback,
                             can_log=_absolute(args.can_log))
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)

@@ -43,11 +43,11 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.runtime.model_card import ModelCardError
     from onboard.runtime.plotting import PlotUnavailable
     from onboard.runtime.resources import ResourceError
+    from sim_harness.plan.params import PlanError
     from sim_harness.plan.scenarios import ScenarioError
-    from sim_harness.study.params import StudyError
 
     return (UsageError, ConfigError, GameError, ModelCardError, PlotUnavailable,
-            ResourceError, ScenarioError, StudyError)
+            ResourceError, ScenarioError, PlanError)
 
 
 def main(argv: list[str] | None = None) -> int:

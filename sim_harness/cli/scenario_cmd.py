@@ -6,30 +6,30 @@ import argparse
 import dataclasses
 import json
 import math
-from dataclasses import replace
 from enum import Enum
 from pathlib import Path
+from typing import Any
 
-from onboard.core.config import DecisionRule, DefenderKind, Fallback
+from onboard.core.config import DefenderKind
 from onboard.core.payoffs import PayoffConfig
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
 from onboard.runtime.plotting import PlotUnavailable
-from sim_harness.attack.strategy import AttackKind
 from sim_harness.cli.args import (
     add_channel_arguments,
     add_detector_argument,
     add_scenario_arguments,
     chance_rates_from_args,
     channel_from_args,
+    channel_overrides,
+    cli_job,
     detector_model_from_args,
-    scenario_from_args,
+    overrides_from_args,
 )
 from sim_harness.experiments.pool import Job, run_jobs, seeds
-from sim_harness.model.channel import PROFILES, ChannelConfig, stationary_loss
+from sim_harness.model.channel import PROFILES, stationary_loss
 from sim_harness.model.metrics import window_utilities
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import ALIASES, BASELINES, NAMES
-from sim_harness.plan.scenarios import scenario, with_overrides
 from sim_harness.reporting.plots import plot_compare
 from sim_harness.virtual.summary import seeds_summary
 
@@ -72,18 +72,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Job], list[str]]:
-    sc = scenario_from_args(args)
-    detector = detector_model_from_args(args)
-    chance = chance_rates_from_args(args, detector)
-    jobs, names = [], []
-    for baseline in baselines:
-        for seed in seeds(args.seed, args.seeds):
-            jobs.append(Job(sc, baseline, seed, DecisionRule(args.policy), args.dwell_s,
-                            record=bool(args.plot), defended=args.defend,
-                            detector_model=detector, fallback=Fallback(args.fallback),
-                            chance_rates=chance))
-            names.append(baseline)
-    return jobs, names
+    overrides = overrides_from_args(args)
+    jobs = [cli_job(args.scenario, baseline, seed, overrides, record=bool(args.plot))
+            for baseline in baselines for seed in seeds(args.seed, args.seeds)]
+    return jobs, [j.plan.defender for j in jobs]
 
 
 def _grouped(names: list[str], results: list[RunResult]) -> dict[str, list[RunResult]]:
@@ -156,7 +148,7 @@ def run_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({args.defender: summary}, indent=2))
     else:
-        world = jobs[0].scenario.world
+        world = jobs[0].plan.scenario.world
         _print_table({args.defender: summary}, None, loss=world.channel != PROFILES["ideal"])
         if world.duration_s is not None:
             _print_string_stability({args.defender: summary})
@@ -172,7 +164,7 @@ def compare_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summaries, indent=2))
     else:
-        sc = scenario_from_args(args)
+        sc = jobs[0].plan.scenario
         print(f"{sc.name}: {sc.description}; channel {args.channel}; seeds "
               f"{args.seed}..{args.seed + args.seeds - 1}")
         ideal = sc.world.channel == PROFILES["ideal"]
@@ -187,18 +179,15 @@ def compare_main(args: argparse.Namespace) -> int:
 
 
 def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None,
-                channel: ChannelConfig | None = None, chance_rates: str = "card"
+                channel: dict[str, Any] | None = None, chance_rates: str = "card"
                 ) -> list[dict]:
-    base = scenario("S1")
-    if channel is not None:
-        base = replace(base, world=replace(base.world, channel=channel))
+    """``channel``: ``channel.*`` overrides (``args.channel_overrides``)."""
+    overrides: dict[str, Any] = {"detector.model": detector_model or "stochastic",
+                                 "detector.chance_rates": chance_rates, **(channel or {})}
     utilities = PayoffConfig(alpha_m=30.0)
     pairings = [(atk, dfn) for atk in ("greedy", "intelligent") for dfn in ("rule", "game")]
-    jobs = []
-    for atk, dfn in pairings:
-        sc = with_overrides(base, attacker=AttackKind(atk))
-        jobs += [Job(sc, dfn, seed, detector_model=detector_model,
-                     chance_rates=chance_rates) for seed in seeds(first_seed, n_seeds)]
+    jobs = [cli_job("S1", dfn, seed, {**overrides, "attack.kind": atk}, record=True)
+            for atk, dfn in pairings for seed in seeds(first_seed, n_seeds)]
     results = run_jobs(jobs)
     tpr, fpr = 0.34, 0.0
     if detector_model is not None:
@@ -230,7 +219,7 @@ def table1_rows(first_seed: int, n_seeds: int, detector_model: str | None = None
 
 def table1_main(args: argparse.Namespace) -> int:
     model = detector_model_from_args(args)
-    rows = table1_rows(args.seed, args.seeds, model, channel_from_args(args),
+    rows = table1_rows(args.seed, args.seeds, model, channel_overrides(args),
                        chance_rates_from_args(args, model))
     if args.json:
         print(json.dumps(rows, indent=2))

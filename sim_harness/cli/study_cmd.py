@@ -65,7 +65,7 @@ def parameter_table(scenario_name: str) -> list[str]:
     from onboard.core.schema import describe
     from sim_harness.attack.strategy import KMH
     from sim_harness.model.channel import PROFILES
-    from sim_harness.study.params import PARAMETERS, plan
+    from sim_harness.plan.params import PARAMETERS, plan
 
     p = plan(scenario_name, "game", {}, 0)
     world, attack, defence = p.scenario.world, p.scenario.attack, p.defence
@@ -91,6 +91,8 @@ def parameter_table(scenario_name: str) -> list[str]:
             return getattr(world.channel, field)
         if space == "attack":
             return getattr(attack, field)
+        if space == "threat":  # of the scenario's attack, where it takes that parameter
+            return attack.resolved().get(field, "-")
         if space == "payoffs":
             return getattr(defence.cycle.payoffs, field)
         return getattr(getattr(defence.cycle, space), field)

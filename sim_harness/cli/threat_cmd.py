@@ -8,7 +8,6 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 from onboard.runtime.cliutil import UsageError, int_at_least, positive_int
@@ -18,9 +17,8 @@ from sim_harness.cli.args import (
     add_controller_arguments,
     add_detector_argument,
     chance_rates_from_args,
-    channel_table_from_args,
     detector_model_from_args,
-    world_overrides_from_args,
+    world_overrides,
 )
 from sim_harness.experiments.matrix import (
     DEFENDERS,
@@ -124,31 +122,16 @@ def matrix_progress(total: int, label: str = "matrix") -> Callable[[str], None]:
     return say
 
 
-def study_fixed(args: argparse.Namespace) -> dict[str, object]:
-    """The study parameters that make the world the CLI asks for: the radio (profile and
-    the parameters over it) and the laws."""
-    table = channel_table_from_args(args)
-    fixed: dict[str, object] = {"channel.profile": table.pop("profile", "ideal")}
-    fixed.update({f"channel.{k}": v for k, v in table.items()})
-    if args.controller:
-        fixed["world.cooperative"] = args.controller
-    if args.acc:
-        fixed["world.acc_law"] = args.acc
-    if args.radar_range_m is not None:
-        fixed["world.radar_range_m"] = args.radar_range_m
-    return fixed
-
-
 def _on_the_engine(args: argparse.Namespace, spec: MatrixSpec) -> dict:
+    from sim_harness.plan.params import PlanError
     from sim_harness.study.engine import Interrupted, progress_printer
-    from sim_harness.study.params import StudyError
 
     if args.scheduler and args.workers:
         raise UsageError("--workers sizes the local cluster; with --scheduler the cluster has "
                          "the workers it has")
     out = Path(args.sweep)
     try:
-        matrix, outcome = sweep_matrix(spec, study_fixed(args), out, args.scheduler,
+        matrix, outcome = sweep_matrix(spec, out, args.scheduler,
                                        args.workers, None if args.json else progress_printer())
     except Interrupted as stop:
         o = stop.outcome
@@ -156,7 +139,7 @@ def _on_the_engine(args: argparse.Namespace, spec: MatrixSpec) -> dict:
               f"runs are in {out / 'runs.parquet'}; the same command runs the rest",
               file=sys.stderr)
         raise SystemExit(130) from None
-    except StudyError as err:
+    except PlanError as err:
         raise UsageError(f"matrix --sweep: {err}") from None
     if not args.json:
         print(f"matrix on the sweep engine: {outcome.runs_total} runs, {outcome.runs_new} new, "
@@ -172,13 +155,10 @@ def matrix_main(args: argparse.Namespace) -> int:
     except (ThreatError, ScenarioError) as err:
         raise UsageError(str(err)) from None
     defenders = _defenders(args.defenders)
-    try:
-        sc = replace(sc, world=world_overrides_from_args(args).over(sc.world))
-    except ValueError as err:
-        raise UsageError(str(err)) from None
     model = detector_model_from_args(args)
-    spec = MatrixSpec(sc, attacks, defenders, args.seeds, args.seed, model,
-                      chance_rates_from_args(args, model, (NO_ATTACK, *attacks)))
+    spec = MatrixSpec(sc.name, attacks, defenders, args.seeds, args.seed, model,
+                      chance_rates_from_args(args, model, (NO_ATTACK, *attacks)),
+                      world_overrides(args))
     total = (len(attacks) + 1) * len(defenders) * args.seeds
     started = time.monotonic()
     if args.sweep:

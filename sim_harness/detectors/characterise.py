@@ -22,7 +22,7 @@ from typing import Any
 
 from sim_harness.attack.catalog import SYBIL_ATTACKS
 from sim_harness.experiments.matrix import NO_ATTACK, MatrixSpec, run_matrix
-from sim_harness.plan.scenarios import Scenario
+from sim_harness.plan.scenarios import Scenario, scenario
 
 DEFENDER = "none"
 
@@ -35,7 +35,7 @@ def characterise(spec: MatrixSpec, channel: str = "ideal",
     from sim_harness.study.version import code_version
 
     spec = MatrixSpec(spec.scenario, spec.attacks, (DEFENDER,), spec.seeds, spec.seed,
-                      spec.detector_model)
+                      spec.detector_model, overrides=spec.overrides)
     matrix = run_matrix(spec, progress, workers)
     attacks: dict[str, dict[str, Any]] = {}
     for name in spec.attacks:
@@ -49,7 +49,7 @@ def characterise(spec: MatrixSpec, channel: str = "ideal",
     return {
         "source": "platoon-sim detector characterise: the catalog's matrix with the defender "
                   "none (the target's detector scores, nobody acts), per cycle scored",
-        "scenario": spec.scenario.name, "channel": channel, "defender": DEFENDER,
+        "scenario": scenario(spec.scenario).name, "channel": channel, "defender": DEFENDER,
         "seeds": spec.seeds, "first_seed": spec.seed, "code_version": code_version(),
         "benign": {"fpr": benign["fpr"], "cycles": benign["detection_counts"]["tn"]
                    + benign["detection_counts"]["fp"], "runs": benign["runs"]},

@@ -14,16 +14,15 @@ import csv
 import math
 import statistics
 import textwrap
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sim_harness.attack.catalog import CATALOG, SYBIL_ATTACKS, ThreatError, threat_spec
 from sim_harness.attack.strategy import AttackKind
-from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.experiments.pool import Job, job, run_jobs
 from sim_harness.plan.baselines import DEFENDED
-from sim_harness.plan.scenarios import Scenario
 
 if TYPE_CHECKING:
     from sim_harness.study.spec import Study
@@ -44,7 +43,7 @@ def attack_names(text: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True, slots=True)
 class MatrixSpec:
-    scenario: Scenario
+    scenario: str  # a scenario's name; its world as ``overrides`` make it
     attacks: tuple[str, ...] = tuple(CATALOG)
     defenders: tuple[str, ...] = DEFENDERS
     seeds: int = 20
@@ -53,29 +52,30 @@ class MatrixSpec:
     # the chance node's rates (onboard.runtime.model_card.chance_rates), or "attack": each
     # cell's defender takes its detector's rates on the attack of that cell
     chance_rates: str = "card"
+    # the plan's dotted overrides of the world (radio, laws): sim_harness.plan.params
+    overrides: Mapping[str, Any] = field(default_factory=dict)
 
 
-def attacked(sc: Scenario, name: str) -> Scenario:
-    """The scenario with the attack ``name`` at its defaults (the scenario's onset, link and
-    strategy), or without an attack for ``none``."""
-    if name == NO_ATTACK:
-        return replace(sc, attack=replace(sc.attack, kind=AttackKind.NONE))
-    keep = sc.attack.params if name == sc.attack.threat else ()
-    return replace(sc, attack=replace(sc.attack, threat=name, params=keep))
+def attack_overrides(name: str) -> dict[str, Any]:
+    """The attack ``name`` at its defaults (the scenario's onset, link and strategy), or no
+    attack for ``none``, as the plan's overrides."""
+    return {"attack.kind": AttackKind.NONE.value} if name == NO_ATTACK \
+        else {"attack.threat": name}
 
 
 def jobs(spec: MatrixSpec) -> list[tuple[str, str, Job]]:
     out = []
     for name in (NO_ATTACK, *spec.attacks):
-        sc = attacked(spec.scenario, name)
         chance = spec.chance_rates
         if chance == "attack":
             chance = "card" if name == NO_ATTACK else name
+        overrides = {**spec.overrides, **attack_overrides(name),
+                     "detector.model": spec.detector_model or "stochastic",
+                     "detector.chance_rates": chance}
         for defender in spec.defenders:
             for seed in range(spec.seed, spec.seed + spec.seeds):
-                out.append((name, defender, Job(sc, defender, seed, record=False,
-                                                detector_model=spec.detector_model,
-                                                chance_rates=chance)))
+                out.append((name, defender, job(spec.scenario, defender, seed, overrides,
+                                                record=False)))
     return out
 
 
@@ -169,43 +169,42 @@ def run_matrix(spec: MatrixSpec, progress: Callable[[str], None] | None = None,
 STUDY_NAME = "matrix"
 
 
-def matrix_study(spec: MatrixSpec, fixed: dict[str, Any]) -> Study:
+def matrix_study(spec: MatrixSpec) -> Study:
     """The matrix as a study of the sweep engine: one linked axis ``attack`` (``none``
-    first), the defenders and seeds of ``spec``; ``fixed``: the study parameters that make
-    the world ``spec.scenario`` over the scenario of that name (channel, laws)."""
+    first), the defenders and seeds of ``spec``, its overrides as the fixed parameters."""
     from sim_harness.study.spec import parse
 
-    cases: list[dict[str, Any]] = [{"name": NO_ATTACK, "attack.kind": AttackKind.NONE.value}]
+    cases: list[dict[str, Any]] = [{"name": NO_ATTACK, **attack_overrides(NO_ATTACK)}]
     for name in spec.attacks:
-        case: dict[str, Any] = {"name": name, "attack.threat": name}
+        case: dict[str, Any] = {"name": name, **attack_overrides(name)}
         if spec.chance_rates == "attack":
             case["detector.chance_rates"] = name
         cases.append(case)
-    fixed = dict(fixed)
+    fixed = dict(spec.overrides)
     if spec.detector_model is not None:
         fixed["detector.model"] = spec.detector_model
     if spec.chance_rates not in ("card", "attack"):
         fixed["detector.chance_rates"] = spec.chance_rates
-    doc = {"study": {"name": STUDY_NAME, "scenario": spec.scenario.name,
+    doc = {"study": {"name": STUDY_NAME, "scenario": spec.scenario,
                      "defenders": list(spec.defenders), "seeds": spec.seeds,
                      "seed": spec.seed},
            "fixed": fixed, "grid": {"attack": cases}}
     return parse(doc, STUDY_NAME)
 
 
-def sweep_matrix(spec: MatrixSpec, fixed: dict[str, Any], out: Path,
+def sweep_matrix(spec: MatrixSpec, out: Path,
                  scheduler: str | None = None, workers: int | None = None,
                  progress: Callable[[int, int, int, float], None] | None = None
                  ) -> tuple[dict[str, dict[str, dict[str, Any]]], Any]:
     """The matrix on the sweep engine (Dask; resumable: runs already in ``out``'s
     ``runs.parquet`` are not run again), and the sweep's outcome."""
+    from sim_harness.plan.params import PlanError
     from sim_harness.study.engine import Store, sweep, tasks
-    from sim_harness.study.params import StudyError
 
-    study = matrix_study(spec, fixed)
+    study = matrix_study(spec)
     outcome = sweep(study, out, scheduler, workers, progress)
     if outcome.runs_failed:
-        raise StudyError(f"{outcome.runs_failed} runs failed (the first: "
+        raise PlanError(f"{outcome.runs_failed} runs failed (the first: "
                          f"{outcome.failures[0]}); the same command runs them again")
     rows = Store(out).rows
     grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}

@@ -1,4 +1,4 @@
-"""Batches of runs: every baseline of a scenario, over seeds, on all cores."""
+"""Batches of planned runs (every baseline of a scenario, over seeds) on all cores."""
 
 from __future__ import annotations
 
@@ -7,33 +7,37 @@ import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
-from onboard.core.config import DecisionRule, Fallback
 from sim_harness.model.result import RunResult
-from sim_harness.plan.scenarios import Scenario, defence_for, scenario_for_baseline
+from sim_harness.plan.params import RunPlan, coerce, plan
 from sim_harness.virtual.world import run
 
 
 @dataclass(frozen=True, slots=True)
 class Job:
-    scenario: Scenario
-    baseline: str
-    seed: int
-    rule: DecisionRule = DecisionRule.SAMPLE
-    acc_dwell_s: float = 0.0
+    """One run to make: its plan (:func:`sim_harness.plan.params.plan`) and whether to keep
+    its step record."""
+
+    plan: RunPlan
     record: bool = True
-    defended: tuple[int, ...] = (3,)
-    detector_model: str | None = None  # an ONNX detector instead of the stochastic model
-    fallback: Fallback = Fallback.ACC
-    chance_rates: str = "card"  # which of the detector's characterised rates the game takes
+
+    @property
+    def name(self) -> str:
+        return f"{self.plan.scenario.name} {self.plan.defender} seed {self.plan.seed}"
+
+
+def job(scenario: str, defender: str, seed: int, overrides: dict[str, Any] | None = None,
+        record: bool = True) -> Job:
+    """The job of a scenario's name, a defender (a baseline), dotted overrides (raw values,
+    coerced here) and a seed."""
+    coerced = {name: coerce(name, value) for name, value in (overrides or {}).items()}
+    return Job(plan(scenario, defender, coerced, seed), record)
 
 
 def run_job(job: Job) -> RunResult:
-    sc = scenario_for_baseline(job.scenario, job.baseline)
-    defence = defence_for(job.baseline, job.rule, job.acc_dwell_s, seed=job.seed,
-                          defended=job.defended, detector_model=job.detector_model,
-                          fallback=job.fallback, chance_rates=job.chance_rates)
-    return run(sc.world, sc.attack, defence, job.seed, record=job.record)
+    p = job.plan
+    return run(p.scenario.world, p.scenario.attack, p.defence, p.seed, record=job.record)
 
 
 def run_jobs(jobs: list[Job], progress: Callable[[str], None] | None = None,
@@ -46,12 +50,12 @@ def run_jobs(jobs: list[Job], progress: Callable[[str], None] | None = None,
     if workers <= 1 or len(jobs) <= 1:
         for i, job in enumerate(jobs):
             results.append(run_job(job))
-            progress(f"[{i + 1}/{len(jobs)}] {job.scenario.name} {job.baseline} seed {job.seed}")
+            progress(f"[{i + 1}/{len(jobs)}] {job.name}")
         return results
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for i, (job, result) in enumerate(zip(jobs, pool.map(run_job, jobs), strict=True)):
             results.append(result)
-            progress(f"[{i + 1}/{len(jobs)}] {job.scenario.name} {job.baseline} seed {job.seed}")
+            progress(f"[{i + 1}/{len(jobs)}] {job.name}")
     return results
 
 

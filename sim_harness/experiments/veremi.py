@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,6 @@ from onboard.core.config import CycleConfig
 from onboard.core.features import FEATURE_NAMES, Features, claimed_gap_m
 from onboard.core.messages import Beacon, EgoSample
 from sim_harness.attack.catalog import ATTACK_CODES
-from sim_harness.plan.scenarios import Scenario, defence_for
 
 CODE_NAMES = {code: name for name, code in ATTACK_CODES.items()}
 
@@ -120,30 +119,36 @@ def write_run(log: BeaconLog, out: Path, run: int, attacker: int, code: int,
 
 @dataclass(frozen=True, slots=True)
 class ExportSpec:
-    scenario: Scenario
+    scenario: str  # a scenario's name, its world as ``overrides`` make it
     attacks: tuple[str, ...]
     runs: int = 1
     seed: int = 0
     defender: str = "none"  # who drives the target: the attacked world as it unfolds
+    overrides: Mapping[str, Any] = field(default_factory=dict)  # the plan's dotted names
 
 
 def export(spec: ExportSpec, out: Path, progress: Callable[[str], None] | None = None
            ) -> dict[str, Any]:
     """Every (attack, run) of ``spec`` as VeReMi logs under ``out/<attack>/``; the
     manifest (also written as ``out/manifest.json``)."""
+    from sim_harness.experiments.matrix import attack_overrides
+    from sim_harness.experiments.pool import job
     from sim_harness.study.version import code_version
     from sim_harness.virtual.world import run as run_world
 
-    sc = spec.scenario
     entries = []
+    # the world the logs are of, as the plan makes it (the manifest's scenario and radio)
+    sc = job(spec.scenario, spec.defender, spec.seed,
+             {**spec.overrides, **attack_overrides("none")}).plan.scenario
     for name in spec.attacks:
-        attack = replace(sc.attack, threat=name,
-                         params=sc.attack.params if name == sc.attack.threat else ())
         for i in range(spec.runs):
             seed = spec.seed + i
             log = BeaconLog()
-            defence = defence_for(spec.defender, seed=seed)
-            result = run_world(sc.world, attack, defence, seed, record=False, log=log)
+            planned = job(spec.scenario, spec.defender, seed,
+                          {**spec.overrides, **attack_overrides(name)}).plan
+            attack = planned.scenario.attack
+            result = run_world(planned.scenario.world, attack, planned.defence, seed,
+                               record=False, log=log)
             files = write_run(log, out / name, i, attack.sender_id, ATTACK_CODES[name],
                               range(2, sc.world.n_vehicles + 1))
             entries.append({"attack": name, "attackType": ATTACK_CODES[name], "run": i,

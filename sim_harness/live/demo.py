@@ -7,22 +7,21 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.core.config import Fallback
 from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
+from sim_harness.experiments.pool import job
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.harness import LiveConfig, LiveError, StepView, live_summary
 from sim_harness.live.radio import link_name
 from sim_harness.live.rig import LiveRig
-from sim_harness.model.platoon import WorldOverrides
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import LIVE_DEFENDERS, baseline
-from sim_harness.plan.scenarios import defence_for, scenario
 from sim_harness.virtual.world import initial_positions, run
 
 DEFENDERS = LIVE_DEFENDERS
@@ -43,8 +42,9 @@ class DemoConfig:
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
-    # the radio (the medium's and the daemons' beacon interval), the controllers
-    world: WorldOverrides = field(default_factory=WorldOverrides)
+    # the world's overrides by the plan's dotted names (sim_harness.plan.params): the radio
+    # (the medium's and the daemons' beacon interval), the laws
+    overrides: Mapping[str, Any] = field(default_factory=dict)
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
@@ -76,12 +76,19 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                  ) -> dict[str, Any]:
     chosen = baseline(name)
     policy, alpha_m = chosen.defender.value, chosen.alpha_m
-    sc = scenario(cfg.scenario)
-    world = cfg.world.over(sc.world)
-    if cfg.distance_m is not None:
-        world = replace(world, distance_m=cfg.distance_m)
-    onset_m = sc.attack.onset_m if cfg.onset_m is None else cfg.onset_m
     sender, receiver = cfg.link
+    overrides: dict[str, Any] = {**cfg.overrides, "attack.sender_id": sender,
+                                 "attack.receiver_id": receiver,
+                                 "defended": list(cfg.defended), "detector.model": str(cfg.model),
+                                 "policy.fallback": cfg.fallback}
+    if cfg.distance_m is not None:
+        overrides["world.distance_m"] = cfg.distance_m
+    if cfg.onset_m is not None:
+        overrides["attack.onset_m"] = cfg.onset_m
+    # the same plan for the live run's world and the virtual run beside it
+    planned = job(cfg.scenario, chosen.name, cfg.seed, overrides).plan
+    world, attack = planned.scenario.world, planned.scenario.attack
+    onset_m = attack.onset_m
     start = initial_positions(world)[receiver - 1]
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
     if cfg.can == "vcan" and channels is None:
@@ -124,11 +131,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
     injector = {"attached": [], "detached": []} if events is None else {
         kind: [round(wall - result.live.start_wall_s, 3) for wall, link in getattr(events, kind)
                if link == (sender, receiver)] for kind in ("attached", "detached")}
-    virtual = run(world,
-                  replace(sc.attack, onset_m=onset_m, sender_id=sender, receiver_id=receiver),
-                  defence_for(chosen.name, seed=cfg.seed, defended=cfg.defended,
-                              detector_model=str(cfg.model),
-                              fallback=Fallback(cfg.fallback)), cfg.seed, record=True)
+    virtual = run(world, attack, planned.defence, cfg.seed, record=True)
     daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
     say(f"  {'collided' if result.collided else 'no collision'}, min gap "
         f"{result.min_gap_m:.2f} m (virtual time {virtual.min_gap_m:.2f} m)")

@@ -12,7 +12,8 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,15 +21,15 @@ import numpy as np
 
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
+from sim_harness.experiments.pool import job
 from sim_harness.live.daemons import DaemonSpec, daemon_validity
 from sim_harness.live.demo import vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, link_counts
 from sim_harness.live.radio import link_name
 from sim_harness.live.rig import LiveRig
-from sim_harness.model.platoon import StepView, WorldOverrides
+from sim_harness.model.platoon import StepView
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import baseline
-from sim_harness.plan.scenarios import scenario
 
 REFRESH_S = 0.5  # the view, twice a second
 IN_FLIGHT_S = 0.05  # a falsified beacon this soon after the detach was sent before it
@@ -48,7 +49,8 @@ class SessionConfig:
     rig_timeouts: bool = True
     heartbeat_timeout_s: float = 0.3
     # the radio (the medium's and the daemons' beacon interval), the controllers
-    world: WorldOverrides = field(default_factory=WorldOverrides)
+    # the world's overrides by the plan's dotted names (sim_harness.plan.params)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     model: Path = field(default_factory=model_path)
@@ -261,10 +263,12 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
     """The session; its summary (the --json object)."""
     chosen = baseline(cfg.defender)
     policy, alpha_m = chosen.defender.value, chosen.alpha_m
-    sc = scenario(cfg.scenario)
-    world = cfg.world.over(sc.world)
+    # the world of the one plan; the attack is whatever injector is dropped in by hand
+    overrides: dict[str, Any] = {**cfg.overrides, "attack.kind": "none",
+                                 "defended": list(cfg.defended)}
     if cfg.distance_m is not None:
-        world = replace(world, distance_m=cfg.distance_m)
+        overrides["world.distance_m"] = cfg.distance_m
+    world = job(cfg.scenario, cfg.defender, cfg.seed, overrides).plan.scenario.world
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
     if cfg.can == "vcan" and channels is None:
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
@@ -286,7 +290,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         assert rig.world is not None
         world_ = rig.world
         client = cfg.router is not None
-        say(f"platoon: {sc.name}, zenoh at {rig.endpoint}"
+        say(f"platoon: {cfg.scenario}, zenoh at {rig.endpoint}"
             f"{' (a router: every session its client)' if client else ''}; daemons on "
             f"{', '.join(f'vehicle {v}' for v in cfg.defended)}")
         say(f"attack: platoon-attack --connect {rig.endpoint}"

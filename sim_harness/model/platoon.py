@@ -14,10 +14,9 @@ the link, the mode source and the clock (:class:`VirtualClock`, or the wall cloc
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -151,25 +150,6 @@ class WorldConfig:
             return self.duration_s + 1.0
         return (self.cruise_mps / self.leader_accel_mps2
                 + 2.0 * self.distance_m / self.cruise_mps + 60.0)
-
-
-@dataclass(frozen=True, slots=True)
-class WorldOverrides:
-    """What a run sets over its scenario's world, each None for the scenario's: the radio,
-    the cooperative law, the ACC law and the radar's range (the --channel, --controller,
-    --acc and --radar-range-m of the virtual and the live commands alike)."""
-
-    channel: ChannelConfig | None = None
-    cooperative: Cooperative | None = None
-    acc_law: AccLaw | None = None
-    radar_range_m: float | None = None
-
-    def over(self, world: WorldConfig) -> WorldConfig:
-        """``world`` with these set (refused as WorldConfig refuses them, e.g. a beacon
-        interval shorter than the step)."""
-        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                   if getattr(self, f.name) is not None}
-        return replace(world, **changes) if changes else world
 
 
 class Disturbances(NamedTuple):

@@ -80,41 +80,6 @@ def scenario(name: str) -> Scenario:
     raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
 
 
-def with_overrides(base: Scenario, *, gamma: float | None = None,
-                   vmax_kmh: float | None = None, onset_m: float | None = None,
-                   traffic: TrafficLevel | None = None, attacker: AttackKind | None = None,
-                   no_attack: bool = False, threat: str | None = None,
-                   threat_params: Mapping[str, object] | None = None,
-                   onset_s: float | None = None, all_links: bool = False,
-                   link: tuple[int, int] | None = None) -> Scenario:
-    attack = base.attack
-    try:
-        if threat is not None:
-            attack = replace(attack, threat=threat, params=())
-        if threat_params:
-            attack = attack.with_params(threat_params)
-        if onset_s is not None:
-            attack = replace(attack, onset_s=onset_s)
-        if all_links:
-            attack = replace(attack, all_links=True)
-        if link is not None:
-            attack = replace(attack, sender_id=link[0], receiver_id=link[1])
-        if gamma is not None:
-            attack = replace(attack, gamma=gamma)
-        if vmax_kmh is not None:
-            attack = replace(attack, vmax_mps=vmax_kmh * KMH)
-        if onset_m is not None:
-            attack = replace(attack, onset_m=onset_m)
-        if attacker is not None:
-            attack = replace(attack, kind=attacker)
-        if no_attack:
-            attack = replace(attack, kind=AttackKind.NONE)
-    except ValueError as err:
-        raise ScenarioError(str(err)) from err
-    world = base.world if traffic is None else replace(base.world, traffic=traffic)
-    return replace(base, world=world, attack=attack)
-
-
 # how each command names the settings check_run judges: the CLI's flags, a study's names
 CLI_NAMES = {"onset_m": "--onset-m", "link": "--link", "defended": "--defend"}
 STUDY_NAMES = {"onset_m": "attack.onset_m", "link": "attack.sender_id->receiver_id",

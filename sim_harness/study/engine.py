@@ -21,7 +21,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sim_harness.study.params import StudyError
+from sim_harness.plan.params import PlanError
 from sim_harness.study.run import model_sha256, plain, run_batch, run_key
 from sim_harness.study.spec import Study
 from sim_harness.study.version import code_version
@@ -122,7 +122,7 @@ def require() -> None:
                if importlib.util.find_spec(m.split(".")[0]) is None
                or importlib.util.find_spec(m) is None]
     if missing:
-        raise StudyError(f"a sweep needs {' and '.join(missing)}: "
+        raise PlanError(f"a sweep needs {' and '.join(missing)}: "
                          "pip install 'platoon-guard[study]'")
 
 
@@ -133,10 +133,10 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
     try:
         table = pq.read_table(path)
     except (OSError, ValueError) as err:  # ArrowInvalid is a ValueError
-        raise StudyError(f"{path}: not a study's results ({err}); move it away to start "
+        raise PlanError(f"{path}: not a study's results ({err}); move it away to start "
                          "afresh") from None
     if "key" not in table.column_names:
-        raise StudyError(f"{path}: has no key column: not a study's results")
+        raise PlanError(f"{path}: has no key column: not a study's results")
     return table.to_pylist()
 
 
@@ -177,7 +177,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
-        raise StudyError("a sweep runs on Dask: pip install 'platoon-guard[study]'"
+        raise PlanError("a sweep runs on Dask: pip install 'platoon-guard[study]'"
                          ) from None
     import dask
 
@@ -206,7 +206,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                 else:
                     client = Client(scheduler, timeout="10s")
             except (OSError, TimeoutError, ValueError) as err:
-                raise StudyError(f"no Dask scheduler at {scheduler}: {err}") from None
+                raise PlanError(f"no Dask scheduler at {scheduler}: {err}") from None
         try:
             yield client
         finally:
@@ -260,7 +260,7 @@ def sweep(study: Study, out: Path, scheduler: str | None = None, workers: int | 
                     outcome.workers = len(client.scheduler_info(n_workers=-1)["workers"])
                     outcome.scheduler = scheduler or "local"
                     if outcome.workers == 0:
-                        raise StudyError(f"the Dask scheduler {scheduler} has no workers")
+                        raise PlanError(f"the Dask scheduler {scheduler} has no workers")
                     _same_code(client)
                     parts = batches(todo, run_s, outcome.workers)
                     outcome.batch_runs = len(parts[0])
@@ -281,7 +281,7 @@ def _same_code(client: Any) -> None:
     other = {addr: v for addr, v in theirs.items() if v != here}
     if other:
         addr, version = sorted(other.items())[0]
-        raise StudyError(f"{len(other)} of {len(theirs)} Dask workers run other code than this "
+        raise PlanError(f"{len(other)} of {len(theirs)} Dask workers run other code than this "
                          f"one ({addr}: {version}, here: {here}); install the same "
                          f"platoon-guard on every worker")
 

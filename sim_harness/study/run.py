@@ -21,7 +21,7 @@ from typing import Any
 
 from onboard.runtime.model_card import card_path, checks_card_path
 from sim_harness.model.result import RunResult
-from sim_harness.study.params import plan
+from sim_harness.plan.params import plan
 from sim_harness.virtual.summary import detection_columns, run_summary
 from sim_harness.virtual.world import run
 

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_harness.study.params import DEFENDERS, PARAMETERS, StudyError, check_name, coerce, plan
+from sim_harness.plan.params import DEFENDERS, PARAMETERS, PlanError, check_name, coerce, plan
 
 _STUDY_KEYS = {"name", "scenario", "defenders", "seeds", "seed", "random", "random_seed",
                "description"}
@@ -148,7 +148,7 @@ def _label(value: Any) -> Any:
 def _table(doc: dict[str, Any], key: str) -> dict[str, Any]:
     value = doc.get(key, {})
     if not isinstance(value, dict):
-        raise StudyError(f"[{key}] must be a table")
+        raise PlanError(f"[{key}] must be a table")
     return value
 
 
@@ -162,13 +162,13 @@ _RESERVED_PREFIXES = ("min_gap", "acc_fraction", "mode_switches", "first_", "col
 
 def _axis(name: str, values: Any) -> Axis:
     if not isinstance(values, list) or not values:
-        raise StudyError(f"grid {name!r}: needs a non-empty list of values, got {values!r}")
+        raise PlanError(f"grid {name!r}: needs a non-empty list of values, got {values!r}")
     if name in PARAMETERS:
         settings = tuple({name: coerce(name, v)} for v in values)
         labels = tuple(_label(s[name]) for s in settings)
     elif all(isinstance(v, dict) for v in values):
         if name in _RESERVED or name.startswith(_RESERVED_PREFIXES) or "." in name:
-            raise StudyError(f"grid {name!r}: an axis of linked cases needs a name of its own "
+            raise PlanError(f"grid {name!r}: an axis of linked cases needs a name of its own "
                              f"(not a parameter's, a metric's or one of "
                              f"{', '.join(sorted(_RESERVED))})")
         rows, names = [], []
@@ -176,7 +176,7 @@ def _axis(name: str, values: Any) -> Axis:
             case = dict(case)
             label = case.pop("name", None)
             if not case:
-                raise StudyError(f"grid {name!r}, case {i + 1}: sets no parameter")
+                raise PlanError(f"grid {name!r}, case {i + 1}: sets no parameter")
             rows.append({k: coerce(k, v) for k, v in case.items()})
             names.append(str(label) if label is not None else
                          ", ".join(f"{k}={_label(v)}" for k, v in rows[-1].items()))
@@ -185,76 +185,76 @@ def _axis(name: str, values: Any) -> Axis:
         check_name(name)  # refuses it naming the parameter it is closest to
         raise AssertionError  # pragma: no cover
     if len(set(labels)) != len(labels):
-        raise StudyError(f"grid {name!r}: repeats a value ({', '.join(map(str, labels))})")
+        raise PlanError(f"grid {name!r}: repeats a value ({', '.join(map(str, labels))})")
     return Axis(name, labels, settings)
 
 
 def _range(name: str, value: Any) -> Range:
     check_name(name)
     if not isinstance(value, dict):
-        raise StudyError(f"ranges {name!r}: a table {{min, max[, log]}} or {{choices}}, "
+        raise PlanError(f"ranges {name!r}: a table {{min, max[, log]}} or {{choices}}, "
                          f"got {value!r}")
     unknown = set(value) - {"min", "max", "log", "choices"}
     if unknown:
-        raise StudyError(f"ranges {name!r}: unknown key(s) {', '.join(sorted(unknown))}")
+        raise PlanError(f"ranges {name!r}: unknown key(s) {', '.join(sorted(unknown))}")
     if "choices" in value:
         choices = value["choices"]
         if not isinstance(choices, list) or not choices or len(value) != 1:
-            raise StudyError(f"ranges {name!r}: choices must be a non-empty list, alone")
+            raise PlanError(f"ranges {name!r}: choices must be a non-empty list, alone")
         return Range(name, choices=tuple(coerce(name, c) for c in choices))
     if "min" not in value or "max" not in value:
-        raise StudyError(f"ranges {name!r}: needs min and max (or choices)")
+        raise PlanError(f"ranges {name!r}: needs min and max (or choices)")
     tp = PARAMETERS[name]
     if tp not in (int, float):
-        raise StudyError(f"ranges {name!r}: min/max need a number parameter; use choices")
+        raise PlanError(f"ranges {name!r}: min/max need a number parameter; use choices")
     low, high = coerce(name, value["min"]), coerce(name, value["max"])
     log = value.get("log", False)
     if not isinstance(log, bool):
-        raise StudyError(f"ranges {name!r}: log must be true or false")
+        raise PlanError(f"ranges {name!r}: log must be true or false")
     if not low < high:
-        raise StudyError(f"ranges {name!r}: min {low:g} must be below max {high:g}")
+        raise PlanError(f"ranges {name!r}: min {low:g} must be below max {high:g}")
     if log and low <= 0:
-        raise StudyError(f"ranges {name!r}: a log range needs min > 0, got {low:g}")
+        raise PlanError(f"ranges {name!r}: a log range needs min > 0, got {low:g}")
     return Range(name, float(low), float(high), log, tp is int)
 
 
 def _count(doc: dict[str, Any], key: str, default: int | None, least: int) -> int:
     value = doc.get(key, default)
     if value is None:
-        raise StudyError(f"[study] needs {key}")
+        raise PlanError(f"[study] needs {key}")
     if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise StudyError(f"[study] {key} must be an integer >= {least}, got {value!r}")
+        raise PlanError(f"[study] {key} must be an integer >= {least}, got {value!r}")
     return value
 
 
 def _heatmap(i: int, table: Any, study: Study) -> Heatmap:
     where = f"[[report.heatmap]] {i + 1}"
     if not isinstance(table, dict):
-        raise StudyError(f"{where}: must be a table")
+        raise PlanError(f"{where}: must be a table")
     unknown = set(table) - _HEATMAP_KEYS
     if unknown:
-        raise StudyError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; known: "
+        raise PlanError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; known: "
                          f"{', '.join(sorted(_HEATMAP_KEYS))}")
     axes = study.axis_names
     for key in ("x", "y", "rows", "cols"):
         if key in table and table[key] not in axes:
-            raise StudyError(f"{where}: {key} = {table[key]!r} is not an axis of the study "
+            raise PlanError(f"{where}: {key} = {table[key]!r} is not an axis of the study "
                              f"({', '.join(axes) or 'none'})")
     if "x" not in table or "y" not in table:
-        raise StudyError(f"{where}: needs x and y")
+        raise PlanError(f"{where}: needs x and y")
     metric = table.get("metric", "min_gap_m")
     if metric not in METRICS:
-        raise StudyError(f"{where}: unknown metric {metric!r}; known: {', '.join(METRICS)}")
+        raise PlanError(f"{where}: unknown metric {metric!r}; known: {', '.join(METRICS)}")
     compare = table.get("compare")
     defender = table.get("defender")
     if compare is not None:
         if (not isinstance(compare, list) or len(compare) != 2
                 or any(d not in study.defenders for d in compare)):
-            raise StudyError(f"{where}: compare must name two of the study's defenders "
+            raise PlanError(f"{where}: compare must name two of the study's defenders "
                              f"({', '.join(study.defenders)}), got {compare!r}")
         compare = (compare[0], compare[1])
     if defender is not None and defender not in study.defenders:
-        raise StudyError(f"{where}: defender {defender!r} is not in the study")
+        raise PlanError(f"{where}: defender {defender!r} is not in the study")
     if compare is None and defender is None:
         defender = study.defenders[0]
     return Heatmap(table["x"], table["y"], metric, compare, defender, table.get("rows"),
@@ -278,61 +278,61 @@ def parse(doc: dict[str, Any], name: str = "study") -> Study:
     """The study a parsed TOML document describes, every run of it planned once."""
     unknown = set(doc) - _TOP_KEYS
     if unknown:
-        raise StudyError(f"unknown section(s) {', '.join(sorted(unknown))}; known: "
+        raise PlanError(f"unknown section(s) {', '.join(sorted(unknown))}; known: "
                          f"{', '.join(sorted(_TOP_KEYS))}")
     head = _table(doc, "study")
     bad = set(head) - _STUDY_KEYS
     if bad:
-        raise StudyError(f"[study]: unknown key(s) {', '.join(sorted(bad))}; known: "
+        raise PlanError(f"[study]: unknown key(s) {', '.join(sorted(bad))}; known: "
                          f"{', '.join(sorted(_STUDY_KEYS))}")
     scenario = head.get("scenario")
     if not isinstance(scenario, str):
-        raise StudyError("[study] needs scenario (S1, S2 or S3)")
+        raise PlanError("[study] needs scenario (S1, S2 or S3)")
     defenders = head.get("defenders")
     if (not isinstance(defenders, list) or not defenders
             or not all(isinstance(d, str) for d in defenders)):
-        raise StudyError(f"[study] defenders must be a non-empty list of {', '.join(DEFENDERS)}")
+        raise PlanError(f"[study] defenders must be a non-empty list of {', '.join(DEFENDERS)}")
     for d in defenders:
         if d not in DEFENDERS:
-            raise StudyError(f"[study] unknown defender {d!r}; known: {', '.join(DEFENDERS)}")
+            raise PlanError(f"[study] unknown defender {d!r}; known: {', '.join(DEFENDERS)}")
     if len(set(defenders)) != len(defenders):
-        raise StudyError("[study] defenders: one is named twice")
+        raise PlanError("[study] defenders: one is named twice")
     seeds = _count(head, "seeds", None, 1)
     seed = _count(head, "seed", 0, 0)
     random = _count(head, "random", 0, 0)
     random_seed = _count(head, "random_seed", seed, 0)
     fixed = {k: coerce(k, v) for k, v in _table(doc, "fixed").items()}
     if "grid" in doc and not _table(doc, "grid"):
-        raise StudyError("[grid] is empty: give it an axis (\"attack.gamma\" = [0.001, 0.002])"
+        raise PlanError("[grid] is empty: give it an axis (\"attack.gamma\" = [0.001, 0.002])"
                          ", or leave it out for one cell")
     axes = tuple(_axis(k, v) for k, v in _table(doc, "grid").items())
     ranges = tuple(_range(k, v) for k, v in _table(doc, "ranges").items())
     if ranges and not random:
-        raise StudyError("[ranges] are sampled by [study] random = N; N is missing or 0")
+        raise PlanError("[ranges] are sampled by [study] random = N; N is missing or 0")
     if random and not ranges:
-        raise StudyError("[study] random = N samples [ranges], and there are none")
+        raise PlanError("[study] random = N samples [ranges], and there are none")
     set_by: dict[str, str] = {k: "[fixed]" for k in fixed}
     for where, names in ([(f"grid {a.name!r}", {k for s in a.settings for k in s})
                           for a in axes] + [(f"ranges {r.name!r}", {r.name}) for r in ranges]):
         for k in names:
             if k in set_by:
-                raise StudyError(f"{k} is set twice: by {set_by[k]} and by {where}")
+                raise PlanError(f"{k} is set twice: by {set_by[k]} and by {where}")
             set_by[k] = where
     study = Study(str(head.get("name", name)), scenario, tuple(defenders), seeds, seed,
                   fixed, axes, ranges, random, random_seed, (),
                   str(head.get("description", "")))
     cells = _cells(study)
     if not cells:
-        raise StudyError("the study has no cells")
+        raise PlanError("the study has no cells")
     runs = len(cells) * len(defenders) * seeds
     if runs > MAX_RUNS:
-        raise StudyError(f"the study has {runs} runs, more than {MAX_RUNS}")
+        raise PlanError(f"the study has {runs} runs, more than {MAX_RUNS}")
     report = _table(doc, "report")
     if set(report) - {"heatmap"}:
-        raise StudyError("[report] holds [[report.heatmap]] tables only")
+        raise PlanError("[report] holds [[report.heatmap]] tables only")
     maps = report.get("heatmap", [])
     if not isinstance(maps, list):
-        raise StudyError("[[report.heatmap]] must be an array of tables")
+        raise PlanError("[[report.heatmap]] must be an array of tables")
     study = _with(study, cells=tuple(cells))
     heatmaps = tuple(_heatmap(i, t, study) for i, t in enumerate(maps))
     if not heatmaps and len(study.axis_names) >= 2:
@@ -379,9 +379,9 @@ def _check_plans(study: Study) -> None:
         for defender in study.defenders:
             try:
                 plan(study.scenario, defender, cell.params, study.seed)
-            except StudyError as err:
+            except PlanError as err:
                 where = ", ".join(f"{k} = {v}" for k, v in cell.labels.items())
-                raise StudyError(f"{err}" + (f" (in the cell {where})" if where else "")
+                raise PlanError(f"{err}" + (f" (in the cell {where})" if where else "")
                                  ) from None
 
 
@@ -390,12 +390,12 @@ def load(path: str | Path) -> Study:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as err:
-        raise StudyError(f"cannot read the study {path}: {err.strerror}") from None
+        raise PlanError(f"cannot read the study {path}: {err.strerror}") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise StudyError(f"{path}: not TOML: {err}") from None
+        raise PlanError(f"{path}: not TOML: {err}") from None
     try:
         return parse(doc, path.stem)
-    except StudyError as err:
-        raise StudyError(f"{path}: {err}") from None
+    except PlanError as err:
+        raise PlanError(f"{path}: {err}") from None

@@ -89,8 +89,8 @@ def cluster(tmp_path_factory: pytest.TempPathFactory
 
 
 def test_a_worker_on_other_code_is_refused() -> None:
+    from sim_harness.plan.params import PlanError
     from sim_harness.study.engine import _same_code
-    from sim_harness.study.params import StudyError
     from sim_harness.study.version import code_version
 
     class Workers:  # what Client.run answers: each worker's return value by its address
@@ -102,7 +102,7 @@ def test_a_worker_on_other_code_is_refused() -> None:
             return self.versions
 
     _same_code(Workers({"tcp://a:1": code_version(), "tcp://b:1": code_version()}))
-    with pytest.raises(StudyError, match=r"1 of 2 Dask workers run other code.*tcp://b:1"):
+    with pytest.raises(PlanError, match=r"1 of 2 Dask workers run other code.*tcp://b:1"):
         _same_code(Workers({"tcp://a:1": code_version(), "tcp://b:1": "0.1.0+old"}))
 
 

@@ -19,12 +19,12 @@ from sim_harness.attack.catalog import CATALOG, SYBIL_ATTACKS
 from sim_harness.cli.main import main
 from sim_harness.detectors.characterise import characterise, write_rates
 from sim_harness.experiments.matrix import MatrixSpec, jobs
-from sim_harness.plan.scenarios import defence_for, scenario
+from sim_harness.plan.scenarios import defence_for
 
 
 @pytest.fixture(scope="module")
 def section() -> dict:
-    spec = MatrixSpec(scenario("S1"), ("BoilingFrog", "GridSybil"), seeds=1, seed=3,
+    spec = MatrixSpec("S1", ("BoilingFrog", "GridSybil"), seeds=1, seed=3,
                       detector_model=str(model_path("residual_cusum")))
     return characterise(spec, workers=1)
 
@@ -93,9 +93,9 @@ def test_the_daemon_config_checks_its_chance_rates() -> None:
 
 
 def test_the_matrix_can_give_each_cell_its_attacks_rates() -> None:
-    spec = MatrixSpec(scenario("S1"), ("AccelOffset", "DoS"), ("game_am30",), seeds=1,
+    spec = MatrixSpec("S1", ("AccelOffset", "DoS"), ("game_am30",), seeds=1,
                       detector_model="legacy", chance_rates="attack")
-    assert [(name, job.chance_rates) for name, _, job in jobs(spec)] == [
+    assert [(name, job.plan.defence.chance_rates) for name, _, job in jobs(spec)] == [
         ("none", "card"), ("AccelOffset", "AccelOffset"), ("DoS", "DoS")]
 
 

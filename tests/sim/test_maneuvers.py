@@ -8,9 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sim_harness.experiments.pool import job, run_job
 from sim_harness.model.maneuvers import LeaderManeuver, Maneuver, maneuver_reference
 from sim_harness.model.platoon import StringMetrics, WorldConfig
-from sim_harness.plan.scenarios import defence_for, scenario, with_overrides
+from sim_harness.plan.scenarios import defence_for, scenario
 from sim_harness.virtual.world import run
 
 
@@ -49,11 +50,11 @@ def test_a_manoeuvre_needs_a_duration_and_sane_parameters() -> None:
 
 @pytest.mark.parametrize("name", ["sinusoidal", "braking", "accel-brake"])
 def test_each_manoeuvre_runs_its_time_without_attack_and_without_collision(name: str) -> None:
-    sc = with_overrides(scenario(name), no_attack=True)
-    result = run(sc.world, sc.attack, defence_for("game_am30", defended=(2, 3, 4)), 0,
-                 record=False)
+    planned = job(name, "game_am30", 0, {"attack.kind": "none", "defended": [2, 3, 4]},
+                  record=False)
+    result = run_job(planned)
     assert not result.collided
-    assert result.end_time_s == pytest.approx(sc.world.duration_s)
+    assert result.end_time_s == pytest.approx(planned.plan.scenario.world.duration_s)
     assert result.fallback_fraction_pre_onset == 0.0  # no false fallback on the ideal radio
 
 

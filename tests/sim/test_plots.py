@@ -15,7 +15,7 @@ from onboard.runtime.resources import model_path
 from sim_harness.detectors.datagen import RunSpec, generate
 from sim_harness.detectors.evaluate import evaluate, evaluation_figures
 from sim_harness.detectors.train import matrix
-from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.experiments.pool import job, run_jobs
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.scenarios import scenario
 from sim_harness.reporting.plots import _pyplot, coinciding, compare_figures
@@ -27,7 +27,7 @@ def _runs(detector: str | None = None) -> dict:
     if detector is None:  # seed 0 of the session's S1 runs
         shared = s1_runs()
         return {n: shared[n][0] for n in names}
-    results = run_jobs([Job(scenario("S1"), n, 0, detector_model=detector) for n in names],
+    results = run_jobs([job("S1", n, 0, {"detector.model": detector}) for n in names],
                        progress=lambda _: None)
     return dict(zip(names, results, strict=True))
 

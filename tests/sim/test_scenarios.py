@@ -7,18 +7,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from onboard.core.config import SpacingConfig
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind, boiling_frog_offset_mps
-from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.experiments.pool import job, run_job, run_jobs
 from sim_harness.model.controllers import Cooperative
 from sim_harness.model.result import RunResult
-from sim_harness.model.traffic import TrafficLevel
+from sim_harness.plan.params import PlanError
 from sim_harness.plan.scenarios import (
     ScenarioError,
     defence_for,
     scenario,
     scenario_for_baseline,
-    with_overrides,
 )
 from sim_harness.virtual.world import run
 from tests.support.runs import S1_SEEDS, s1_runs
@@ -64,14 +62,10 @@ def test_s1_game_beats_rule_and_am30_beats_am10(s1) -> None:
 
 
 def test_s1_under_rajamanis_acc_keeps_the_ordering_seed_by_seed() -> None:
-    from sim_harness.model.controllers import AccLaw
-
-    base = scenario("S1")
-    sc = replace(base, world=replace(base.world, acc_law=AccLaw.RAJAMANI))
-    jobs = [Job(sc, b, seed, record=False) for b in ("rule", "game_am10", "game_am30")
-            for seed in S1_SEEDS]
+    jobs = [job("S1", b, seed, {"world.acc_law": "rajamani"}, record=False)
+            for b in ("rule", "game_am10", "game_am30") for seed in S1_SEEDS]
     results = run_jobs(jobs, progress=lambda _: None)
-    gaps = {b: [r.min_gap_m for j, r in zip(jobs, results, strict=True) if j.baseline == b]
+    gaps = {b: [r.min_gap_m for j, r in zip(jobs, results, strict=True) if j.plan.defender == b]
             for b in ("rule", "game_am10", "game_am30")}
     for rr, r10, r30 in zip(gaps["rule"], gaps["game_am10"], gaps["game_am30"], strict=True):
         assert r30 > r10 > rr
@@ -137,8 +131,8 @@ def test_s1_ideal_never_leaves_cacc(s1) -> None:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_s3_heavy_traffic_without_attack_rarely_leaves_cacc(seed: int) -> None:
-    sc = with_overrides(scenario("S3"), no_attack=True, traffic=TrafficLevel.HEAVY)
-    result = run(sc.world, sc.attack, defence_for("game_am30", seed=seed), seed, record=False)
+    result = run_job(job("S3", "game_am30", seed,
+                         {"attack.kind": "none", "world.traffic": "heavy"}, record=False))
     assert not result.collided
     assert result.fallback_fraction_pre_onset <= 0.001
     assert result.fallback_fraction_post_onset <= 0.001
@@ -146,10 +140,8 @@ def test_s3_heavy_traffic_without_attack_rarely_leaves_cacc(seed: int) -> None:
 
 def test_s3_without_the_spacing_filter_braking_causes_false_switches() -> None:
     """The control experiment for the test above: the raw radar reading is not enough."""
-    sc = with_overrides(scenario("S3"), no_attack=True, traffic=TrafficLevel.HEAVY)
-    defence = defence_for("game_am30", seed=0)
-    raw = replace(defence, cycle=replace(defence.cycle, spacing=SpacingConfig(filter_tau_s=0.0)))
-    result = run(sc.world, sc.attack, raw, 0, record=False)
+    result = run_job(job("S3", "game_am30", 0, {"attack.kind": "none", "world.traffic": "heavy",
+                                                "spacing.filter_tau_s": 0.0}, record=False))
     assert result.fallback_fraction_pre_onset > 0.001
 
 
@@ -198,8 +190,8 @@ def test_runs_are_reproducible_from_the_seed() -> None:
 def test_bad_scenario_parameters_are_refused_by_name() -> None:
     with pytest.raises(ScenarioError, match="unknown scenario"):
         scenario("S7")
-    with pytest.raises(ScenarioError, match="gamma"):
-        with_overrides(scenario("S1"), gamma=-1.0)
+    with pytest.raises(PlanError, match=r"attack.gamma = -1.0: gamma must be in"):
+        job("S1", "rule", 0, {"attack.gamma": -1.0})
     with pytest.raises(ScenarioError, match="unknown baseline"):
         defence_for("magic")
     with pytest.raises(ValueError, match="attack link"):

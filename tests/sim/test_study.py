@@ -16,8 +16,8 @@ pytest.importorskip("dask.distributed")
 pytest.importorskip("pyarrow")
 
 from sim_harness.cli.main import main
+from sim_harness.plan.params import PlanError, plan
 from sim_harness.study.engine import RESULTS, batches, read_rows, sweep, tasks
-from sim_harness.study.params import StudyError, plan
 from sim_harness.study.run import run_batch, run_one
 from sim_harness.study.spec import load, parse
 
@@ -153,7 +153,7 @@ def test_a_study_sets_the_radio_and_the_controllers_and_its_rows_carry_string_st
         ) -> None:
     params = {"channel.profile": "lossy", "channel.p_loss": 0.2,
               "world.cooperative": "ploeg", "policy.fallback": "dcacc"}
-    from sim_harness.study.params import coerce
+    from sim_harness.plan.params import coerce
 
     p = plan("sinusoidal", "game", {k: coerce(k, v) for k, v in params.items()}, 1)
     world = p.scenario.world
@@ -208,7 +208,7 @@ def test_a_bad_study_is_refused_naming_what_is_wrong(tmp_path: Path, text: str, 
     if "seeds=" not in text:  # each case wrong in one thing only
         text = text.replace("defenders=['rule']\n", "defenders=['rule']\nseeds=1\n")
     path = _write(tmp_path, text)
-    with pytest.raises(StudyError) as err:
+    with pytest.raises(PlanError) as err:
         load(path)
     assert says in str(err.value) and str(path) in str(err.value)
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
@@ -287,7 +287,7 @@ def test_the_heatmap_shows_the_difference_and_marks_collisions() -> None:
 
 def test_parameters_lists_each_with_its_type_and_value(capsys: pytest.CaptureFixture[str]
                                                        ) -> None:
-    from sim_harness.study.params import PARAMETERS
+    from sim_harness.plan.params import PARAMETERS
 
     assert main(["sweep", "S3", "--parameters"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -376,9 +376,9 @@ def test_a_study_and_the_cli_judge_a_run_by_the_same_checks(capsys) -> None:
     assert (p.scenario.attack.sender_id, p.scenario.attack.receiver_id) == (1, 3)
     assert main(["run", "S1", "--defender", "game_am30", "--link", "1->3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["game_am30"]["collided"] is False
-    with pytest.raises(StudyError, match=r"attack.sender_id->receiver_id 4->3: not a V2V link"):
+    with pytest.raises(PlanError, match=r"attack.sender_id->receiver_id 4->3: not a V2V link"):
         plan("S1", "game_am30", {"attack.sender_id": 4, "attack.receiver_id": 3}, 0)
     assert main(["run", "S1", "--link", "4->3"]) == 2
     assert "--link 4->3: not a V2V link" in capsys.readouterr().err
-    with pytest.raises(StudyError, match=r"attack.onset_m 1000: past the end of the route"):
+    with pytest.raises(PlanError, match=r"attack.onset_m 1000: past the end of the route"):
         plan("S1", "rule", {"attack.onset_m": 1000.0}, 0)

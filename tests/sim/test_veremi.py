@@ -22,6 +22,8 @@ from sim_harness.experiments.veremi import (
 from sim_harness.plan.scenarios import defence_for, scenario
 from sim_harness.virtual.world import run
 
+SHORT_S1 = {"world.distance_m": 500.0, "attack.onset_m": 250.0}
+
 
 def short_s1() -> object:
     sc = scenario("S1")
@@ -32,7 +34,8 @@ def short_s1() -> object:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("veremi")
-    export(ExportSpec(short_s1(), ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4), out)
+    export(ExportSpec("S1", ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4,
+                      overrides=SHORT_S1), out)
     return out
 
 
@@ -60,8 +63,8 @@ def test_the_layout_and_the_fields_are_veremis(dataset: Path) -> None:
 
 
 def test_export_is_byte_for_byte_reproducible(dataset: Path, tmp_path: Path) -> None:
-    export(ExportSpec(short_s1(), ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4),
-           tmp_path)
+    export(ExportSpec("S1", ("ConstSpeedOffset", "GridSybil"), runs=1, seed=4,
+                      overrides=SHORT_S1), tmp_path)
     assert manifest_digest(tmp_path) == manifest_digest(dataset)
     assert (tmp_path / "manifest.json").read_bytes() == (dataset / "manifest.json").read_bytes()
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import functools
 
-from sim_harness.experiments.pool import Job, run_jobs
+from sim_harness.experiments.pool import job, run_jobs
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import BASELINES
-from sim_harness.plan.scenarios import scenario
 
 S1_SEEDS = (0, 1, 2)
 
@@ -17,9 +16,9 @@ S1_SEEDS = (0, 1, 2)
 def s1_runs() -> dict[str, tuple[RunResult, ...]]:
     """Every baseline of S1 (stochastic detector, the paper's settings), per seed of
     ``S1_SEEDS``, with their traces."""
-    jobs = [Job(scenario("S1"), b, seed) for b in BASELINES for seed in S1_SEEDS]
+    jobs = [job("S1", b, seed) for b in BASELINES for seed in S1_SEEDS]
     results = run_jobs(jobs, progress=lambda _: None)
     out: dict[str, list[RunResult]] = {}
-    for job, result in zip(jobs, results, strict=True):
-        out.setdefault(job.baseline, []).append(result)
+    for planned, result in zip(jobs, results, strict=True):
+        out.setdefault(planned.plan.defender, []).append(result)
     return {name: tuple(rs) for name, rs in out.items()}

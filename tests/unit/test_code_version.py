@@ -40,7 +40,7 @@ def test_the_sources_are_those_a_run_imports() -> None:
     for needed in ("onboard.core.cycle", "onboard.core.game", "onboard.runtime.scorers",
                    "sim_harness.model.platoon", "sim_harness.attack.catalog",
                    "sim_harness.attack.strategy", "sim_harness.virtual.world",
-                   "sim_harness.plan.scenarios", "sim_harness.study.params",
+                   "sim_harness.plan.scenarios", "sim_harness.plan.params",
                    "sim_harness.study.run"):
         assert needed in names, needed
     for not_run in ("sim_harness.cli.main", "sim_harness.reporting.plots",

@@ -33,6 +33,7 @@ import difflib
 import functools
 import math
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Any
@@ -40,9 +41,11 @@ from typing import Any
 from onboard.core.config import DecisionRule, DefenderKind
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import describe
+from sim_harness.attack.catalog import ThreatError
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
 from sim_harness.plan.baselines import NAMES
 from sim_harness.plan.scenarios import (
+    STUDY_NAMES,
     Scenario,
     ScenarioError,
     check_run,
@@ -55,15 +58,20 @@ from sim_harness.virtual.world import DefenceConfig, WorldConfig
 DEFENDERS = NAMES  # game: game_am30, its payoffs as the study sets them
 
 
-class StudyError(ValueError):
-    """A study that cannot run: the message names the parameter, value or section."""
+class PlanError(ValueError):
+    """A run (or a study) that cannot be planned: the message names the parameter, value or
+    section, as the caller names it."""
 
 
 @dataclass(frozen=True, slots=True)
 class RunPlan:
+    """One run, planned: its scenario (world and attack), defence and seed; ``defender`` is
+    the baseline it was planned for (``game`` stays ``game``)."""
+
     scenario: Scenario
     defence: DefenceConfig
     seed: int
+    defender: str = ""
 
 
 def _scalar_fields(cls: type) -> dict[str, Any]:
@@ -104,11 +112,19 @@ def _types() -> dict[str, Any]:
         for name, tp in _scalar_fields(cls).items():
             if (space, name) in (("policy", "defender"), ("policy", "seed"),
                                  ("attack", "seed"), ("validity", "beacon_interval_s"),
-                                 ("spacing", "desired_gap_m"), ("spacing", "time_gap_s")):
+                                 ("spacing", "desired_gap_m"), ("spacing", "time_gap_s"),
+                                 ("attack", "params")):
                 # the defender's name, the run's seed, the radio and the cooperative law's
-                # spacing policy (cacc.desired_gap_m, ploeg.*) decide these
+                # spacing policy (cacc.desired_gap_m, ploeg.*) decide these; the attack's
+                # parameters are threat.<name>
                 continue
             out[f"{space}.{name}"] = tp
+    from sim_harness.attack.catalog import CATALOG
+
+    for spec in CATALOG.values():  # the catalog's parameters (BoilingFrog's gamma and vmax
+        for param in spec.params:  # are attack.gamma and attack.vmax_*)
+            if (spec.name, param.name) not in (("BoilingFrog", "gamma"), ("BoilingFrog", "vmax")):
+                out[f"threat.{param.name}"] = str if param.choices else float
     out["channel.profile"] = str
     out["attack.vmax_kmh"] = float
     out["detector.model"] = str
@@ -125,19 +141,25 @@ PARAMETERS: dict[str, Any] = _types()
 def check_name(name: str) -> None:
     if name not in PARAMETERS:
         close = difflib.get_close_matches(name, list(PARAMETERS), n=3)
-        raise StudyError(f"unknown parameter {name!r}"
+        raise PlanError(f"unknown parameter {name!r}"
                          + (f"; did you mean {', '.join(close)}?" if close else
                             "; see platoon-sim sweep --parameters"))
 
 
 def coerce(name: str, value: Any) -> Any:
     """A study file's value as the parameter's type (TOML integers for floats, strings for
-    enums, lists for tuples); a value that cannot be one is refused naming the parameter."""
+    enums, lists for tuples); a value that cannot be one is refused naming the parameter.
+    ``threat.<name>`` is the attack's to judge: the attack the run plans knows its own
+    parameters, and refuses others naming them."""
+    if name.startswith("threat.") and name not in PARAMETERS:
+        if isinstance(value, bool) or not isinstance(value, int | float | str):
+            raise PlanError(f"{name} must be a number or a word, got {value!r}")
+        return value
     check_name(name)
     tp = PARAMETERS[name]
     if name == "payoffs.k_c" and value == "auto":
         return value
-    wrong = StudyError(f"{name} must be {describe(tp)}, got {value!r}")
+    wrong = PlanError(f"{name} must be {describe(tp)}, got {value!r}")
     if isinstance(value, bool) and tp is not bool:
         raise wrong
     if tp == float | None:  # an optional number (its default, None, is not written)
@@ -165,7 +187,7 @@ def _set(obj: Any, field: str, value: Any, name: str) -> Any:
     try:
         return replace(obj, **{field: value})
     except (ValueError, TypeError) as err:  # ConfigError is a ValueError
-        raise StudyError(f"{name} = {value!r}: {err}") from None
+        raise PlanError(f"{name} = {value!r}: {err}") from None
 
 
 def auto_k_c(payoffs: dict[str, float]) -> float:
@@ -174,14 +196,19 @@ def auto_k_c(payoffs: dict[str, float]) -> float:
     return max(25.0, payoffs["alpha_d"] + payoffs["alpha_m"] - payoffs["beta_t"] + 5.0)
 
 
-def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -> RunPlan:
-    """The run that one cell, defender and seed stand for; ``params`` are coerced values."""
+def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
+         names: Mapping[str, str] = STUDY_NAMES) -> RunPlan:
+    """The run a scenario, a defender (a baseline's name), overrides by dotted name and a
+    seed stand for: every command's one way from a scenario to a run (the CLI's flags are
+    overrides too: ``sim_harness.cli.args.overrides_from_args``). ``params`` are coerced
+    values (:func:`coerce`); every check is made here, once, and an error names the setting
+    as ``names`` call it (the study's dotted names by default, the CLI's flags)."""
     try:
         sc = scenario(scenario_name)
     except ScenarioError as err:
-        raise StudyError(str(err)) from None
+        raise PlanError(str(err)) from None
     if defender not in DEFENDERS:
-        raise StudyError(f"unknown defender {defender!r}; known: {', '.join(DEFENDERS)}")
+        raise PlanError(f"unknown defender {defender!r}; known: {', '.join(DEFENDERS)}")
     sc = scenario_for_baseline(sc, defender)
     defence = defence_for(defender, seed=seed)
     world, attack, cycle = sc.world, sc.attack, defence.cycle
@@ -195,7 +222,7 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
         try:
             world = replace(world, channel=channel_config(params["channel.profile"]))
         except ChannelError as err:
-            raise StudyError(str(err)) from None
+            raise PlanError(str(err)) from None
     # payoffs are checked together (alpha_m and the k_c it needs are one setting)
     payoffs = {f.name: getattr(cycle.payoffs, f.name)
                for f in dataclasses.fields(PayoffConfig)}
@@ -216,9 +243,16 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
             try:
                 world = replace(world, channel=replace(world.channel, **{field: value}))
             except ValueError as err:
-                raise StudyError(str(err)) from None
+                raise PlanError(str(err)) from None
         elif space in ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc"):
             world = replace(world, **{space: _set(getattr(world, space), field, value, name)})
+        elif name == "attack.threat":  # another attack: its own parameters, not the last's
+            attack = _set(replace(attack, params=()), "threat", value, name)
+        elif space == "threat":
+            try:
+                attack = attack.with_params({field: value})
+            except ThreatError as err:
+                raise PlanError(str(err)) from None
         elif space == "attack":
             attack = _set(attack, field, value, name)
         elif space == "payoffs":
@@ -231,13 +265,13 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
         cycle = replace(cycle, payoffs=PayoffConfig(**payoffs))
     except ValueError as err:
         hint = "" if "payoffs.k_c" in params else ' (set payoffs.k_c, or payoffs.k_c = "auto")'
-        raise StudyError(f"payoffs: {err}{hint}") from None
+        raise PlanError(f"payoffs: {err}{hint}") from None
     if defender == "ideal":
         attack = replace(attack, kind=AttackKind.NONE)
     try:
-        check_run(world, attack, tuple(defended))
+        check_run(world, attack, tuple(defended), names)
     except ScenarioError as err:
-        raise StudyError(str(err)) from None
+        raise PlanError(str(err)) from None
     defence = _set(defence, "cycle", cycle, "cycle")
     defence = replace(defence, defended=tuple(defended),
                       detector_model=_model(detector["model"]),
@@ -246,7 +280,7 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int) -
                       chance_rates=detector["chance_rates"])
     if defence.chance_rates != "card":
         _check_chance(defence.detector_model, defence.chance_rates)
-    return RunPlan(replace(sc, world=world, attack=attack), defence, seed)
+    return RunPlan(replace(sc, world=world, attack=attack), defence, seed, defender)
 
 
 def _model(name: str | None) -> str | None:
@@ -263,12 +297,12 @@ def _check_chance(model: str | None, choice: str) -> None:
     from onboard.runtime.scorers import chance_rates_of
 
     if model is None:
-        raise StudyError(f"detector.chance_rates = {choice!r}: the stochastic detector has "
+        raise PlanError(f"detector.chance_rates = {choice!r}: the stochastic detector has "
                          "only its own rates; set detector.model")
     try:
         chance_rates_of(model, choice)
     except ModelCardError as err:
-        raise StudyError(f"detector.chance_rates = {choice!r}: {err}") from None
+        raise PlanError(f"detector.chance_rates = {choice!r}: {err}") from None
 
 
 @functools.lru_cache(maxsize=32)
@@ -279,7 +313,7 @@ def _resolved_model(name: str) -> str:
     try:
         return str(checked_model(name))
     except (ModelCardError, ResourceError) as err:
-        raise StudyError(f"detector.model = {name!r}: {err}") from None
+        raise PlanError(f"detector.model = {name!r}: {err}") from None
 
 
 def describe_parameters() -> list[str]:
@@ -287,5 +321,15 @@ def describe_parameters() -> list[str]:
     return [f"{name}: {describe(tp)}" for name, tp in sorted(PARAMETERS.items())]
 
 
-__all__ = ["DEFENDERS", "PARAMETERS", "DecisionRule", "DefenderKind", "RunPlan",
-           "StudyError", "check_name", "coerce", "describe_parameters", "plan"]
+__all__ = [
+    "DEFENDERS",
+    "PARAMETERS",
+    "DecisionRule",
+    "DefenderKind",
+    "PlanError",
+    "RunPlan",
+    "check_name",
+    "coerce",
+    "describe_parameters",
+    "plan",
+]
