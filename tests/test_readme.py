@@ -26,3 +26,27 @@ def test_readme_opens_with_the_two_setup_commands() -> None:
 def test_ci_runs_the_readme_test_command_verbatim() -> None:
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert _setup_commands()[1] in ci
+
+
+def test_the_readme_shows_the_way_in_and_links_the_rest() -> None:
+    """Under 300 lines: the results, benchmarks and each command's detail live in docs/."""
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) < 300
+    for page in ("docs/results.md", "docs/usage.md", "docs/perf/README.md",
+                 "docs/architecture.md"):
+        assert f"]({page})" in text, page
+        assert (ROOT / page).exists(), page
+
+
+def test_the_quick_run_leaves_out_every_live_test() -> None:
+    """``-m "not live and not slow"`` (the README's quick run) selects nothing under
+    tests/live/: the live marker is set by the folder, not by hand."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+                           "-p", "no:cacheprovider", "-m", "not live and not slow",
+                           str(ROOT / "tests" / "live")], capture_output=True, text=True,
+                          cwd=ROOT)
+    assert done.returncode == 5, done.stdout[-2000:]  # pytest: no tests collected
+    assert "deselected" in done.stdout

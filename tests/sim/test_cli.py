@@ -259,3 +259,24 @@ def test_matrix_json_and_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert out["none"]["rule"]["fallback_fraction_no_attack"] == 0.0
     for name in ("matrix.csv", "matrix.md", "matrix.png", "matrix.json"):
         assert (tmp_path / name).stat().st_size > 100
+
+
+def test_one_baseline_table_for_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    """platoon-sim baselines prints the one table; ``game`` is game_am30 in run as in the
+    studies and the live commands, and the matrix's columns are the table's attacked rows."""
+    from sim_harness.experiments.matrix import DEFENDERS as MATRIX
+    from sim_harness.experiments.pool import job
+    from sim_harness.live.demo import DEFENDERS as LIVE
+    from sim_harness.plan.baselines import BASELINES
+
+    assert main(["baselines", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert list(table["baselines"]) == ["ideal", "none", "rule", "game_am10", "game_am30"]
+    assert table["baselines"]["game_am10"]["alpha_m"] == 10.0
+    assert table["baselines"]["ideal"]["attacked"] is False
+    assert table["aliases"] == {"game": "game_am30"}
+    assert job("S1", "game", 0).plan.defence == job("S1", "game_am30", 0).plan.defence
+    assert tuple(n for n, b in BASELINES.items() if b.attacked) == MATRIX
+    assert set(LIVE) == {"game", *MATRIX}
+    assert main(["run", "S1", "--defender", "game", "--json"]) == 0
+    assert "game" in json.loads(capsys.readouterr().out)

@@ -163,3 +163,19 @@ def test_one_word_per_concept() -> None:
              for n, line in enumerate(p.read_text().splitlines(), 1)
              for m in pattern.finditer(line)]
     assert not found, "\n".join(found[:20])
+
+
+@pytest.mark.parametrize("where", ["onboard.core.cycle:step",
+                                   "sim_harness.virtual.world:InProcessLink.transmit",
+                                   "sim_harness.attack.attacker:Attacker.emit"])
+def test_the_functions_a_reader_meets_first_say_what_they_take_and_return(where: str) -> None:
+    import importlib
+
+    module, _, attr = where.partition(":")
+    obj: object = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    doc = (obj.__doc__ or "").lower()
+    assert len(doc) > 300, f"{where}: {len(doc)} characters of docstring"
+    assert any(w in doc for w in ("takes", "given", "handed")) or "``" in doc, where
+    assert any(w in doc for w in ("return", "gives", "what the")), where
