@@ -119,8 +119,8 @@ def channel_overrides(args: argparse.Namespace) -> dict[str, Any]:
     overrides (none for the default ideal radio); a bad one is refused naming --channel."""
     if args.channel == "ideal" and not args.channel_set:
         return {}
-    channel_from_args(args)  # its errors name --channel
     table = channel_table_from_args(args)
+    checked_channel(args.channel, table)  # its errors name --channel
     out: dict[str, Any] = {"channel.profile": table.pop("profile", "ideal")}
     out.update({f"channel.{key}": value for key, value in table.items()})
     return out
@@ -299,10 +299,13 @@ def channel_table_from_args(args: argparse.Namespace) -> dict[str, object]:
 
 def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
     """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
+    return checked_channel(args.channel, channel_table_from_args(args))
+
+
+def checked_channel(name: str, table: dict[str, object]) -> ChannelConfig:
+    """The channel a ``[channel]`` table makes, or a UsageError naming ``--channel NAME``."""
     from sim_harness.model.channel import ChannelError, channel_config
 
-    name = args.channel
-    table = channel_table_from_args(args)
     try:
         return channel_config(table)
     except ChannelError as err:

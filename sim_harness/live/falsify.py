@@ -113,7 +113,6 @@ class Falsifier:
         self._attacker: Attacker | None = None
         self._status = AttackerStatus()  # the impairments' (the attacker keeps its own)
         self._receiver_m: float | None = None
-        self._last_seq: int | None = None
         self._history: deque[Beacon] = deque()
         if cfg.kind in (Falsification.CATALOG, Falsification.BOILING_FROG):
             threat, params = cfg.threat, cfg.threat_params
