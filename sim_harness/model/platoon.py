@@ -90,6 +90,9 @@ class WorldConfig:
     dcacc: DcaccGains = field(default_factory=DcaccGains)
     # the V2V radio (sim_harness.model.channel): the ideal one by default, the paper's
     channel: ChannelConfig = field(default_factory=ChannelConfig)
+    # every follower's CACC controller follows no beacon older than this many of the
+    # radio's beacon intervals (the guard's own fail-safe counts the same, by default)
+    cacc_timeout_intervals: float = 3.0
     # what the leader drives: the paper's start from rest, or a manoeuvre of the field's
     # (sim_harness.model.maneuvers), which runs for duration_s instead of a distance
     leader: LeaderManeuver = field(default_factory=LeaderManeuver)
@@ -101,6 +104,9 @@ class WorldConfig:
         if self.dt_s <= 0 or self.distance_m <= 0 or self.cruise_mps <= 0:
             raise ValueError("dt_s, distance_m and cruise_mps must be > 0")
         self.channel.check_period(self.dt_s)
+        if not (math.isfinite(self.cacc_timeout_intervals) and self.cacc_timeout_intervals >= 1):
+            raise ValueError(f"cacc_timeout_intervals must be a number >= 1, got "
+                             f"{self.cacc_timeout_intervals}")
         if self.duration_s is not None and not (math.isfinite(self.duration_s)
                                                 and self.duration_s > 0):
             raise ValueError(f"duration_s must be a finite number > 0, got {self.duration_s}")
@@ -118,6 +124,11 @@ class WorldConfig:
         if not isinstance(self.sensors, SensorConfig):
             raise ValueError(f"sensors must be a SensorConfig, got {self.sensors!r}")
         self.sensors.check_step(self.dt_s)
+
+    @property
+    def cacc_timeout_s(self) -> float:
+        """How old a beacon a CACC controller still follows."""
+        return self.cacc_timeout_intervals * self.channel.beacon_interval_s
 
     def vehicle_of(self, index: int) -> VehicleParams:
         """The vehicle at ``index`` (0 the leader)."""
@@ -444,7 +455,11 @@ class Platoon:
         self.k = 0
         self.gaps: list[float] = []
         self.modes: list[Mode] = [Mode.CACC] * n
-        self.no_beacons = [False] * n  # in ACC this step for want of any beacon received
+        self.no_beacons = [False] * n  # in ACC this step for want of a fresh beacon
+        # what each vehicle's clock reads this step, on the beacons' time base (the world's
+        # stamp: scenario time, or the wall clock live): how old a held beacon is
+        self.clock_now_s: list[float] = [0.0] * n
+        self.cacc_timeout_s = world.cacc_timeout_s
         self.metrics = RunMetrics(target, n - 1)
         self.string = StringMetrics(n, world.cruise_mps, world.cooperative_gap_m)
         self._maneuver = world.leader.kind
@@ -480,9 +495,10 @@ class Platoon:
         px, pv = sensing.position_m, sensing.speed_mps
         new = tuple.__new__  # the NamedTuple without its Python-level __new__ (hot)
         if self._exact_clock and not self._confident:
+            self.clock_now_s = [stamp_s] * self.n
             return [new(Beacon, (i + 1, seq, stamp_s, px[i], pv[i], u[i], 0.0, 0.0, 0.0, 0.0))
                     for i in range(self.n)]
-        stamps = sensing.stamps(stamp_s, self.t_s)
+        stamps = self.clock_now_s = sensing.stamps(stamp_s, self.t_s)
         if not self._confident:
             return [new(Beacon, (i + 1, seq, stamps[i], px[i], pv[i], u[i], 0.0, 0.0, 0.0,
                                  0.0)) for i in range(self.n)]
@@ -517,11 +533,16 @@ class Platoon:
         (index 0 unused); ``received(vid)``: the newest (predecessor, leader) beacons the
         vehicle holds. What each vehicle drives is left in ``self.modes``.
 
-        A follower in CACC runs the cooperative law on the beacons it holds and its radar
-        gap (beyond the radar's range: the gap from the predecessor's beaconed position, as
-        Plexe's GPS option); in DCACC the degraded law on its radar; otherwise (ACC, FAULT,
-        or nothing received yet) its ACC law, or, with no radar target, the cruise control
-        at the scenario's speed."""
+        A follower in CACC runs the cooperative law on the beacons it holds, each carried
+        forward from when it was sent to now by what it claims (speed by its acceleration,
+        position by both: at 10 Hz a held beacon is up to 0.1 s old), and its radar gap
+        (beyond the radar's range: the gap from the predecessor's beaconed position, as
+        Plexe's GPS option). A beacon older than the controller's own time-out
+        (``WorldConfig.cacc_timeout_s``) is not followed, whatever the guard says: every
+        follower, defended or not, then drives its sensor law as for no beacon at all (a
+        loss fallback). In DCACC the degraded law on its radar; otherwise (ACC, FAULT, or no
+        fresh beacon) its ACC law, or, with no radar target, the cruise control at the
+        scenario's speed."""
         k, n, dt = self.k, self.n, self.dt_s
         sensing = self.sensing  # the controllers act on what the vehicle measures
         v, a, own_x = sensing.speed_mps, sensing.accel_mps2, sensing.position_m
@@ -533,6 +554,7 @@ class Platoon:
         cacc = Mode.CACC
         driven = [cacc] * n
         unfed = self.no_beacons
+        clock_now, timeout = self.clock_now_s, self.cacc_timeout_s
         u = [0.0] * n
         if self._maneuver is Maneuver.FROM_REST:
             u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
@@ -557,19 +579,29 @@ class Platoon:
                 prev_rel[i] = rel
             unfed[i] = False
             if mode is cacc and pred is not None and lead is not None:
-                if not seen:  # no radar target: the gap from the beaconed positions
-                    gap = pred.position_m - self.lengths[i - 1] - own_x[i]
-                if self._ploeg:
-                    u[i] = ctrl[i] = ploeg_accel(world.ploeg, ctrl[i], dt, v[i], a[i], gap,
-                                                 pred.speed_mps, pred.accel_mps2)
-                else:
-                    u[i] = ctrl[i] = cacc_accel(self.coefficients, v[i], gap,
-                                                self._desired_gap_m, pred.speed_mps,
-                                                pred.accel_mps2, lead.speed_mps,
-                                                lead.accel_mps2)
-                continue
+                now = clock_now[i]  # the follower's clock; the beacons' ages by it
+                age_p, age_l = now - pred.sent_s, now - lead.sent_s
+                if age_p <= timeout and age_l <= timeout:
+                    pred_v, lead_v = pred.speed_mps, lead.speed_mps
+                    if age_p > 0.0:
+                        pred_v += pred.accel_mps2 * age_p
+                    if age_l > 0.0:
+                        lead_v += lead.accel_mps2 * age_l
+                    if not seen:  # no radar target: the gap from the beaconed positions
+                        pred_x = pred.position_m
+                        if age_p > 0.0:
+                            pred_x += (pred.speed_mps + 0.5 * pred.accel_mps2 * age_p) * age_p
+                        gap = pred_x - self.lengths[i - 1] - own_x[i]
+                    if self._ploeg:
+                        u[i] = ctrl[i] = ploeg_accel(world.ploeg, ctrl[i], dt, v[i], a[i], gap,
+                                                     pred_v, pred.accel_mps2)
+                    else:
+                        u[i] = ctrl[i] = cacc_accel(self.coefficients, v[i], gap,
+                                                    self._desired_gap_m, pred_v,
+                                                    pred.accel_mps2, lead_v, lead.accel_mps2)
+                    continue
             if mode is cacc:
-                mode = Mode.ACC  # nothing received yet: radar only
+                mode = Mode.ACC  # nothing received, or nothing fresh: radar only
                 unfed[i] = True
             driven[i] = mode
             if not seen:
