@@ -292,7 +292,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     mode_state, reason = next_mode(
         state.mode, _new_tuple(ModeInputs, (now, radar_ok and ego_ok, beacons_fresh, wish)),
-        policy.acc_dwell_s, validity.fault_recovery_s)
+        policy.acc_dwell_s, validity.fault_recovery_s, policy.return_hold_s)
     if mode_state.mode is Mode.FAULT and radar_ok and not ego_ok:
         reason = Reason.EGO_INVALID
 

@@ -64,6 +64,8 @@ class Reason(IntFlag):
     RADAR_INVALID = 8  # radar stale, out of range or reporting a fault
     EGO_INVALID = 16
     OUTPUT_GUARD = 32  # an output was not finite and was replaced before the bus
+    RETURN_HOLD = 64  # back to CACC only once the link and the guard have been healthy
+    # for the return hold time (policy.return_hold_s)
 
 
 class Reject(IntEnum):

@@ -6,7 +6,10 @@ Priority, highest first:
 2. no fresh beacon from predecessor or leader -> ACC (CACC has nothing to follow);
 3. the decision policy wants ACC -> ACC;
 4. in ACC for less than the minimum dwell -> ACC;
-5. otherwise CACC.
+5. out of CACC, and the beacons fresh and the policy content for less than the return hold
+   time -> ACC (hysteresis: a return to CACC waits until the link and the guard have been
+   healthy that long, so a flickering link or a hesitant policy does not chatter);
+6. otherwise CACC.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ class ModeState(NamedTuple):
     since_s: float  # when the current mode was entered
     sensors_valid_since_s: float | None  # start of the current run of valid radar + ego
     was_valid: bool = False  # the inputs have been valid at least once since start-up
+    # start of the current run of fresh beacons with the policy content (None: not now)
+    healthy_since_s: float | None = None
 
 
 class ModeInputs(NamedTuple):
@@ -30,10 +35,15 @@ class ModeInputs(NamedTuple):
     policy_wants_acc: bool
 
 
-def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: float
-              ) -> tuple[ModeState, Reason]:
+def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: float,
+              return_hold_s: float = 0.0) -> tuple[ModeState, Reason]:
     now = inputs.now_s
     valid_since = state.sensors_valid_since_s
+    healthy_since = state.healthy_since_s
+    if not inputs.beacons_fresh or inputs.policy_wants_acc:
+        healthy_since = None
+    elif healthy_since is None:
+        healthy_since = now
     if not inputs.sensors_valid:
         valid_since = None
     elif valid_since is None:
@@ -51,11 +61,15 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
         mode, reason = Mode.ACC, Reason.POLICY
     elif state.mode is Mode.ACC and now - state.since_s < dwell_s:
         mode, reason = Mode.ACC, Reason.DWELL
+    elif (state.mode is not Mode.CACC and return_hold_s > 0.0
+          and (healthy_since is None or now - healthy_since < return_hold_s)):
+        mode, reason = Mode.ACC, Reason.RETURN_HOLD
     else:
         mode, reason = Mode.CACC, Reason.NONE
 
     since = state.since_s if mode is state.mode else now
-    return _new(ModeState, (mode, since, valid_since, state.was_valid or recovered)), reason
+    return _new(ModeState, (mode, since, valid_since, state.was_valid or recovered,
+                            healthy_since)), reason
 
 
 _new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

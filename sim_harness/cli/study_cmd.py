@@ -65,7 +65,7 @@ def parameter_table(scenario_name: str) -> list[str]:
     from onboard.core.schema import describe
     from sim_harness.attack.strategy import KMH
     from sim_harness.model.channel import PROFILES
-    from sim_harness.plan.params import PARAMETERS, plan
+    from sim_harness.plan.params import PARAMETERS, WORLD_SECTIONS, plan
 
     p = plan(scenario_name, "game", {}, 0)
     world, attack, defence = p.scenario.world, p.scenario.attack, p.defence
@@ -89,7 +89,7 @@ def parameter_table(scenario_name: str) -> list[str]:
             return next((n for n, c in VEHICLES.items() if c == world.vehicle), "(custom)")
         if name == "vehicles":
             return list(world.vehicles) or "-"
-        if space in ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc"):
+        if space in WORLD_SECTIONS:
             return getattr(getattr(world, space), field)
         if name == "channel.profile":
             return next((n for n, c in PROFILES.items() if c == world.channel), "(custom)")

@@ -152,3 +152,78 @@ class PaperAccGains:
 def paper_acc_accel(gains: PaperAccGains, gap_m: float, rel_speed_mps: float) -> float:
     """``a = KP v_rel + KI (gap_des - gap)``; ``rel_speed_mps`` predecessor minus ego."""
     return gains.kp * rel_speed_mps + gains.ki * (gains.desired_gap_m - gap_m)
+
+
+@dataclass(frozen=True, slots=True)
+class ManoeuvreGains:
+    """Leaving and rejoining CACC as manoeuvres, as truck platooning practice (ENSEMBLE)
+    drives them, rather than as a jump to the fallback law's raw command (the paper's, with
+    ``enabled`` False).
+
+    Out of CACC (for loss, the guard or a fault) a follower drives a time-gap law on its
+    radar with the predecessor's acceleration estimated from it (Ploeg's degraded CACC),
+    ``a = a_pred_est + (1/h) (v_rel + lambda (gap - gap_ref))``, where the reference gap
+    starts at the gap it had and opens towards ``standstill_m + time_gap_s v`` no faster than
+    keeps the command within ``open_decel_mps2`` below the predecessor's estimated
+    acceleration: braking that the predecessor's own braking or a closing gap needs is never
+    limited, only the opening. Back in CACC, the cooperative law's gap closes from the one
+    it had to its own no faster than keeps the command within ``close_accel_mps2`` above the
+    predecessor's acceleration. When to go back is the guard's (``policy.return_hold_s``).
+    """
+
+    enabled: bool = False
+    time_gap_s: float = 1.5  # ENSEMBLE's driver-supported gap; between CACC's and ACC's
+    standstill_m: float = 2.0
+    lam_per_s: float = 0.2
+    open_decel_mps2: float = 1.0
+    close_accel_mps2: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("time_gap_s", "lam_per_s", "open_decel_mps2", "close_accel_mps2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"manoeuvre.{name} must be a number > 0, got {value!r}")
+        if not (math.isfinite(self.standstill_m) and self.standstill_m >= 0):
+            raise ValueError(f"manoeuvre.standstill_m must be >= 0, got {self.standstill_m!r}")
+
+    def target_gap_m(self, v_mps: float) -> float:
+        return self.standstill_m + self.time_gap_s * max(v_mps, 0.0)
+
+
+def fallback_accel(gains: ManoeuvreGains, gap_m: float, rel_speed_mps: float,
+                   pred_accel_mps2: float, gap_ref_m: float) -> float:
+    """The fallback's time-gap law at a reference gap."""
+    return pred_accel_mps2 + (rel_speed_mps + gains.lam_per_s * (gap_m - gap_ref_m)) \
+        / gains.time_gap_s
+
+
+def opened_gap_ref_m(gains: ManoeuvreGains, v_mps: float, gap_m: float, rel_speed_mps: float,
+                     pred_accel_mps2: float, gap_ref_m: float, max_gap_m: float = math.inf
+                     ) -> float:
+    """The next reference gap of the opening: towards the target gap, as far as the command
+    it gives stays within ``open_decel_mps2`` below the predecessor's acceleration (or no
+    lower than holding the reference gives, when that is lower already); a target below
+    the reference (the speed fell) is taken at once, as far as the command stays within
+    ``close_accel_mps2`` above it. ``max_gap_m``: no target beyond it (a gap the radar
+    still sees: the fallback drives on the radar alone)."""
+    target = min(gains.target_gap_m(v_mps), max_gap_m)
+    hold = fallback_accel(gains, gap_m, rel_speed_mps, pred_accel_mps2, gap_ref_m)
+    slope = gains.lam_per_s / gains.time_gap_s  # the command falls this much per metre
+    if target >= gap_ref_m:
+        floor = min(hold, pred_accel_mps2 - gains.open_decel_mps2)
+        return min(target, gap_ref_m + (hold - floor) / slope)
+    ceiling = max(hold, pred_accel_mps2 + gains.close_accel_mps2)
+    return max(target, gap_ref_m - (ceiling - hold) / slope)
+
+
+def closed_extra_gap_m(gains: ManoeuvreGains, extra_m: float, u_extra: float, u_none: float,
+                       pred_accel_mps2: float) -> float:
+    """The next extra gap over the cooperative law's own while CACC closes in: ``u_extra``
+    the law's command at the extra gap, ``u_none`` at none (the law is affine in it); the
+    extra gap shrinks as far as the command stays within ``close_accel_mps2`` above the
+    predecessor's acceleration (or no higher than holding it gives)."""
+    if extra_m <= 0.0 or u_none <= u_extra:
+        return 0.0 if u_none <= u_extra else extra_m
+    ceiling = max(u_extra, pred_accel_mps2 + gains.close_accel_mps2)
+    per_m = (u_none - u_extra) / extra_m  # the command rises this much per metre closed
+    return max(0.0, extra_m - (ceiling - u_extra) / per_m)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -30,11 +30,15 @@ from sim_harness.model.controllers import (
     CaccGains,
     Cooperative,
     DcaccGains,
+    ManoeuvreGains,
     PaperAccGains,
     PloegGains,
     acc_accel,
     cacc_accel,
+    closed_extra_gap_m,
     estimated_pred_accel,
+    fallback_accel,
+    opened_gap_ref_m,
     paper_acc_accel,
     ploeg_accel,
     speed_tracking_accel,
@@ -88,6 +92,8 @@ class WorldConfig:
     acc_law: AccLaw = AccLaw.RAJAMANI
     paper_acc: PaperAccGains = field(default_factory=PaperAccGains)
     dcacc: DcaccGains = field(default_factory=DcaccGains)
+    # how a follower leaves and rejoins CACC: the paper's jump by default, or manoeuvres
+    manoeuvre: ManoeuvreGains = field(default_factory=ManoeuvreGains)
     # the V2V radio (sim_harness.model.channel): the ideal one by default, the paper's
     channel: ChannelConfig = field(default_factory=ChannelConfig)
     # every follower's CACC controller follows no beacon older than this many of the
@@ -232,12 +238,13 @@ def initial_positions(world: WorldConfig) -> list[float]:
 # ------------------------------------------------------------------------------ metrics
 
 LOSS, GUARD, FAULT = "loss", "guard", "fault"
-_GUARD_BITS = Reason.POLICY | Reason.DWELL
+_GUARD_BITS = Reason.POLICY | Reason.DWELL | Reason.RETURN_HOLD
 
 
 def fallback_cause(reason: int, no_beacons: bool) -> str:
     """Why a follower is out of CACC: ``loss`` (no fresh beacon: the fail-safe, or nothing
-    received yet), ``guard`` (its defender chose ACC, or holds it for the dwell time), or
+    received yet), ``guard`` (its defender chose ACC, or holds it for the dwell or the
+    return hold time: a hold after a loss is the guard's too), or
     ``fault`` (radar or ego invalid, a silent daemon)."""
     if no_beacons or reason & Reason.BEACON_LOSS:
         return LOSS
@@ -445,7 +452,15 @@ class Platoon:
         self.ctrl_u = [0.0] * n
         self.pred_accel_est = [0.0] * n
         self.prev_rel = [0.0] * n
-        self.estimate_pred_accel = False  # set where a follower may drive dCACC
+        # set where a follower may drive dCACC, or falls back by a manoeuvre
+        self.estimate_pred_accel = world.manoeuvre.enabled
+        self._manoeuvre = world.manoeuvre if world.manoeuvre.enabled else None
+        # per vehicle: the opening's reference gap while out of CACC (None: none), and the
+        # gap over the cooperative law's own that closes once back in CACC
+        self.gap_ref: list[float | None] = [None] * n
+        self.extra_gap = [0.0] * n
+        # the fallback opens no further than its radar sees well (a track at 80 % of range)
+        self._fallback_max_gap_m = 0.8 * world.radar_range
         self.x = initial_positions(world)
         self.start_x = list(self.x)
         self.v = [world.initial_speed_mps] * n
@@ -555,6 +570,7 @@ class Platoon:
         driven = [cacc] * n
         unfed = self.no_beacons
         clock_now, timeout = self.clock_now_s, self.cacc_timeout_s
+        manoeuvre, previous = self._manoeuvre, self.modes  # what each drove last step
         u = [0.0] * n
         if self._maneuver is Maneuver.FROM_REST:
             u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
@@ -592,6 +608,15 @@ class Platoon:
                         if age_p > 0.0:
                             pred_x += (pred.speed_mps + 0.5 * pred.accel_mps2 * age_p) * age_p
                         gap = pred_x - self.lengths[i - 1] - own_x[i]
+                    if manoeuvre is not None:
+                        if previous[i] is not cacc:  # rejoining: close in from this gap
+                            own = world.ploeg.desired_gap_m(v[i]) if self._ploeg \
+                                else self._desired_gap_m
+                            self.extra_gap[i] = max(0.0, gap - own)
+                            self.gap_ref[i] = None
+                        if self.extra_gap[i] > 0.0:
+                            u[i] = ctrl[i] = self._closing(i, gap, pred_v, lead_v, pred, lead)
+                            continue
                     if self._ploeg:
                         u[i] = ctrl[i] = ploeg_accel(world.ploeg, ctrl[i], dt, v[i], a[i], gap,
                                                      pred_v, pred.accel_mps2)
@@ -606,6 +631,13 @@ class Platoon:
             driven[i] = mode
             if not seen:
                 command = CRUISE_GAIN_PER_S * (world.cruise_mps - v[i])
+                self.gap_ref[i] = None
+            elif manoeuvre is not None:  # the opening, then the fallback's time gap
+                ref = self.gap_ref[i]
+                ref = self.gap_ref[i] = opened_gap_ref_m(manoeuvre, v[i], gap, rel, est[i],
+                                                         gap if ref is None else ref,
+                                                         self._fallback_max_gap_m)
+                command = fallback_accel(manoeuvre, gap, rel, est[i], ref)
             elif mode is Mode.DCACC:
                 command = ploeg_accel(self._dcacc_gains, ctrl[i], dt, v[i], a[i], gap,
                                       v[i] + rel, est[i])
@@ -617,6 +649,28 @@ class Platoon:
             head = i
         self.modes = driven
         return u
+
+    def _closing(self, i: int, gap: float, pred_v: float, lead_v: float, pred: Beacon,
+                 lead: Beacon) -> float:
+        """The cooperative law's command while it closes in from an extra gap over its own
+        (:func:`sim_harness.model.controllers.closed_extra_gap_m`), the extra gap updated."""
+        world, sensing, dt = self.world, self.sensing, self.dt_s
+        v, a = sensing.speed_mps[i], sensing.accel_mps2[i]
+        extra = self.extra_gap[i]
+        if self._ploeg:
+            def law(more: float) -> float:
+                gains = replace(world.ploeg, standstill_m=world.ploeg.standstill_m + more)
+                return ploeg_accel(gains, self.ctrl_u[i], dt, v, a, gap, pred_v,
+                                   pred.accel_mps2)
+        else:
+            def law(more: float) -> float:
+                return cacc_accel(self.coefficients, v, gap, self._desired_gap_m + more,
+                                  pred_v, pred.accel_mps2, lead_v, lead.accel_mps2)
+        u_extra, u_none = law(extra), law(0.0)
+        assert self._manoeuvre is not None
+        left = self.extra_gap[i] = closed_extra_gap_m(self._manoeuvre, extra, u_extra, u_none,
+                                                      pred.accel_mps2)
+        return u_extra + (u_none - u_extra) * (1.0 - left / extra)
 
     def advance(self, u: list[float]) -> None:
         """The commands go through each vehicle's dead time and lag, the vehicles move one

@@ -62,6 +62,11 @@ from sim_harness.virtual.world import DefenceConfig, WorldConfig
 DEFENDERS = NAMES  # game: game_am30, its payoffs as the study sets them
 
 
+# the world's sections a study sets field by field (``vehicle.*`` over every vehicle of a
+# mixed platoon)
+WORLD_SECTIONS = ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc", "manoeuvre")
+
+
 class PlanError(ValueError):
     """A run (or a study) that cannot be planned: the message names the parameter, value or
     section, as the caller names it."""
@@ -98,6 +103,7 @@ def _types() -> dict[str, Any]:
         AccGains,
         CaccGains,
         DcaccGains,
+        ManoeuvreGains,
         PaperAccGains,
         PloegGains,
     )
@@ -107,6 +113,7 @@ def _types() -> dict[str, Any]:
     spaces: dict[str, type] = {"world": WorldConfig, "vehicle": VehicleParams,
                                "cacc": CaccGains, "acc": AccGains, "ploeg": PloegGains,
                                "paper_acc": PaperAccGains, "dcacc": DcaccGains,
+                               "manoeuvre": ManoeuvreGains,
                                "attack": AttackConfig,
                                "payoffs": PayoffConfig, "policy": PolicyConfig,
                                "spacing": SpacingConfig, "validity": ValidityConfig,
@@ -285,7 +292,7 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
         elif space == "vehicle" and world.vehicles:  # over every vehicle of a mixed platoon
             world = replace(world, vehicles=tuple(_set(p, field, value, name)
                                                   for p in world.vehicles))
-        elif space in ("vehicle", "cacc", "acc", "ploeg", "paper_acc", "dcacc"):
+        elif space in WORLD_SECTIONS:
             world = replace(world, **{space: _set(getattr(world, space), field, value, name)})
         elif name == "attack.threat":  # another attack: its own parameters, not the last's
             attack = _set(replace(attack, params=()), "threat", value, name)

@@ -402,8 +402,8 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
                       world.sensors.radar_timeout_s(world.dt_s),
                       world.lengths_m)
     platoon = Platoon(world, seed, target)
-    platoon.estimate_pred_accel = any(cfg.policy.fallback is Fallback.DCACC
-                                      for cfg in modes.configs.values())
+    platoon.estimate_pred_accel = platoon.estimate_pred_accel or any(
+        cfg.policy.fallback is Fallback.DCACC for cfg in modes.configs.values())
     recorder, record_step = step_recorder(world.n_vehicles, target) if record else (None, None)
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]
     if outcome == "timeout":
