@@ -14,8 +14,9 @@ import argparse
 from dataclasses import replace
 
 from sim_harness.attack.strategy import AttackKind
+from sim_harness.cli.args import _toml_value
 from sim_harness.model.platoon import Platoon, VirtualClock, drive
-from sim_harness.plan.params import plan
+from sim_harness.plan.params import coerce, plan
 from sim_harness.virtual.world import CoreModes, InProcessLink
 
 
@@ -23,8 +24,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario")
     ap.add_argument("--defender", default="game_am30")
-    ap.add_argument("--channel", default="ideal")
-    ap.add_argument("--sensors", default="paper")
+    ap.add_argument("--channel", help="default: the scenario's")
+    ap.add_argument("--sensors", help="default: the scenario's")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-attack", action="store_true")
     ap.add_argument("--around", default="collision")
@@ -32,10 +33,14 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=20)
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
-    params: dict = {"channel.profile": args.channel, "sensors.profile": args.sensors}
+    params: dict = {}
+    if args.channel:
+        params["channel.profile"] = args.channel
+    if args.sensors:
+        params["sensors.profile"] = args.sensors
     for item in args.set:
         name, _, value = item.partition("=")
-        params[name] = float(value)
+        params[name] = coerce(name, _toml_value(value))
     rp = plan(args.scenario, args.defender, params, args.seed)
     world, attack = rp.scenario.world, rp.scenario.attack
     if args.no_attack:
@@ -43,7 +48,8 @@ def main() -> None:
     link = InProcessLink(attack, args.seed, world.n_vehicles, world.channel, world.dt_s)
     modes = CoreModes(rp.defence, args.seed, world.n_vehicles, attack.receiver_id,
                       world.channel.beacon_interval_s, world.spacing_policy,
-                      world.sensors.radar_timeout_s(world.dt_s), world.lengths_m)
+                      world.sensors.radar_timeout_s(world.dt_s), world.lengths_m,
+                      world.stated_radar_noise)
     platoon = Platoon(world, args.seed, attack.receiver_id)
     rows: list[str] = []
     u_last: list[float] = [0.0] * world.n_vehicles

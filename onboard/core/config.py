@@ -35,6 +35,11 @@ class DecisionRule(StrEnum):
     THRESHOLD = "threshold"  # acc when P(acc | observed report) >= threshold
 
 
+class SpacingEstimator(StrEnum):
+    EXPONENTIAL = "exponential"  # the paper's world: the raw error, filtered
+    KALMAN = "kalman"
+
+
 @dataclass(frozen=True, slots=True)
 class DetectorRates:
     """The detector's characterised rates, the game's chance node."""
@@ -112,6 +117,23 @@ class SpacingConfig:
     # 0.1 m is ~5 sd away; the cost is ~1 s of lag (docs/design.md, "Spacing error").
     filter_tau_s: float = spec(1.0, ge=0, le=60, doc="time constant of the spacing-error "
                                "filter (0: the raw reading)")
+    estimator: SpacingEstimator = spec(SpacingEstimator.EXPONENTIAL, doc="exponential (the "
+                                       "raw error filtered, filter_tau_s) or kalman (gap and "
+                                       "relative speed with the radar's stated noise)")
+    # the kalman estimator's: the radar's stated noise (the world sets them from its
+    # sensors), the predecessor's unknown acceleration, and how significant an error must be
+    radar_gap_sd_m: float = spec(0.3, gt=0, le=50, doc="the radar's stated gap noise (1 sd)")
+    radar_rel_sd_mps: float = spec(0.3, gt=0, le=50, doc="the radar's stated relative-speed "
+                                   "noise (1 sd)")
+    accel_sd_mps2: float = spec(1.0, gt=0, le=20, doc="the predecessor's acceleration, as "
+                                "the filter's process noise (1 sd)")
+    significance_z: float = spec(1.645, ge=0, le=10, doc="eq. 6 takes the estimate less this "
+                                 "many of its sd (1.645: one-sided 95 %)")
+    # eq. 6 was set for the paper's 2 m gap (eps_max 0.1 m: 5 % of it); under a time gap
+    # the same error is a smaller part of a larger gap
+    reference_gap_m: float = spec(0.0, ge=0, le=100, doc="eq. 6 judges the spacing error as "
+                                  "a part of the desired gap, scaled to a gap of this size "
+                                  "(0: in metres as measured, the paper's)")
 
     def __post_init__(self) -> None:
         validate(self)

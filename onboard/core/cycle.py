@@ -24,7 +24,13 @@ from onboard.core.checks import (
     radar_gap_z,
     radar_speed_z,
 )
-from onboard.core.config import CycleConfig, DefenderKind, Fallback, ValidityConfig
+from onboard.core.config import (
+    CycleConfig,
+    DefenderKind,
+    Fallback,
+    SpacingEstimator,
+    ValidityConfig,
+)
 from onboard.core.detector import NO_REPORT, DetectorOutput, Scorer
 from onboard.core.features import (
     EMPTY_WINDOW,
@@ -51,7 +57,15 @@ from onboard.core.messages import (
 from onboard.core.mode import ModeInputs, ModeState, next_mode
 from onboard.core.payoffs import beta_s, solve_paper_cached
 from onboard.core.policy import wants_acc
-from onboard.core.spacing import filter_step, policy_gap_m, spacing_error_m, warmed_up
+from onboard.core.spacing import (
+    GapTrack,
+    filter_step,
+    policy_gap_m,
+    significant_error_m,
+    spacing_error_m,
+    track_step,
+    warmed_up,
+)
 from onboard.core.validity import check_beacon, check_ego, check_radar
 
 
@@ -69,6 +83,8 @@ class CycleState(NamedTuple):
     eps_samples: int = 0  # radar samples the spacing filter has taken in
     checks: CheckState = EMPTY_CHECKS  # the plausibility checks of the predecessor's track
     radar_accel: RadarAccel | None = None  # the acceleration-against-radar check
+    track: GapTrack | None = None  # the kalman estimator's gap and relative speed
+    eps_var_m2: float = 0.0  # the kalman estimate's variance of the spacing error
 
 
 class CycleOutputs(NamedTuple):
@@ -128,31 +144,48 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
 STAGE_FEATURES, STAGE_DETECT, STAGE_SOLVE = 1, 2, 3
 
 
+class _Spacing(NamedTuple):
+    radar: RadarSample | None
+    eps_filt_m: float | None
+    eps_samples: int
+    track: GapTrack | None
+    eps_var_m2: float
+
+
 def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
-                rejected: list[Reject], ego: EgoSample | None
-                ) -> tuple[RadarSample | None, float | None, int]:
-    """The newest valid radar sample and the filtered spacing error it updates. Under a
-    time-gap policy the desired gap needs the ego speed: without a valid ego sample the
-    estimate is held, not updated against a guessed speed."""
+                rejected: list[Reject], ego: EgoSample | None) -> _Spacing:
+    """The newest valid radar sample and the spacing error it updates: filtered
+    exponentially (the paper's world), or the Kalman filter's gap and relative speed and the
+    error's variance. Under a time-gap policy the desired gap needs the ego speed: without a
+    valid ego sample the estimate is held, not updated against a guessed speed."""
     radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
+    track, eps_var = state.track, state.eps_var_m2
+    held = _Spacing(radar, eps_filt, eps_samples, track, eps_var)
     if inputs.radar is None:
-        return radar, eps_filt, eps_samples
+        return held
     reason = check_radar(inputs.radar, cfg.validity)
     if reason is not None:
         rejected.append(reason)
-        return radar, eps_filt, eps_samples
+        return held
     if radar is None or inputs.radar.t_s - radar.t_s > cfg.validity.radar_timeout_s:
-        eps_filt, eps_samples = None, 0  # after a gap the old estimate is stale
+        eps_filt, eps_samples, track = None, 0, None  # after a gap the old one is stale
     spacing = cfg.spacing
     if spacing.time_gap_s > 0.0 and ego is None:
-        return inputs.radar, eps_filt, eps_samples
+        return _Spacing(inputs.radar, eps_filt, eps_samples, track, eps_var)
     v_mps = 0.0 if ego is None else ego.speed_mps  # no ego sample: a constant gap's policy
-    raw = spacing_error_m(policy_gap_m(spacing.desired_gap_m, spacing.time_gap_s, v_mps),
-                          inputs.radar.gap_m)
+    desired = policy_gap_m(spacing.desired_gap_m, spacing.time_gap_s, v_mps)
+    if spacing.estimator is SpacingEstimator.KALMAN:
+        track = track_step(track, inputs.radar.gap_m, inputs.radar.rel_speed_mps,
+                           inputs.radar.t_s, 0.0 if ego is None else ego.accel_mps2,
+                           spacing.radar_gap_sd_m, spacing.radar_rel_sd_mps,
+                           spacing.accel_sd_mps2)
+        return _Spacing(inputs.radar, spacing_error_m(desired, track.gap_m), eps_samples + 1,
+                        track, track.p_gg)
+    raw = spacing_error_m(desired, inputs.radar.gap_m)
     # each sample weighs one period: samples that arrive bunched after a delay carry no
     # more information than samples on time
     eps_filt = filter_step(eps_filt, raw, cfg.period_s, spacing.filter_tau_s, eps_samples)
-    return inputs.radar, eps_filt, eps_samples + 1
+    return _Spacing(inputs.radar, eps_filt, eps_samples + 1, track, eps_var)
 
 
 def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
@@ -166,14 +199,24 @@ def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
     return inputs.ego
 
 
-def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleConfig
+def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleConfig,
+           eps_var_m2: float = 0.0, ego: EgoSample | None = None
            ) -> tuple[float | None, Profile | None]:
     """bs of eq. 6 and, for the game defender, the selected equilibrium."""
     if eps_filt is None or not radar_ok:
         return None, None
+    spacing = cfg.spacing
+    if spacing.reference_gap_m > 0.0:  # the error as a part of the desired gap
+        scale = spacing.reference_gap_m / policy_gap_m(
+            spacing.desired_gap_m, spacing.time_gap_s, 0.0 if ego is None else ego.speed_mps)
+        eps_filt, eps_var_m2 = eps_filt * scale, eps_var_m2 * scale * scale
     # Until the filter has one time constant of samples the spacing error is not yet known:
-    # bs is as with no error (-kc), so only a detector report can lead to ACC.
-    if warmed_up(eps_samples, cfg.spacing.filter_tau_s, cfg.period_s):
+    # bs is as with no error (-kc), so only a detector report can lead to ACC. The Kalman
+    # estimate carries its own uncertainty: eq. 6 judges its significant part at once.
+    if spacing.estimator is SpacingEstimator.KALMAN:
+        bs = beta_s(significant_error_m(eps_filt, eps_var_m2, spacing.significance_z),
+                    cfg.payoffs)
+    elif warmed_up(eps_samples, spacing.filter_tau_s, cfg.period_s):
         bs = beta_s(eps_filt, cfg.payoffs)
     else:
         bs = -cfg.payoffs.k_c
@@ -234,7 +277,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     pred, leader, checks = _accept_beacons(state, inputs, cfg, rejected)
     ego = _take_ego(state, inputs, cfg, rejected)
-    radar, eps_filt, eps_samples = _take_radar(state, inputs, cfg, rejected, ego)
+    radar, eps_filt, eps_samples, track, eps_var = _take_radar(state, inputs, cfg, rejected,
+                                                               ego)
 
     radar_ok, ego_ok, beacons_fresh = _health(pred, leader, radar, ego, now, validity)
     radar_accel = state.radar_accel
@@ -281,7 +325,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         probe(STAGE_DETECT)
     last_report_s = now if detection.report else state.last_report_s
 
-    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg)
+    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg, eps_var, ego)
     if probe is not None:
         probe(STAGE_SOLVE)
     policy = cfg.policy
@@ -300,7 +344,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
                                         last_report_s, mode_state,
                                         _count(state.rejects, rejected), window, eps_samples,
-                                        checks, radar_accel))
+                                        checks, radar_accel, track, eps_var))
     mode = mode_state.mode
     if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
         mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC

@@ -6,9 +6,10 @@ Priority, highest first:
 2. no fresh beacon from predecessor or leader -> ACC (CACC has nothing to follow);
 3. the decision policy wants ACC -> ACC;
 4. in ACC for less than the minimum dwell -> ACC;
-5. out of CACC, and the beacons fresh and the policy content for less than the return hold
-   time -> ACC (hysteresis: a return to CACC waits until the link and the guard have been
-   healthy that long, so a flickering link or a hesitant policy does not chatter);
+5. out of CACC after having been in it, and the beacons fresh and the policy content for
+   less than the return hold time -> ACC (hysteresis: a return to CACC waits until the
+   link and the guard have been healthy that long, so a flickering link or a hesitant
+   policy does not chatter; joining the first time does not wait);
 6. otherwise CACC.
 """
 
@@ -26,6 +27,7 @@ class ModeState(NamedTuple):
     was_valid: bool = False  # the inputs have been valid at least once since start-up
     # start of the current run of fresh beacons with the policy content (None: not now)
     healthy_since_s: float | None = None
+    joined: bool = False  # in CACC at least once: leaving it since is a return's to make
 
 
 class ModeInputs(NamedTuple):
@@ -61,7 +63,7 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
         mode, reason = Mode.ACC, Reason.POLICY
     elif state.mode is Mode.ACC and now - state.since_s < dwell_s:
         mode, reason = Mode.ACC, Reason.DWELL
-    elif (state.mode is not Mode.CACC and return_hold_s > 0.0
+    elif (state.mode is not Mode.CACC and return_hold_s > 0.0 and state.joined
           and (healthy_since is None or now - healthy_since < return_hold_s)):
         mode, reason = Mode.ACC, Reason.RETURN_HOLD
     else:
@@ -69,7 +71,7 @@ def next_mode(state: ModeState, inputs: ModeInputs, dwell_s: float, recovery_s: 
 
     since = state.since_s if mode is state.mode else now
     return _new(ModeState, (mode, since, valid_since, state.was_valid or recovered,
-                            healthy_since)), reason
+                            healthy_since, state.joined or mode is Mode.CACC)), reason
 
 
 _new = tuple.__new__  # the NamedTuple without its Python-level __new__ (every cycle)

@@ -112,6 +112,8 @@ def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
     out = channel_overrides(args)
     out.update(sensor_overrides(args))
     out.update(vehicle_overrides(args))
+    if getattr(args, "guard", None) is not None:
+        out["guard.profile"] = args.guard
     for name, value in (("world.cooperative", args.controller), ("world.acc_law", args.acc),
                         ("sensors.radar_range_m", args.radar_range_m)):
         if value is not None:
@@ -122,28 +124,31 @@ def world_overrides(args: argparse.Namespace) -> dict[str, Any]:
 def channel_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """``--channel`` and ``--channel-set`` as ``channel.profile`` and ``channel.<key>``
     overrides (none for the default ideal radio); a bad one is refused naming --channel."""
-    if args.channel == "ideal" and not args.channel_set:
-        return {}
+    if args.channel is None and not args.channel_set:
+        return {}  # the scenario's radio
     table = channel_table_from_args(args)
-    checked_channel(args.channel, table)  # its errors name --channel
-    return _as_overrides("channel", table, "ideal")
+    checked_channel(args.channel or "ideal", table)  # its errors name --channel
+    return _as_overrides("channel", table, "ideal", keep_profile=args.channel is not None)
 
 
 def sensor_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """``--sensors`` and ``--sensors-set`` as ``sensors.profile`` and ``sensors.<key>``
     overrides (none for the default, the paper's); a bad one is refused naming --sensors."""
-    if args.sensors == "paper" and not args.sensors_set:
-        return {}
+    if args.sensors is None and not args.sensors_set:
+        return {}  # the scenario's sensors
     table = sensor_table_from_args(args)
-    checked_sensors(args.sensors, table)  # its errors name --sensors
-    return _as_overrides("sensors", table, "paper")
+    checked_sensors(args.sensors or "paper", table)  # its errors name --sensors
+    return _as_overrides("sensors", table, "paper", keep_profile=args.sensors is not None)
 
 
-def _as_overrides(section: str, table: dict[str, object], default: str) -> dict[str, Any]:
+def _as_overrides(section: str, table: dict[str, object], default: str,
+                  keep_profile: bool = True) -> dict[str, Any]:
     """A checked ``[section]`` table as the plan's ``section.profile`` and
-    ``section.<key>`` overrides."""
+    ``section.<key>`` overrides (``keep_profile`` False: only the keys, over the scenario's
+    own profile)."""
     rest = dict(table)
-    out: dict[str, Any] = {f"{section}.profile": rest.pop("profile", default)}
+    profile = rest.pop("profile", default)
+    out: dict[str, Any] = {f"{section}.profile": profile} if keep_profile else {}
     out.update({f"{section}.{key}": value for key, value in rest.items()})
     return out
 
@@ -157,8 +162,8 @@ def vehicle_overrides(args: argparse.Namespace) -> dict[str, Any]:
     from sim_harness.model.dynamics import VEHICLES, VehicleError, vehicle_config
 
     spec: str | None = getattr(args, "vehicle", None)
-    if spec is None or spec == "car":
-        return {}
+    if spec is None:
+        return {}  # the scenario's vehicles
     out: dict[str, Any] = {}
     if spec.endswith(".toml") or Path(spec).exists():
         doc = _config_file("vehicle", spec)
@@ -304,39 +309,46 @@ def chance_rates_from_args(args: argparse.Namespace, model: str | None,
     return choice
 
 
-CHANNEL_HELP = ("the V2V radio: ideal (every beacon, at 100 Hz, at once: the paper's and the "
-                "default), plexe (802.11p at 10 Hz as Plexe's example: 200 bytes, 6 Mbps, free "
-                "space at 5.89 GHz, 100 mW, -95 dBm), lossy (plexe, Bernoulli 0.1), bursty "
+CHANNEL_HELP = ("the V2V radio: ideal (every beacon, at 100 Hz, at once: the paper's, "
+                "S1-S3's), plexe (802.11p at 10 Hz as Plexe's example: 200 bytes, 6 Mbps, "
+                "free space at 5.89 GHz, 100 mW, -95 dBm), lossy (plexe, Bernoulli 0.1), bursty "
                 "(plexe, Gilbert-Elliott bursts, 0.1 on average), jammed (plexe, a jammer "
                 "beside the route from 30 s to 60 s), or a TOML file with a [channel] table "
-                "(profile = NAME and parameters over it); platoon-sim channel lists them")
+                "(profile = NAME and parameters over it); platoon-sim channel lists them. "
+                "Default: the scenario's")
 
 
 SENSORS_HELP = ("what the vehicles measure: paper (the paper's radar, white noise 0.3 m "
-                "and 0.3 m/s, everything else exact: the default), ideal (no error at all), "
+                "and 0.3 m/s, everything else exact: S1-S3's), ideal (no error at all), "
                 "veremi (F2MD's veremiConf: GNSS a bounded walk in a 3-5 m confidence, speed "
                 "error 0.16 %% of the speed), production (a 2.5 m CEP GNSS, 0.5 %% odometer "
                 "scale error, a 77 GHz tracker at 72 ms with AR(1) errors, NTP clocks), or a "
                 "TOML file with a [sensors] table (profile = NAME and parameters over it); "
-                "platoon-sim sensors lists them")
+                "platoon-sim sensors lists them. Default: the scenario's")
 
 
 def add_channel_arguments(p: argparse.ArgumentParser) -> None:
     """The world's radio and sensors: --channel, --channel-set, --sensors, --sensors-set."""
-    p.add_argument("--channel", default="ideal", metavar="PROFILE|FILE", help=CHANNEL_HELP)
+    p.add_argument("--channel", metavar="PROFILE|FILE", help=CHANNEL_HELP)
     p.add_argument("--channel-set", action="append", default=[], metavar="KEY=VALUE",
                    help="one channel parameter over the profile, e.g. p_loss=0.2 "
                    "(repeatable)")
-    p.add_argument("--sensors", default="paper", metavar="PROFILE|FILE", help=SENSORS_HELP)
-    p.add_argument("--vehicle", default="car", metavar="TYPE|T1,T2,..|FILE",
+    p.add_argument("--sensors", metavar="PROFILE|FILE", help=SENSORS_HELP)
+    p.add_argument("--vehicle", metavar="TYPE|T1,T2,..|FILE",
                    help="the vehicles: car (Plexe's and the paper's: 4 m, lag 0.5 s, "
-                   "the default), truck (a 40 t articulated truck: 16.5 m, lag 0.8 s, a 0.3 s "
+                   "S1-S3's), truck (a 40 t articulated truck: 16.5 m, lag 0.8 s, a 0.3 s "
                    "dead time, 0.8 / 5.5 m/s^2), a type per vehicle (leader first: "
                    "truck,truck,car,truck), or a TOML file with a [vehicle] table (type and "
                    "fields over it) and/or [[vehicles]] tables")
     p.add_argument("--sensors-set", action="append", default=[], metavar="KEY=VALUE",
                    help="one sensor parameter over the profile, e.g. gnss_sigma_m=1.5 "
                    "(repeatable)")
+    p.add_argument("--guard", choices=("paper", "road"),
+                   help="how the guard and the vehicles handle a lossy radio and real sensors: "
+                   "paper (a jump to the fallback law and straight back, eq. 6 on the "
+                   "filtered error; S1-S3's) or road (transitions as manoeuvres, a 1 s hold "
+                   "before a return, a Kalman estimate judged where significant, PATH's "
+                   "relative speed from the radar; road's). Default: the scenario's")
 
 
 def _toml_value(text: str) -> object:
@@ -353,7 +365,8 @@ def channel_table_from_args(args: argparse.Namespace) -> dict[str, object]:
     ``[channel]`` table it amounts to (``profile`` and the parameters over it)."""
     from sim_harness.model.channel import PROFILES
 
-    return _profile_table("channel", args.channel, args.channel_set, PROFILES, "p_loss=0.2")
+    return _profile_table("channel", args.channel or "ideal", args.channel_set, PROFILES,
+                          "p_loss=0.2")
 
 
 def sensor_table_from_args(args: argparse.Namespace) -> dict[str, object]:
@@ -361,7 +374,7 @@ def sensor_table_from_args(args: argparse.Namespace) -> dict[str, object]:
     the ``[sensors]`` table it amounts to."""
     from sim_harness.model.sensors import PROFILES
 
-    return _profile_table("sensors", args.sensors, args.sensors_set, PROFILES,
+    return _profile_table("sensors", args.sensors or "paper", args.sensors_set, PROFILES,
                           "gnss_sigma_m=1.5")
 
 
@@ -387,9 +400,14 @@ def _profile_table(section: str, name: str, sets: list[str], profiles: Mapping[s
     return table
 
 
+def channel_label(args: argparse.Namespace) -> str:
+    """What a command's title calls the radio: ``--channel``'s, or the scenario's."""
+    return args.channel or "the scenario's"
+
+
 def channel_from_args(args: argparse.Namespace) -> ChannelConfig:
     """``--channel`` (a profile or a TOML file) with each ``--channel-set`` over it."""
-    return checked_channel(args.channel, channel_table_from_args(args))
+    return checked_channel(args.channel or "ideal", channel_table_from_args(args))
 
 
 def _config_file(flag: str, name: str) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from onboard.runtime.cliutil import (
     positive_int,
 )
 from onboard.runtime.model_card import ModelCardError
-from sim_harness.cli.args import add_channel_arguments
+from sim_harness.cli.args import add_channel_arguments, channel_label
 from sim_harness.detectors.datagen import (
     RunSpec,
     generate,
@@ -220,13 +220,14 @@ def characterise_main(args: argparse.Namespace) -> int:
                                       detector_model=model,
                                       overrides={**channel_overrides(args),
                                                  **sensor_overrides(args),
-                                                 **vehicle_overrides(args)}), args.channel,
+                                                 **vehicle_overrides(args)}),
+                           channel_label(args),
                            None if args.json else progress, args.workers)
     written = write_rates(model, section) if args.write else None
     if args.json:
         print(json.dumps(section, indent=2))
         return 0
-    print(f"{args.model} over the catalog: {describe(sc, args.seeds, args.channel)}")
+    print(f"{args.model} over the catalog: {describe(sc, args.seeds, channel_label(args))}")
     print(f"  {'attack':20s} {'tpr':>6s} {'fpr':>8s} {'precision':>9s} {'delay':>8s} "
           f"{'detected':>8s}")
     for name, r in section["attacks"].items():

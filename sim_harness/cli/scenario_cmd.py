@@ -20,6 +20,7 @@ from sim_harness.cli.args import (
     add_scenario_arguments,
     chance_rates_from_args,
     channel_from_args,
+    channel_label,
     channel_overrides,
     cli_job,
     detector_model_from_args,
@@ -175,7 +176,7 @@ def compare_main(args: argparse.Namespace) -> int:
         print(json.dumps(summaries, indent=2))
     else:
         sc = jobs[0].plan.scenario
-        print(f"{sc.name}: {sc.description}; channel {args.channel}; seeds "
+        print(f"{sc.name}: {sc.description}; channel {channel_label(args)}; seeds "
               f"{args.seed}..{args.seed + args.seeds - 1}")
         ideal = sc.world.channel == PROFILES["ideal"]
         # the paper's figures are of its radio, which loses nothing
@@ -237,7 +238,7 @@ def table1_main(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     print("Table 1 analog, S1, mean over 200-step windows after onset "
-          f"(attacker, defender); channel {args.channel}; seeds "
+          f"(attacker, defender); channel {channel_label(args)}; seeds "
           f"{args.seed}..{args.seed + args.seeds - 1}")
     print(f"{'attacker':12s} {'defender':8s} {'realized':>16s} {'expected':>16s} {'paper':>14s}"
           f" {'min gap m':>9s}")

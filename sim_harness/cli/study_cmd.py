@@ -89,6 +89,8 @@ def parameter_table(scenario_name: str) -> list[str]:
             return next((n for n, c in VEHICLES.items() if c == world.vehicle), "(custom)")
         if name == "vehicles":
             return list(world.vehicles) or "-"
+        if name == "guard.profile":
+            return dict(p.scenario.defaults).get("guard.profile", "paper")
         if space in WORLD_SECTIONS:
             return getattr(getattr(world, space), field)
         if name == "channel.profile":

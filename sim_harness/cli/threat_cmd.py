@@ -17,6 +17,7 @@ from sim_harness.cli.args import (
     add_controller_arguments,
     add_detector_argument,
     chance_rates_from_args,
+    channel_label,
     detector_model_from_args,
     world_overrides,
 )
@@ -171,7 +172,7 @@ def matrix_main(args: argparse.Namespace) -> int:
     wall = time.monotonic() - started
     judge = "game_am30" if "game_am30" in defenders else defenders[-1]
     title = (f"{sc.name}, {args.seeds} seeds, detector {args.detector}, channel "
-             f"{args.channel}: least gap (X: collisions)")
+             f"{channel_label(args)}: least gap (X: collisions)")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

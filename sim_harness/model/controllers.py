@@ -33,6 +33,16 @@ class AccLaw(StrEnum):
     RAJAMANI = "rajamani"
 
 
+class RelativeSpeed(StrEnum):
+    """Where PATH CACC's ``v - v_pred`` comes from: the predecessor's beaconed speed
+    against the ego's odometer (Plexe's, the paper's), or the radar's range rate, which an
+    odometer's scale error does not bias (a3/a5 = 7.5 m of steady spacing error per m/s of
+    speed bias otherwise)."""
+
+    BEACON = "beacon"
+    RADAR = "radar"
+
+
 @dataclass(frozen=True, slots=True)
 class CaccGains:
     """PATH CACC, u = a1 a_pred + a2 a_lead + a3 (v - v_pred) + a4 (v - v_lead) + a5 eps."""
@@ -41,6 +51,7 @@ class CaccGains:
     xi: float = 1.0  # damping ratio
     omega_n: float = 0.2  # bandwidth, rad/s
     desired_gap_m: float = 2.0
+    relative_speed: RelativeSpeed = RelativeSpeed.BEACON
 
     @property
     def coefficients(self) -> tuple[float, float, float, float, float]:

@@ -33,6 +33,7 @@ from sim_harness.model.controllers import (
     ManoeuvreGains,
     PaperAccGains,
     PloegGains,
+    RelativeSpeed,
     acc_accel,
     cacc_accel,
     closed_extra_gap_m,
@@ -165,6 +166,24 @@ class WorldConfig:
         if self.cooperative is Cooperative.PLOEG:
             return self.ploeg.standstill_m, self.ploeg.headway_s
         return self.cacc.desired_gap_m, 0.0
+
+    @property
+    def stated_radar_noise(self) -> tuple[float, float]:
+        """The radar's noise as its data sheet states it, (gap sd m, relative-speed sd m/s),
+        as a filter taking each track as independent must weigh it: the larger of the near
+        and far gap sd, and, for a tracker whose errors are correlated over ``radar_tau_s``,
+        inflated by sqrt((1 + rho) / (1 - rho)), rho = exp(-period / tau), the variance of a
+        mean of correlated samples over that of independent ones; 1 cm and 1 cm/s at
+        least."""
+        sensors = self.sensors
+        gap_sd = max(sensors.radar_gap_sd_m, sensors.far_sd_m)
+        rel_sd = sensors.radar_rel_speed_sd_mps
+        if sensors.radar_tau_s > 0.0:
+            rho = math.exp(-(sensors.radar_period_s or self.dt_s) / sensors.radar_tau_s)
+            inflate = math.sqrt((1.0 + rho) / (1.0 - rho))
+            gap_sd, rel_sd = gap_sd * inflate, rel_sd * inflate
+        # an exact radar is stated as a centimetre (and a cm/s): no data sheet states none
+        return max(gap_sd, 0.01), max(rel_sd, 0.01)
 
     @property
     def start_gap_m(self) -> float:
@@ -571,6 +590,7 @@ class Platoon:
         unfed = self.no_beacons
         clock_now, timeout = self.clock_now_s, self.cacc_timeout_s
         manoeuvre, previous = self._manoeuvre, self.modes  # what each drove last step
+        radar_rel_speed = world.cacc.relative_speed is RelativeSpeed.RADAR and not self._ploeg
         u = [0.0] * n
         if self._maneuver is Maneuver.FROM_REST:
             u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
@@ -599,7 +619,9 @@ class Platoon:
                 age_p, age_l = now - pred.sent_s, now - lead.sent_s
                 if age_p <= timeout and age_l <= timeout:
                     pred_v, lead_v = pred.speed_mps, lead.speed_mps
-                    if age_p > 0.0:
+                    if radar_rel_speed and seen:  # v - v_pred from the radar's range rate
+                        pred_v = v[i] + rel
+                    elif age_p > 0.0:
                         pred_v += pred.accel_mps2 * age_p
                     if age_l > 0.0:
                         lead_v += lead.accel_mps2 * age_l

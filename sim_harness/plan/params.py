@@ -139,6 +139,7 @@ def _types() -> dict[str, Any]:
                 out[f"threat.{param.name}"] = str if param.choices else float
     out["channel.profile"] = str
     out["sensors.profile"] = str
+    out["guard.profile"] = str
     out["vehicle.type"] = str
     out["vehicles"] = tuple[str | dict[str, float], ...]
     out["attack.vmax_kmh"] = float
@@ -216,6 +217,25 @@ def auto_k_c(payoffs: dict[str, float]) -> float:
     return max(25.0, payoffs["alpha_d"] + payoffs["alpha_m"] - payoffs["beta_t"] + 5.0)
 
 
+def _with_defaults(defaults: tuple[tuple[str, object], ...], params: dict[str, Any]
+                   ) -> dict[str, Any]:
+    """The run's settings over its guard profile's (``guard.profile``, the run's or the
+    scenario's), over the scenario's own."""
+    from sim_harness.plan.scenarios import GUARD_PROFILES
+
+    own = {name: coerce(name, value) for name, value in defaults}
+    profile = params.get("guard.profile", own.get("guard.profile"))
+    merged = dict(own)
+    if profile is not None:
+        if profile not in GUARD_PROFILES:
+            raise PlanError(f"guard.profile {profile!r}: not a guard profile; known: "
+                            f"{', '.join(GUARD_PROFILES)}")
+        merged.update({name: coerce(name, value) for name, value in GUARD_PROFILES[profile]})
+    merged.update(params)
+    merged.pop("guard.profile", None)
+    return merged
+
+
 def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
          names: Mapping[str, str] = STUDY_NAMES) -> RunPlan:
     """The run a scenario, a defender (a baseline's name), overrides by dotted name and a
@@ -230,6 +250,7 @@ def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
     if defender not in DEFENDERS:
         raise PlanError(f"unknown defender {defender!r}; known: {', '.join(DEFENDERS)}")
     sc = scenario_for_baseline(sc, defender)
+    params = _with_defaults(sc.defaults, params)
     defence = defence_for(defender, seed=seed)
     world, attack, cycle = sc.world, sc.attack, defence.cycle
     detector: dict[str, Any] = {"model": None, "centre_mps": defence.detector_centre_mps,

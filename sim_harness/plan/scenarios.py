@@ -9,9 +9,12 @@ from dataclasses import dataclass, replace
 from onboard.core.config import CycleConfig, DecisionRule, Fallback, PolicyConfig
 from onboard.core.payoffs import PayoffConfig
 from sim_harness.attack.strategy import KMH, AttackConfig, AttackKind
-from sim_harness.model.controllers import AccLaw
+from sim_harness.model.channel import channel_config
+from sim_harness.model.controllers import AccLaw, Cooperative, ManoeuvreGains, PloegGains
+from sim_harness.model.dynamics import TRUCK
 from sim_harness.model.maneuvers import LeaderManeuver, Maneuver
 from sim_harness.model.platoon import v2v_links
+from sim_harness.model.sensors import sensor_config
 from sim_harness.model.traffic import TrafficLevel
 from sim_harness.plan.baselines import BaselineError
 from sim_harness.plan.baselines import baseline as baseline_of
@@ -28,7 +31,27 @@ class Scenario:
     description: str
     world: WorldConfig
     attack: AttackConfig
+    # the defence's settings the scenario makes (dotted names, as a study's), under any the
+    # run sets itself
+    defaults: tuple[tuple[str, object], ...] = ()
 
+
+# How the guard and the vehicles handle a lossy radio and real sensors (docs/design.md,
+# "The guard on the road"): ``paper``, the paper's model (a jump to the fallback law and
+# straight back, eq. 6 on the exponentially filtered error in metres, PATH's relative speed
+# from the beacon); ``road``, the field's practice: transitions as manoeuvres, a second of
+# health before a return, the spacing error from a Kalman filter that knows the radar's
+# noise, judged where significant and as a part of the desired gap (eps_max 0.1 m is then
+# 10 % of it), and PATH's relative speed from the radar's range rate, which no odometer
+# scale error biases. Every scenario takes ``--guard``; S1-S3 default to paper, road to road.
+GUARD_PROFILES: dict[str, tuple[tuple[str, object], ...]] = {
+    "paper": (("manoeuvre.enabled", False), ("policy.return_hold_s", 0.0),
+              ("spacing.estimator", "exponential"), ("spacing.reference_gap_m", 0.0),
+              ("cacc.relative_speed", "beacon")),
+    "road": (("manoeuvre.enabled", True), ("policy.return_hold_s", 1.0),
+             ("spacing.estimator", "kalman"), ("spacing.reference_gap_m", 1.0),
+             ("cacc.relative_speed", "radar")),
+}
 
 # S1-S3 are the paper's world: its own ACC on its 20 m radar (--acc rajamani for a 1.2 s
 # time gap on a long-range radar)
@@ -70,6 +93,23 @@ SCENARIOS: dict[str, Scenario] = {
                     leader=LeaderManeuver(Maneuver.ACCEL_BRAKE, accel_mps2=2.5,
                                           decel_mps2=4.0, brake_s=30.0)),
         AttackConfig(kind=AttackKind.GREEDY, onset_m=200.0)),
+    # the road: S3's route and traffic driven as trucks platoon (ENSEMBLE's practice), on
+    # what they measure (production sensors) and Plexe's 10 Hz radio
+    "road": Scenario(
+        "road", "S3's 5 km at 90 km/h in heavy traffic, as four trucks on production sensors "
+        "and Plexe's 10 Hz radio: Ploeg's CACC at a 1.5 s time gap, manoeuvres to a 2.5 s "
+        "gap out of CACC; attack after 4 km",
+        WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY,
+                    vehicle=TRUCK, sensors=sensor_config("production"),
+                    channel=channel_config("plexe"), cooperative=Cooperative.PLOEG,
+                    ploeg=PloegGains(headway_s=1.5), acc_law=AccLaw.RAJAMANI,
+                    manoeuvre=ManoeuvreGains(enabled=True, time_gap_s=2.5,
+                                             open_decel_mps2=1.0, close_accel_mps2=0.3),
+                    cacc_timeout_intervals=10.0),
+        AttackConfig(kind=AttackKind.GREEDY, onset_m=4000.0),
+        # trucks at a 1.5 s gap ride through a second of missed beacons on the held ones
+        # carried forward (the cars' 2 m cannot: three intervals, as the paper's world)
+        defaults=(("guard.profile", "road"), ("validity.beacon_timeout_intervals", 10.0))),
 }
 
 

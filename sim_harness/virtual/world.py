@@ -296,11 +296,13 @@ class CoreModes:
                  beacon_interval_s: float | None = None,
                  spacing_policy: tuple[float, float] | None = None,
                  radar_timeout_s: float | None = None,
-                 lengths_m: tuple[float, ...] | None = None) -> None:
+                 lengths_m: tuple[float, ...] | None = None,
+                 radar_noise: tuple[float, float] | None = None) -> None:
         """``beacon_interval_s``, ``spacing_policy`` (the cooperative law's, see
         :attr:`WorldConfig.spacing_policy`) and ``radar_timeout_s`` (the least its radar's
         track period needs, :meth:`SensorConfig.radar_timeout_s`) and ``lengths_m`` (each
-        vehicle's, for the gap its checks claim from a beacon): what each defended
+        vehicle's, for the gap its checks claim from a beacon) and ``radar_noise`` (the
+        radar's stated noise, :attr:`WorldConfig.stated_radar_noise`): what each defended
         vehicle's core is configured with from the world it drives in, over the defence's
         own configuration."""
         for vid in defence.defended:
@@ -325,6 +327,9 @@ class CoreModes:
                 standstill_m, time_gap_s = spacing_policy
                 cfg = replace(cfg, spacing=replace(cfg.spacing, desired_gap_m=standstill_m,
                                                    time_gap_s=time_gap_s))
+            if radar_noise is not None:  # and what its radar states of its noise
+                cfg = replace(cfg, spacing=replace(cfg.spacing, radar_gap_sd_m=radar_noise[0],
+                                                   radar_rel_sd_mps=radar_noise[1]))
             self.scorers[vid], self.configs[vid] = scorer, cfg
         self.states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in self.configs}
         self.outputs: dict[int, CycleOutputs] = {}
@@ -400,7 +405,7 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     modes = CoreModes(defence, seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s, world.spacing_policy,
                       world.sensors.radar_timeout_s(world.dt_s),
-                      world.lengths_m)
+                      world.lengths_m, world.stated_radar_noise)
     platoon = Platoon(world, seed, target)
     platoon.estimate_pred_accel = platoon.estimate_pred_accel or any(
         cfg.policy.fallback is Fallback.DCACC for cfg in modes.configs.values())

@@ -65,7 +65,7 @@ def test_dwell_zero_returns_immediately() -> None:
 def _hold_run(steps: list[tuple[bool, bool]], hold_s: float, dt_s: float = 0.01
               ) -> list[tuple[Mode, Reason]]:
     """Cycles from CACC: each (beacons fresh, policy wants ACC), sensors valid."""
-    state = ModeState(Mode.CACC, 0.0, 0.0, True)
+    state = ModeState(Mode.CACC, 0.0, 0.0, True, joined=True)
     out = []
     for k, (fresh, wants) in enumerate(steps):
         state, reason = next_mode(state, ModeInputs(k * dt_s, True, fresh, wants), 0.0,
@@ -96,3 +96,12 @@ def test_a_relapse_restarts_the_hold() -> None:
 def test_no_hold_is_the_papers_immediate_return() -> None:
     out = _hold_run([(True, True), (True, False)], hold_s=0.0)
     assert [m for m, _ in out] == [Mode.ACC, Mode.CACC]
+
+
+def test_joining_the_first_time_does_not_wait() -> None:
+    state = ModeState(Mode.FAULT, 0.0, None, False)
+    state, _ = next_mode(state, ModeInputs(0.0, True, False, False), 0.0, RECOVERY_S, 2.0)
+    assert state.mode is Mode.ACC  # no beacon yet
+    state, reason = next_mode(state, ModeInputs(0.01, True, True, False), 0.0, RECOVERY_S, 2.0)
+    assert (state.mode, reason) == (Mode.CACC, Reason.NONE)
+    assert state.joined
