@@ -167,17 +167,23 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     # the window's beacons against the most it may hold (1 at the bound)
     z_count = count * interval_s / (cfg.max_rate_factor * cfg.window_s)
     step = max(dt, 0.0)
+    # the margins: the configured ones, or what the sender states of its own error (its
+    # 95 % confidences, as CaTCh's checks take them; 0 where it states none)
+    pos_tol = max(cfg.position_tolerance_m, b.position_conf_m + last.position_conf_m)
+    speed_tol = max(cfg.speed_tolerance_mps, b.speed_conf_mps + last.speed_conf_mps)
     jump = abs(b.position_m - last.position_m) - cfg.max_speed_mps * step
-    z_pos = max(0.0, jump) / cfg.position_tolerance_m
+    z_pos = max(0.0, jump) / pos_tol
     dv = b.speed_mps - last.speed_mps
     excess = dv - cfg.max_accel_mps2 * step if dv > 0 else -dv - cfg.max_decel_mps2 * step
-    z_speed = max(0.0, excess) / cfg.speed_tolerance_mps
+    z_speed = max(0.0, excess) / speed_tol
     accel = lagged(state.accel_lag_mps2, b.accel_mps2, step, cfg.engine_lag_s)
     anchor = state.anchor if state.anchor is not None else last
     travelled = state.travelled_m + 0.5 * (b.speed_mps + last.speed_mps) * step
     gained = state.gained_mps + accel * step
-    z_ps = abs(b.position_m - anchor.position_m - travelled) / cfg.position_tolerance_m
-    z_as = abs(b.speed_mps - anchor.speed_mps - gained) / cfg.speed_tolerance_mps
+    z_ps = abs(b.position_m - anchor.position_m - travelled) / max(
+        cfg.position_tolerance_m, b.position_conf_m + anchor.position_conf_m)
+    z_as = abs(b.speed_mps - anchor.speed_mps - gained) / max(
+        cfg.speed_tolerance_mps, b.speed_conf_mps + anchor.speed_conf_mps)
     # the filter is driven by the lagged commands over the interval (their mean at its ends)
     track, nis = kalman_step(state.kalman, b, step, 0.5 * (state.accel_lag_mps2 + accel), cfg)
     z_kalman = math.sqrt(max(nis, 0.0) / cfg.kalman_gate)
@@ -254,9 +260,11 @@ def radar_accel_z(residual_mps2: float | None, cfg: CheckConfig) -> float:
     return 0.0 if residual_mps2 is None else abs(residual_mps2) / cfg.radar_accel_tolerance_mps2
 
 
-def radar_gap_z(gap_residual_m: float, cfg: CheckConfig) -> float:
-    """The gap-against-radar check from the cycle's gap residual (claimed minus radar)."""
-    return abs(gap_residual_m) / cfg.radar_gap_tolerance_m
+def radar_gap_z(gap_residual_m: float, cfg: CheckConfig, position_conf_m: float = 0.0
+                ) -> float:
+    """The gap-against-radar check from the cycle's gap residual (claimed minus radar);
+    its margin at least the sender's stated position confidence."""
+    return abs(gap_residual_m) / max(cfg.radar_gap_tolerance_m, position_conf_m)
 
 
 def failed_checks(features: Features) -> int:

@@ -59,8 +59,9 @@ class PolicyConfig:
     threshold: float = spec(0.5, ge=0, le=1, doc="the threshold rule's bound on P(acc)")
     acc_dwell_s: float = spec(0.0, ge=0, le=60, doc="minimum time in ACC once entered")
     return_hold_s: float = spec(0.0, ge=0, le=600, doc="out of CACC, back only once the "
-                                "beacons have been fresh and the policy content this long "
-                                "(0: at once, the paper's)")
+                                "policy has been content this long (0: at once, the paper's)")
+    link_hold_s: float = spec(0.0, ge=0, le=600, doc="out of CACC, back only once the "
+                              "beacons have been fresh this long (0: at once, the paper's)")
     rule_hold_s: float = spec(1.0, ge=0, le=60, doc="the rule baseline stays in ACC this "
                               "long after a report")
     fallback: Fallback = spec(Fallback.ACC, doc="what leaving CACC means: acc, or dcacc "

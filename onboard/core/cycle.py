@@ -306,7 +306,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         mean = window_mean_mps(window)
         zs = (*checks.z, radar_speed_z(mean, len(window.residuals), cfg.window.samples,
                                        cfg.checks),
-              0.0 if gap_residual is None else radar_gap_z(gap_residual, cfg.checks),
+              0.0 if gap_residual is None else radar_gap_z(gap_residual, cfg.checks,
+                                                           pred.position_conf_m),
               checks.kalman_z, z_accel)
         features = make_features(
             pred, leader, ego, residual, window, mean,
@@ -336,7 +337,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     mode_state, reason = next_mode(
         state.mode, _new_tuple(ModeInputs, (now, radar_ok and ego_ok, beacons_fresh, wish)),
-        policy.acc_dwell_s, validity.fault_recovery_s, policy.return_hold_s)
+        policy.acc_dwell_s, validity.fault_recovery_s, policy.return_hold_s,
+        policy.link_hold_s)
     if mode_state.mode is Mode.FAULT and radar_ok and not ego_ok:
         reason = Reason.EGO_INVALID
 

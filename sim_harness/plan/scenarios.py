@@ -39,16 +39,19 @@ class Scenario:
 # How the guard and the vehicles handle a lossy radio and real sensors (docs/design.md,
 # "The guard on the road"): ``paper``, the paper's model (a jump to the fallback law and
 # straight back, eq. 6 on the exponentially filtered error in metres, PATH's relative speed
-# from the beacon); ``road``, the field's practice: transitions as manoeuvres, a second of
-# health before a return, the spacing error from a Kalman filter that knows the radar's
-# noise, judged where significant and as a part of the desired gap (eps_max 0.1 m is then
-# 10 % of it), and PATH's relative speed from the radar's range rate, which no odometer
-# scale error biases. Every scenario takes ``--guard``; S1-S3 default to paper, road to road.
+# from the beacon); ``road``, the field's practice: transitions as manoeuvres, a second of a
+# content guard and three beacon intervals of a fresh link before a return, the spacing
+# error from a Kalman filter that knows the radar's noise, judged where significant and as
+# a part of the desired gap (eps_max 0.1 m is then 10 % of it), and PATH's relative speed
+# from the radar's range rate, which no odometer scale error biases. Every scenario takes
+# ``--guard``; S1-S3 default to paper, road to road.
 GUARD_PROFILES: dict[str, tuple[tuple[str, object], ...]] = {
     "paper": (("manoeuvre.enabled", False), ("policy.return_hold_s", 0.0),
+              ("policy.link_hold_s", 0.0),
               ("spacing.estimator", "exponential"), ("spacing.reference_gap_m", 0.0),
               ("cacc.relative_speed", "beacon")),
     "road": (("manoeuvre.enabled", True), ("policy.return_hold_s", 1.0),
+             ("policy.link_hold_s", 0.3),
              ("spacing.estimator", "kalman"), ("spacing.reference_gap_m", 1.0),
              ("cacc.relative_speed", "radar")),
 }

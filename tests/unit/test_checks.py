@@ -284,3 +284,24 @@ def test_the_acceleration_check_compares_the_claim_with_the_radar() -> None:
     codec = CanCodec()
     data = codec.encode("GUARD_MODE", values, 0)
     assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks_ext"] & 1
+
+
+def test_the_checks_judge_with_the_senders_confidences() -> None:
+    """A GNSS fix that jumps 3 m (at 25 m/s, 0.1 s apart) fails position consistency at its
+    1 m margin, and passes from a sender that states 2 m of position confidence a beacon
+    (the margin is the pair's, 4 m); the same for a speed step against its stated 0.5 m/s."""
+    def pair(conf_m: float, conf_mps: float, jump_m: float, dv_mps: float) -> tuple:
+        a = Beacon(2, 1, 0.0, 100.0, 25.0, 0.0, conf_m, conf_mps)
+        b = Beacon(2, 2, 0.1, 100.0 + 70.0 * 0.1 + jump_m, 25.0 + dv_mps + 5.0 * 0.1, 0.0,
+                   conf_m, conf_mps)
+        state = check_beacon_track(check_beacon_track(EMPTY_CHECKS, a, 0.1, CFG), b, 0.1, CFG)
+        return state.z[0], state.z[1]
+
+    z_pos, _ = pair(0.0, 0.0, 3.0, 0.0)
+    assert z_pos == pytest.approx(3.0 / CFG.position_tolerance_m)
+    z_pos, _ = pair(2.0, 0.0, 3.0, 0.0)
+    assert z_pos == pytest.approx(3.0 / 4.0)
+    _, z_speed = pair(0.0, 0.0, 0.0, 0.8)
+    assert z_speed > 1.0
+    _, z_speed = pair(0.0, 0.5, 0.0, 0.8)
+    assert z_speed == pytest.approx(0.8 / 1.0)

@@ -62,39 +62,49 @@ def test_dwell_zero_returns_immediately() -> None:
     assert new.mode is Mode.CACC
 
 
-def _hold_run(steps: list[tuple[bool, bool]], hold_s: float, dt_s: float = 0.01
-              ) -> list[tuple[Mode, Reason]]:
+def _hold_run(steps: list[tuple[bool, bool]], hold_s: float, link_s: float = 0.0,
+              dt_s: float = 0.01) -> list[tuple[Mode, Reason]]:
     """Cycles from CACC: each (beacons fresh, policy wants ACC), sensors valid."""
     state = ModeState(Mode.CACC, 0.0, 0.0, True, joined=True)
     out = []
     for k, (fresh, wants) in enumerate(steps):
         state, reason = next_mode(state, ModeInputs(k * dt_s, True, fresh, wants), 0.0,
-                                  RECOVERY_S, hold_s)
+                                  RECOVERY_S, hold_s, link_s)
         out.append((state.mode, reason))
     return out
 
 
-def test_a_return_waits_its_hold_time_of_health() -> None:
-    """One cycle of policy ACC, then content: CACC again only after 2 s of fresh beacons
-    and a content policy, held with RETURN_HOLD meanwhile; the same after a loss."""
-    for bad in ((True, True), (False, False)):
-        out = _hold_run([bad] + [(True, False)] * 300, hold_s=2.0)
-        assert out[0][0] is Mode.ACC
-        held = [m for m, _ in out[1:]]
-        assert held[:200] == [Mode.ACC] * 200  # cycles 1..200: 0 to 1.99 s of health
-        assert {r for _, r in out[1:200]} == {Reason.RETURN_HOLD}
-        assert held[200] is Mode.CACC
+def _back(out: list[tuple[Mode, Reason]]) -> int:
+    return next(k for k, (m, _) in enumerate(out) if k > 0 and m is Mode.CACC)
 
 
-def test_a_relapse_restarts_the_hold() -> None:
-    steps = [(True, True)] + [(True, False)] * 150 + [(False, False)] + [(True, False)] * 250
-    out = _hold_run(steps, hold_s=2.0)
-    back = next(k for k, (m, _) in enumerate(out) if k > 0 and m is Mode.CACC)
-    assert back == 152 + 200  # 2 s after the beacons came back at cycle 152
+def test_a_return_after_the_guard_waits_its_hold_time() -> None:
+    """One cycle of policy ACC, then content: CACC again only after 2 s, held with
+    RETURN_HOLD meanwhile; a loss of a cycle meanwhile needs only the link hold."""
+    out = _hold_run([(True, True)] + [(True, False)] * 300, hold_s=2.0, link_s=0.3)
+    assert out[0][0] is Mode.ACC
+    assert {r for _, r in out[1:200]} == {Reason.RETURN_HOLD}
+    assert _back(out) == 200  # 2 s after the wish at cycle 0
+    out = _hold_run([(True, True)] + [(True, False)] * 150 + [(False, False)]
+                    + [(True, False)] * 250, hold_s=2.0, link_s=0.3)
+    assert _back(out) == 200  # the lost cycle 151 is 0.49 s before: the link hold is met
+
+
+def test_a_return_after_a_loss_waits_its_link_hold() -> None:
+    """A loss: back once the beacons have been fresh for the link hold (0.3 s), the return
+    hold does not count (the policy never wished ACC); a relapse restarts it."""
+    out = _hold_run([(False, False)] + [(True, False)] * 100, hold_s=2.0, link_s=0.3)
+    assert out[0] == (Mode.ACC, Reason.BEACON_LOSS)
+    assert {r for _, r in out[1:31]} == {Reason.RETURN_HOLD}
+    assert _back(out) == 31  # fresh from cycle 1: 0.3 s later
+    steps = [(False, False)] + [(True, False)] * 20 + [(False, False)] + [(True, False)] * 50
+    assert _back(_hold_run(steps, hold_s=2.0, link_s=0.3)) == 22 + 30
 
 
 def test_no_hold_is_the_papers_immediate_return() -> None:
     out = _hold_run([(True, True), (True, False)], hold_s=0.0)
+    assert [m for m, _ in out] == [Mode.ACC, Mode.CACC]
+    out = _hold_run([(False, False), (True, False)], hold_s=0.0)
     assert [m for m, _ in out] == [Mode.ACC, Mode.CACC]
 
 
