@@ -169,8 +169,11 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     step = max(dt, 0.0)
     # the margins: the configured ones, or what the sender states of its own error (its
     # 95 % confidences, as CaTCh's checks take them; 0 where it states none)
-    pos_tol = max(cfg.position_tolerance_m, b.position_conf_m + last.position_conf_m)
-    speed_tol = max(cfg.speed_tolerance_mps, b.speed_conf_mps + last.speed_conf_mps)
+    pos_tol, speed_tol = cfg.position_tolerance_m, cfg.speed_tolerance_mps
+    stated_pos, stated_speed = b.position_conf_m, b.speed_conf_mps
+    if stated_pos or stated_speed or last.position_conf_m or last.speed_conf_mps:
+        pos_tol = max(pos_tol, stated_pos + last.position_conf_m)
+        speed_tol = max(speed_tol, stated_speed + last.speed_conf_mps)
     jump = abs(b.position_m - last.position_m) - cfg.max_speed_mps * step
     z_pos = max(0.0, jump) / pos_tol
     dv = b.speed_mps - last.speed_mps
@@ -180,10 +183,12 @@ def check_beacon_track(state: CheckState, b: Beacon, interval_s: float, cfg: Che
     anchor = state.anchor if state.anchor is not None else last
     travelled = state.travelled_m + 0.5 * (b.speed_mps + last.speed_mps) * step
     gained = state.gained_mps + accel * step
-    z_ps = abs(b.position_m - anchor.position_m - travelled) / max(
-        cfg.position_tolerance_m, b.position_conf_m + anchor.position_conf_m)
-    z_as = abs(b.speed_mps - anchor.speed_mps - gained) / max(
-        cfg.speed_tolerance_mps, b.speed_conf_mps + anchor.speed_conf_mps)
+    window_pos_tol, window_speed_tol = cfg.position_tolerance_m, cfg.speed_tolerance_mps
+    if stated_pos or stated_speed or anchor.position_conf_m or anchor.speed_conf_mps:
+        window_pos_tol = max(window_pos_tol, stated_pos + anchor.position_conf_m)
+        window_speed_tol = max(window_speed_tol, stated_speed + anchor.speed_conf_mps)
+    z_ps = abs(b.position_m - anchor.position_m - travelled) / window_pos_tol
+    z_as = abs(b.speed_mps - anchor.speed_mps - gained) / window_speed_tol
     # the filter is driven by the lagged commands over the interval (their mean at its ends)
     track, nis = kalman_step(state.kalman, b, step, 0.5 * (state.accel_lag_mps2 + accel), cfg)
     z_kalman = math.sqrt(max(nis, 0.0) / cfg.kalman_gate)
@@ -264,7 +269,9 @@ def radar_gap_z(gap_residual_m: float, cfg: CheckConfig, position_conf_m: float 
                 ) -> float:
     """The gap-against-radar check from the cycle's gap residual (claimed minus radar);
     its margin at least the sender's stated position confidence."""
-    return abs(gap_residual_m) / max(cfg.radar_gap_tolerance_m, position_conf_m)
+    tolerance = cfg.radar_gap_tolerance_m
+    return abs(gap_residual_m) / (position_conf_m if position_conf_m > tolerance
+                                  else tolerance)
 
 
 def failed_checks(features: Features) -> int:

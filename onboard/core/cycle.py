@@ -160,7 +160,7 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
     valid ego sample the estimate is held, not updated against a guessed speed."""
     radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
     track, eps_var = state.track, state.eps_var_m2
-    held = _Spacing(radar, eps_filt, eps_samples, track, eps_var)
+    held = _new_tuple(_Spacing, (radar, eps_filt, eps_samples, track, eps_var))
     if inputs.radar is None:
         return held
     reason = check_radar(inputs.radar, cfg.validity)
@@ -171,7 +171,7 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
         eps_filt, eps_samples, track = None, 0, None  # after a gap the old one is stale
     spacing = cfg.spacing
     if spacing.time_gap_s > 0.0 and ego is None:
-        return _Spacing(inputs.radar, eps_filt, eps_samples, track, eps_var)
+        return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples, track, eps_var))
     v_mps = 0.0 if ego is None else ego.speed_mps  # no ego sample: a constant gap's policy
     desired = policy_gap_m(spacing.desired_gap_m, spacing.time_gap_s, v_mps)
     if spacing.estimator is SpacingEstimator.KALMAN:
@@ -179,13 +179,13 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
                            inputs.radar.t_s, 0.0 if ego is None else ego.accel_mps2,
                            spacing.radar_gap_sd_m, spacing.radar_rel_sd_mps,
                            spacing.accel_sd_mps2)
-        return _Spacing(inputs.radar, spacing_error_m(desired, track.gap_m), eps_samples + 1,
-                        track, track.p_gg)
+        return _new_tuple(_Spacing, (inputs.radar, spacing_error_m(desired, track.gap_m),
+                                     eps_samples + 1, track, track.p_gg))
     raw = spacing_error_m(desired, inputs.radar.gap_m)
     # each sample weighs one period: samples that arrive bunched after a delay carry no
     # more information than samples on time
     eps_filt = filter_step(eps_filt, raw, cfg.period_s, spacing.filter_tau_s, eps_samples)
-    return _Spacing(inputs.radar, eps_filt, eps_samples + 1, track, eps_var)
+    return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples + 1, track, eps_var))
 
 
 def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,

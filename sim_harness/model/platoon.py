@@ -480,6 +480,9 @@ class Platoon:
         self.extra_gap = [0.0] * n
         # the fallback opens no further than its radar sees well (a track at 80 % of range)
         self._fallback_max_gap_m = 0.8 * world.radar_range
+        # PATH's v - v_pred from the radar's range rate (Ploeg's law takes its own)
+        self._radar_rel_speed = (world.cacc.relative_speed is RelativeSpeed.RADAR
+                                 and world.cooperative is Cooperative.PATH)
         self.x = initial_positions(world)
         self.start_x = list(self.x)
         self.v = [world.initial_speed_mps] * n
@@ -590,7 +593,7 @@ class Platoon:
         unfed = self.no_beacons
         clock_now, timeout = self.clock_now_s, self.cacc_timeout_s
         manoeuvre, previous = self._manoeuvre, self.modes  # what each drove last step
-        radar_rel_speed = world.cacc.relative_speed is RelativeSpeed.RADAR and not self._ploeg
+        radar_rel_speed = self._radar_rel_speed
         u = [0.0] * n
         if self._maneuver is Maneuver.FROM_REST:
             u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
