@@ -8,7 +8,7 @@ import os
 import signal
 import subprocess
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -115,6 +115,26 @@ class DaemonSpec:
     # the vehicle's clock error as the world draws it (sim_harness.model.sensors): offset s,
     # drift ppm; the daemon's cycle reads the host's clock so shifted ([clock])
     clock: tuple[float, float] = (0.0, 0.0)
+    # the guard's settings of the run's plan and world (guard_settings): its holds and its
+    # spacing estimate, as the virtual world's core has them
+    guard: tuple[tuple[str, object], ...] = ()
+
+
+GUARD_FIELDS = (("policy", ("return_hold_s", "link_hold_s")),
+                ("spacing", ("estimator", "radar_gap_sd_m", "radar_rel_sd_mps",
+                             "accel_sd_mps2", "significance_z", "reference_gap_m",
+                             "filter_tau_s")))
+
+
+def guard_settings(cycle: CycleConfig, world: WorldConfig) -> tuple[tuple[str, object], ...]:
+    """The settings of a planned defence's cycle that a rig daemon takes over its own
+    (``section.field``, value), with the radar's stated noise as the world states it
+    (:attr:`WorldConfig.stated_radar_noise`): what the virtual world's core runs with."""
+    gap_sd, rel_sd = world.stated_radar_noise
+    spacing = replace(cycle.spacing, radar_gap_sd_m=gap_sd, radar_rel_sd_mps=rel_sd)
+    sections = {"policy": cycle.policy, "spacing": spacing}
+    return tuple((f"{section}.{name}", getattr(sections[section], name))
+                 for section, names in GUARD_FIELDS for name in names)
 
 
 def vehicle_clocks(world: WorldConfig, seed: int) -> dict[int, tuple[float, float]]:
@@ -141,15 +161,19 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
             else ()
         options = (("connect", tuple(transport.connect)), ("listen", can_listen),
                    ("mode", transport.mode))
+    guard: dict[str, dict[str, object]] = {"policy": {}, "spacing": {}}
+    for name, value in spec.guard:
+        section, _, key = name.partition(".")
+        guard[section][key] = value
     cycle = CycleConfig(
         vehicle_id=vid, predecessor_id=vid - 1, leader_id=LEADER_ID,
         payoffs=PayoffConfig(alpha_m=spec.alpha_m),
         policy=PolicyConfig(defender=DefenderKind(spec.defender), rule=DecisionRule(spec.rule),
                             acc_dwell_s=spec.acc_dwell_s, seed=spec.seed,
-                            fallback=Fallback(spec.fallback)),
+                            fallback=Fallback(spec.fallback), **guard["policy"]),
         validity=ValidityConfig(**dict(spec.validity)),
         spacing=SpacingConfig(desired_gap_m=spec.spacing_policy[0],
-                              time_gap_s=spec.spacing_policy[1]),
+                              time_gap_s=spec.spacing_policy[1], **guard["spacing"]),
         checks=CheckConfig(vehicle_length_m=spec.predecessor_length_m))
     return DaemonConfig(
         cycle=cycle, platoon_id=1, model=str(spec.model),

@@ -16,7 +16,12 @@ from onboard.core.messages import Mode
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.experiments.pool import job
-from sim_harness.live.daemons import DaemonSpec, daemon_validity, vehicle_clocks
+from sim_harness.live.daemons import (
+    DaemonSpec,
+    daemon_validity,
+    guard_settings,
+    vehicle_clocks,
+)
 from sim_harness.live.harness import LiveConfig, LiveError, StepView, live_summary
 from sim_harness.live.radio import link_name
 from sim_harness.live.rig import LiveRig
@@ -103,7 +108,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                                                  world.sensors.radar_timeout_s(world.dt_s)),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
-                        clock=clocks[v])
+                        clock=clocks[v],
+                        guard=guard_settings(planned.defence.cycle, world))
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)

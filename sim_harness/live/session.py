@@ -22,7 +22,12 @@ import numpy as np
 from onboard.core.messages import Mode, Reason
 from onboard.runtime.resources import model_path
 from sim_harness.experiments.pool import job
-from sim_harness.live.daemons import DaemonSpec, daemon_validity, vehicle_clocks
+from sim_harness.live.daemons import (
+    DaemonSpec,
+    daemon_validity,
+    guard_settings,
+    vehicle_clocks,
+)
 from sim_harness.live.demo import vcan_channels, watch_lines
 from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, link_counts
 from sim_harness.live.radio import link_name
@@ -268,7 +273,9 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                                  "defended": list(cfg.defended)}
     if cfg.distance_m is not None:
         overrides["world.distance_m"] = cfg.distance_m
-    world = job(cfg.scenario, cfg.defender, cfg.seed, overrides).plan.scenario.world
+    planned = job(cfg.scenario, cfg.defender, cfg.seed, overrides).plan
+    world = planned.scenario.world
+    guard = guard_settings(planned.defence.cycle, world)
     channels = None if cfg.can == "zenoh" else vcan_channels(cfg.defended)
     if cfg.can == "vcan" and channels is None:
         raise LiveError("--can vcan: no vcan0 on this machine (see hil_tests/README.md)")
@@ -283,7 +290,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                                                  world.sensors.radar_timeout_s(world.dt_s)),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
-                        clock=clocks[v])
+                        clock=clocks[v], guard=guard)
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=target,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
