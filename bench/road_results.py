@@ -7,8 +7,9 @@ every detector's benign false-positive rate and recall over the catalog under th
     python bench/road_results.py [--seeds 5] [--detector-seeds 5] [--json]
                                  [--out docs/road_results.json]
 
-Seeds 0..N-1. The scenarios keep the paper's radio (``ideal``) and the paper's ACC, so the
-only change from docs/results.json's S1-S3 table is the sensors or the vehicles. Prints
+Seeds 0..N-1. The scenarios keep the paper's radio (``ideal``), the paper's ACC and the
+paper's guard (``--guard paper``), so the only change from docs/results.json's S1-S3 table
+is the sensors or the vehicles. Prints
 markdown tables (docs/results.md, "On the road: sensors and trucks").
 """
 
@@ -28,11 +29,15 @@ from results import batch, cell
 from sim_harness.experiments.pool import job
 from sim_harness.plan.baselines import BASELINES
 
+# the paper's guard throughout (--guard paper): what the road does to the paper's model
+# (bench/road_goals.py measures the road's guard)
+PAPER_GUARD = {"guard.profile": "paper"}
 WORLDS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    "production": {"sensors.profile": "production"},
-    "truck": {"vehicle.type": "truck"},
-    "production + truck": {"sensors.profile": "production", "vehicle.type": "truck"},
+    "paper": dict(PAPER_GUARD),
+    "production": {"sensors.profile": "production", **PAPER_GUARD},
+    "truck": {"vehicle.type": "truck", **PAPER_GUARD},
+    "production + truck": {"sensors.profile": "production", "vehicle.type": "truck",
+                           **PAPER_GUARD},
 }
 PROFILES = ("paper", "veremi", "production")
 DETECTORS = ("residual_cusum", "residual_cusum_all", "paper_dnn", "paper_dnn_cacc", "legacy",
@@ -72,7 +77,8 @@ def detectors(seeds: int) -> dict[str, Any]:
             t0 = time.monotonic()
             section = characterise(MatrixSpec("S1", attacks, seeds=seeds, seed=0,
                                               detector_model=model,
-                                              overrides={"sensors.profile": profile}))
+                                              overrides={"sensors.profile": profile,
+                                                         **PAPER_GUARD}))
             scored = {a: r["tpr"] for a, r in section["attacks"].items()
                       if a not in section["not_scored"]}
             out[f"{model_name} | {profile}"] = {

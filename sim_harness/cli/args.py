@@ -343,12 +343,14 @@ def add_channel_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensors-set", action="append", default=[], metavar="KEY=VALUE",
                    help="one sensor parameter over the profile, e.g. gnss_sigma_m=1.5 "
                    "(repeatable)")
-    p.add_argument("--guard", choices=("paper", "road"),
+    p.add_argument("--guard", choices=("auto", "paper", "road"),
                    help="how the guard and the vehicles handle a lossy radio and real sensors: "
                    "paper (a jump to the fallback law and straight back, eq. 6 on the "
-                   "filtered error; S1-S3's) or road (transitions as manoeuvres, a 1 s hold "
-                   "before a return, a Kalman estimate judged where significant, PATH's "
-                   "relative speed from the radar; road's). Default: the scenario's")
+                   "filtered error) or road (transitions as manoeuvres, holds before a "
+                   "return, a Kalman estimate judged where significant, PATH's relative "
+                   "speed from the radar); auto, the default: paper in the paper's world "
+                   "(the ideal radio, the paper's sensors and car), road anywhere else and "
+                   "in the road scenario")
 
 
 def _toml_value(text: str) -> object:

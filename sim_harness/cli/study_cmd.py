@@ -90,7 +90,7 @@ def parameter_table(scenario_name: str) -> list[str]:
         if name == "vehicles":
             return list(world.vehicles) or "-"
         if name == "guard.profile":
-            return dict(p.scenario.defaults).get("guard.profile", "paper")
+            return dict(p.scenario.defaults).get("guard.profile", "auto")
         if space in WORLD_SECTIONS:
             return getattr(getattr(world, space), field)
         if name == "channel.profile":

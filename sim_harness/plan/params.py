@@ -236,8 +236,42 @@ def _with_defaults(defaults: tuple[tuple[str, object], ...], params: dict[str, A
     return merged
 
 
+def in_papers_world(world: WorldConfig) -> bool:
+    """The paper's world: the ideal radio, the paper's sensors, the paper's car."""
+    from sim_harness.model.channel import ChannelConfig
+    from sim_harness.model.dynamics import VehicleParams
+    from sim_harness.model.sensors import SensorConfig
+
+    return (world.channel == ChannelConfig() and world.sensors == SensorConfig()
+            and world.vehicle == VehicleParams()
+            and all(v == VehicleParams() for v in world.vehicles))
+
+
 def plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
          names: Mapping[str, str] = STUDY_NAMES) -> RunPlan:
+    """The run a scenario, a defender (a baseline's name), overrides by dotted name and a
+    seed stand for (:func:`_plan`). ``guard.profile`` ``auto`` (or none given, where the
+    scenario names none): the paper's guard in the paper's world (:func:`in_papers_world`),
+    the road's anywhere else."""
+    profile = params.get("guard.profile", "auto")
+    if profile == "auto":
+        try:
+            named = dict(scenario(scenario_name).defaults).get("guard.profile")
+        except ScenarioError:
+            named = None
+        if named is None:
+            first = _plan(scenario_name, defender, {**params, "guard.profile": "paper"}, seed,
+                          names)
+            if in_papers_world(first.scenario.world):
+                return first
+            return _plan(scenario_name, defender, {**params, "guard.profile": "road"}, seed,
+                         names)
+        params = {k: v for k, v in params.items() if k != "guard.profile"}
+    return _plan(scenario_name, defender, params, seed, names)
+
+
+def _plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
+          names: Mapping[str, str] = STUDY_NAMES) -> RunPlan:
     """The run a scenario, a defender (a baseline's name), overrides by dotted name and a
     seed stand for: every command's one way from a scenario to a run (the CLI's flags are
     overrides too: ``sim_harness.cli.args.overrides_from_args``). ``params`` are coerced

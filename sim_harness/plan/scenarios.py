@@ -44,8 +44,8 @@ class Scenario:
 # error from a Kalman filter that knows the radar's noise, judged where significant and as
 # a part of the desired gap (eps_max 0.1 m is then 10 % of it), and PATH's relative speed
 # from the radar's range rate, which no odometer scale error biases. Every scenario takes
-# ``--guard``; S1-S3 default to paper, road to road.
-GUARD_PROFILES: dict[str, tuple[tuple[str, object], ...]] = {
+# ``--guard``; by default (``auto``) the paper's in the paper's world, the road's elsewhere.
+GUARD_PROFILES: dict[str, tuple[tuple[str, object], ...]] = {  # and "auto" (plan)
     "paper": (("manoeuvre.enabled", False), ("policy.return_hold_s", 0.0),
               ("policy.link_hold_s", 0.0),
               ("spacing.estimator", "exponential"), ("spacing.reference_gap_m", 0.0),

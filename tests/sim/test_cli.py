@@ -135,11 +135,19 @@ def test_every_follower_can_run_a_defender(capsys: pytest.CaptureFixture[str]) -
 def test_run_takes_a_channel_profile_and_splits_the_fallback_by_cause(
         capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--channel",
-                         "bursty", "--json"])["rule"]
+                         "bursty", "--guard", "paper", "--json"])["rule"]
     # bursts of lost beacons put the follower in ACC before any attack: all of it loss
     assert out["fallback_fraction_pre_onset"] > 0.01
     assert out["fallback_fraction_loss_pre_onset"] == out["fallback_fraction_pre_onset"]
     assert out["fallback_fraction_guard_pre_onset"] == 0.0
+    # the road's guard (the default off the ideal radio) holds a fresh link for 0.3 s
+    # before a return: the guard's, not the loss's
+    road = _json(capsys, ["run", "S1", "--defender", "rule", "--seed", "1", "--channel",
+                          "bursty", "--json"])["rule"]
+    assert road["fallback_fraction_guard_pre_onset"] > 0.0
+    assert road["fallback_fraction_loss_pre_onset"] + road[
+        "fallback_fraction_guard_pre_onset"] == pytest.approx(
+        road["fallback_fraction_pre_onset"], abs=1e-5)
     # after onset the rule's detector reports put it there as well
     assert out["fallback_fraction_guard_post_onset"] > 0.3
     total = out["fallback_fraction_loss_post_onset"] + out["fallback_fraction_guard_post_onset"]

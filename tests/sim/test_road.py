@@ -84,3 +84,18 @@ def test_the_radars_range_rate_takes_out_an_odometer_bias() -> None:
     _, _, a3, _, a5 = WorldConfig().cacc.coefficients
     assert settled("beacon") == pytest.approx(2.0 - a3 / a5 * 0.25, abs=0.05)
     assert settled("radar") == pytest.approx(2.0, abs=0.02)
+
+
+def test_auto_is_the_papers_guard_in_the_papers_world_only() -> None:
+    def guard_of(scenario: str, *flags: str) -> bool:
+        return _planned(scenario, *flags).scenario.world.manoeuvre.enabled
+
+    assert not guard_of("S1")
+    assert guard_of("S1", "--channel", "plexe")
+    assert guard_of("S3", "--sensors", "production")
+    assert guard_of("S3", "--vehicle", "truck")
+    assert guard_of("S1", "--channel-set", "p_loss=0.1")  # the ideal radio made lossy
+    assert not guard_of("S1", "--channel", "plexe", "--guard", "paper")
+    assert guard_of("S1", "--guard", "road")
+    assert guard_of("road") and not guard_of("road", "--guard", "paper")
+    assert guard_of("road", "--guard", "auto")
