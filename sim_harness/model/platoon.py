@@ -104,6 +104,10 @@ class WorldConfig:
     # (sim_harness.model.maneuvers), which runs for duration_s instead of a distance
     leader: LeaderManeuver = field(default_factory=LeaderManeuver)
     duration_s: float | None = None
+    # the paper's start from rest: True starts it at the cruise speed in steady state at
+    # the cooperative law's gaps (a platoon formed at speed, as trucks form one), its
+    # traffic as from rest
+    start_moving: bool = False
 
     def __post_init__(self) -> None:
         if self.n_vehicles < 3:
@@ -189,14 +193,19 @@ class WorldConfig:
     def start_gap_m(self) -> float:
         """The gaps at the start: the cooperative law's at the cruise speed where the
         platoon starts moving in steady state, else ``initial_gap_m`` at rest."""
-        if self.leader.starts_moving:
+        if self.starts_moving:
             return self.cooperative_gap_m(self.cruise_mps)
         return self.initial_gap_m
 
     @property
     def initial_speed_mps(self) -> float:
         """At cruise speed in steady state (sinusoidal, braking), else at rest."""
-        return self.cruise_mps if self.leader.starts_moving else 0.0
+        return self.cruise_mps if self.starts_moving else 0.0
+
+    @property
+    def starts_moving(self) -> bool:
+        """At the cruise speed in steady state (a manoeuvre's, or ``start_moving``)."""
+        return self.start_moving or self.leader.starts_moving
 
     @property
     def max_time_s(self) -> float:
@@ -225,7 +234,7 @@ def disturbances(world: WorldConfig, seed: int) -> Disturbances:
     t_grid = np.arange(n_steps) * world.dt_s
     if world.leader.kind is Maneuver.FROM_REST:
         v_ref, a_ref = leader_reference(t_grid, world.cruise_mps, world.leader_accel_mps2,
-                                        merges)
+                                        merges, from_rest=not world.start_moving)
     else:  # the merges drawn all the same: the radar noise of a seed stays what it was
         v_ref, a_ref = maneuver_reference(world.leader, t_grid, world.cruise_mps)
     shape = (n_steps, world.n_vehicles)

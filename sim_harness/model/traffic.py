@@ -75,9 +75,12 @@ def dip_mps(merge: Merge, t_s: np.ndarray) -> np.ndarray:
 
 
 def leader_reference(t_s: np.ndarray, cruise_mps: float, accel_mps2: float,
-                     merges: list[Merge]) -> tuple[np.ndarray, np.ndarray]:
-    """Reference speed and acceleration of the leader on a time grid."""
-    v = np.minimum(cruise_mps, accel_mps2 * t_s)
+                     merges: list[Merge], from_rest: bool = True
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Reference speed and acceleration of the leader on a time grid: from rest at
+    ``accel_mps2`` to the cruise speed, or (``from_rest`` False) at it from the start."""
+    v = np.minimum(cruise_mps, accel_mps2 * t_s) if from_rest \
+        else np.full_like(t_s, cruise_mps, dtype=float)
     dips = np.zeros_like(t_s)
     for merge in merges:
         dips = np.maximum(dips, dip_mps(merge, t_s))

@@ -99,16 +99,16 @@ SCENARIOS: dict[str, Scenario] = {
     # the road: S3's route and traffic driven as trucks platoon (ENSEMBLE's practice), on
     # what they measure (production sensors) and Plexe's 10 Hz radio
     "road": Scenario(
-        "road", "S3's 5 km at 90 km/h in heavy traffic, as four trucks on production sensors "
-        "and Plexe's 10 Hz radio: Ploeg's CACC at a 1.5 s time gap, manoeuvres to a 2.5 s "
-        "gap out of CACC; attack after 4 km",
+        "road", "S3's 5 km at 90 km/h in heavy traffic, as four trucks formed at speed on "
+        "production sensors and Plexe's 10 Hz radio: Ploeg's CACC at a 1.5 s time gap, "
+        "manoeuvres to a 2.5 s gap out of CACC; attack after 4 km",
         WorldConfig(distance_m=5000.0, cruise_mps=90.0 * KMH, traffic=TrafficLevel.HEAVY,
                     vehicle=TRUCK, sensors=sensor_config("production"),
                     channel=channel_config("plexe"), cooperative=Cooperative.PLOEG,
                     ploeg=PloegGains(headway_s=1.5), acc_law=AccLaw.RAJAMANI,
                     manoeuvre=ManoeuvreGains(enabled=True, time_gap_s=2.5,
                                              open_decel_mps2=1.0, close_accel_mps2=0.3),
-                    cacc_timeout_intervals=10.0),
+                    cacc_timeout_intervals=10.0, start_moving=True),
         AttackConfig(kind=AttackKind.GREEDY, onset_m=4000.0),
         # trucks at a 1.5 s gap ride through a second of missed beacons on the held ones
         # carried forward (the cars' 2 m cannot: three intervals, as the paper's world)
