@@ -86,3 +86,34 @@ def test_the_virtual_world_run_is_the_live_driver_under_a_lossy_radio() -> None:
     assert np.array_equal(live.trace.gap_m, direct.trace.gap_m)
     assert live.min_gap_m == direct.min_gap_m
     assert live.onset_time_s == direct.onset_time_s
+
+
+def test_the_road_drives_the_same_over_the_live_medium(session: object) -> None:
+    """The road scenario (trucks, production sensors, the road's guard with its manoeuvres
+    and holds) on Plexe's radio with bursts, on the live radio medium of a real zenoh
+    session, in virtual time: the same run as the virtual world's, step for step, its
+    loss fallbacks and returns included."""
+    from sim_harness.plan.params import coerce, plan
+
+    seed = 9
+    settings = {"world.distance_m": 500.0, "attack.kind": "none", "channel.profile": "bursty"}
+    p = plan("road", "game_am30", {k: coerce(k, v) for k, v in settings.items()}, seed)
+    world, attack, defence = p.scenario.world, p.scenario.attack, p.defence
+    n, target = world.n_vehicles, attack.receiver_id
+    direct = run(world, attack, defence, seed, record=True)
+    medium = RadioLink(session, 8, n, target, None, world.channel, seed, world.dt_s)
+    try:
+        live = LiveWorld(LiveConfig(world, seed=seed, target=target), link=medium,
+                         clock=VirtualClock(),
+                         modes=CoreModes(defence, seed, n, target,
+                                         world.channel.beacon_interval_s,
+                                         world.spacing_policy,
+                                         world.sensors.radar_timeout_s(world.dt_s),
+                                         world.lengths_m, world.stated_radar_noise)).run()
+    finally:
+        medium.close()
+    assert direct.trace is not None and live.trace is not None
+    assert direct.mode_switches_by_vehicle["3"] > 2  # a loss fallback and a return
+    for key in ("gap_m", "modes", "speed_mps", "reason"):
+        assert np.array_equal(getattr(live.trace, key), getattr(direct.trace, key)), key
+    assert live.mode_switches_by_vehicle == direct.mode_switches_by_vehicle
