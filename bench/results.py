@@ -112,8 +112,10 @@ def measure(seeds: int) -> dict[str, Any]:
     jobs, keys = [], []
     for name, law, fallback, radar_m in CHANNEL_SETS:
         for profile in CHANNELS:
+            # the paper's guard on the real radios (--guard paper): what loss does to the
+            # paper's model; bench/road_goals.py measures the road's guard
             overrides = {"channel.profile": profile, "world.acc_law": law.value,
-                         "policy.fallback": fallback.value}
+                         "policy.fallback": fallback.value, "guard.profile": "paper"}
             if radar_m is not None:
                 overrides["sensors.radar_range_m"] = radar_m
             for baseline in BASELINES:
@@ -127,7 +129,7 @@ def measure(seeds: int) -> dict[str, Any]:
         for law in Cooperative:
             for profile in ("ideal", "plexe"):
                 overrides = {"world.cooperative": law.value, "channel.profile": profile,
-                             "attack.kind": "none"}
+                             "attack.kind": "none", "guard.profile": "paper"}
                 for seed in range(seeds):
                     jobs.append(job(name, "none", seed, overrides, record=False))
                     keys.append((name, law.value, profile))
