@@ -172,7 +172,8 @@ class ManoeuvreGains:
     ``enabled`` False).
 
     Out of CACC (for loss, the guard or a fault) a follower drives a time-gap law on its
-    radar with the predecessor's acceleration estimated from it (Ploeg's degraded CACC),
+    radar with the predecessor's acceleration estimated from it (as Ploeg's degraded CACC
+    does, through two low-passes: :func:`smoothed_pred_accel`),
     ``a = a_pred_est + (1/h) (v_rel + lambda (gap - gap_ref))``, where the reference gap
     starts at the gap it had and opens towards ``standstill_m + time_gap_s v`` no faster than
     keeps the command within ``open_decel_mps2`` below the predecessor's estimated
@@ -188,9 +189,14 @@ class ManoeuvreGains:
     lam_per_s: float = 0.2
     open_decel_mps2: float = 1.0
     close_accel_mps2: float = 0.5
+    # the predecessor's acceleration from the radar: the relative speed low-passed, its
+    # derivative low-passed again (dCACC's single filter on a raw difference passes a 100 Hz
+    # radar's white 0.3 m/s as +-9 m/s^2; this, as +-0.3)
+    accel_filter_s: float = 0.2
 
     def __post_init__(self) -> None:
-        for name in ("time_gap_s", "lam_per_s", "open_decel_mps2", "close_accel_mps2"):
+        for name in ("time_gap_s", "lam_per_s", "open_decel_mps2", "close_accel_mps2",
+                     "accel_filter_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"manoeuvre.{name} must be a number > 0, got {value!r}")
@@ -199,6 +205,24 @@ class ManoeuvreGains:
 
     def target_gap_m(self, v_mps: float) -> float:
         return self.standstill_m + self.time_gap_s * max(v_mps, 0.0)
+
+
+def smoothed_pred_accel(gains: ManoeuvreGains, speed_f_mps: float | None,
+                        accel_f_mps2: float, pred_speed_mps: float, dt_s: float
+                        ) -> tuple[float, float]:
+    """One radar track into the fallback's estimate of the predecessor's acceleration: its
+    speed as measured (the ego's odometer plus the radar's relative speed) through a
+    first-order low-pass, the low-pass's own derivative ((x - y) / tau) through a second.
+    Both parts of the speed pass the same filters, so the ego's own braking does not read
+    as the predecessor's. Returns the new (filtered speed, filtered acceleration); the first
+    track (``speed_f_mps`` None) starts the filter at it."""
+    if speed_f_mps is None:
+        return pred_speed_mps, 0.0
+    tau = gains.accel_filter_s
+    alpha = dt_s / (tau + dt_s)
+    derivative = (pred_speed_mps - speed_f_mps) / (tau + dt_s)
+    return (speed_f_mps + alpha * (pred_speed_mps - speed_f_mps),
+            accel_f_mps2 + alpha * (derivative - accel_f_mps2))
 
 
 def fallback_accel(gains: ManoeuvreGains, gap_m: float, rel_speed_mps: float,

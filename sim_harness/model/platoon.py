@@ -42,6 +42,7 @@ from sim_harness.model.controllers import (
     opened_gap_ref_m,
     paper_acc_accel,
     ploeg_accel,
+    smoothed_pred_accel,
     speed_tracking_accel,
 )
 from sim_harness.model.dynamics import (
@@ -487,6 +488,9 @@ class Platoon:
         # gap over the cooperative law's own that closes once back in CACC
         self.gap_ref: list[float | None] = [None] * n
         self.extra_gap = [0.0] * n
+        # the fallback's estimate: the predecessor's speed and its derivative, low-passed
+        self.pred_speed_f: list[float | None] = [None] * n
+        self.pred_accel_f = [0.0] * n
         # the fallback opens no further than its radar sees well (a track at 80 % of range)
         self._fallback_max_gap_m = 0.8 * world.radar_range
         # PATH's v - v_pred from the radar's range rate (Ploeg's law takes its own)
@@ -624,6 +628,10 @@ class Platoon:
                 if seen:
                     est[i] = estimated_pred_accel(world.dcacc, est[i], a[i], rel,
                                                   prev_rel[i], radar_dt[i])
+                    if manoeuvre is not None:  # and the fallback's, smoother
+                        self.pred_speed_f[i], self.pred_accel_f[i] = smoothed_pred_accel(
+                            manoeuvre, self.pred_speed_f[i], self.pred_accel_f[i],
+                            v[i] + rel, radar_dt[i])
                 prev_rel[i] = rel
             unfed[i] = False
             if mode is cacc and pred is not None and lead is not None:
@@ -668,10 +676,11 @@ class Platoon:
                 self.gap_ref[i] = None
             elif manoeuvre is not None:  # the opening, then the fallback's time gap
                 ref = self.gap_ref[i]
-                ref = self.gap_ref[i] = opened_gap_ref_m(manoeuvre, v[i], gap, rel, est[i],
+                a_pred = self.pred_accel_f[i]  # the predecessor's, estimated
+                ref = self.gap_ref[i] = opened_gap_ref_m(manoeuvre, v[i], gap, rel, a_pred,
                                                          gap if ref is None else ref,
                                                          self._fallback_max_gap_m)
-                command = fallback_accel(manoeuvre, gap, rel, est[i], ref)
+                command = fallback_accel(manoeuvre, gap, rel, a_pred, ref)
             elif mode is Mode.DCACC:
                 command = ploeg_accel(self._dcacc_gains, ctrl[i], dt, v[i], a[i], gap,
                                       v[i] + rel, est[i])
