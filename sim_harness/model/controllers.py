@@ -189,9 +189,9 @@ class ManoeuvreGains:
     lam_per_s: float = 0.2
     open_decel_mps2: float = 1.0
     close_accel_mps2: float = 0.5
-    # the predecessor's acceleration from the radar: the relative speed low-passed, its
-    # derivative low-passed again (dCACC's single filter on a raw difference passes a 100 Hz
-    # radar's white 0.3 m/s as +-9 m/s^2; this, as +-0.3)
+    # the predecessor's acceleration from the radar: its measured speed low-passed, the
+    # derivative low-passed again (a 100 Hz radar's white 0.3 m/s: an sd of 0.16 m/s^2, where
+    # dCACC's single 0.1 s filter on a raw difference gives 2.8)
     accel_filter_s: float = 0.2
 
     def __post_init__(self) -> None:

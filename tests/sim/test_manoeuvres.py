@@ -97,3 +97,42 @@ def test_the_reference_gap_governor() -> None:
 def test_bad_bounds_are_refused_by_name(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=f"manoeuvre.{name}"):
         ManoeuvreGains(**{name: value})
+
+
+def test_the_fallbacks_estimate_of_the_predecessors_acceleration() -> None:
+    """Behind a predecessor at constant speed, on the paper's radar (white 0.3 m/s every
+    10 ms): the estimate's sd is a few tenths of m/s^2 (a raw difference through one 0.1 s
+    filter, dCACC's, gives several m/s^2), and the ego's own braking does not move it; a
+    predecessor braking at 2 m/s^2 reads as that within half a second."""
+    import numpy as np
+
+    from sim_harness.model.controllers import (
+        DcaccGains,
+        estimated_pred_accel,
+        smoothed_pred_accel,
+    )
+
+    rng = np.random.default_rng(2)
+    dt, n = 0.01, 3000
+    speed_f, accel_f, dcacc, prev_rel = None, 0.0, 0.0, 0.0
+    ours, theirs = [], []
+    v_ego = 25.0
+    for k in range(n):
+        a_ego = -1.0 if 1000 <= k < 1300 else 0.0  # the ego brakes, the predecessor not
+        v_ego += a_ego * dt
+        rel = (25.0 - v_ego) + 0.3 * rng.standard_normal()
+        speed_f, accel_f = smoothed_pred_accel(GAINS, speed_f, accel_f, v_ego + rel, dt)
+        dcacc = estimated_pred_accel(DcaccGains(), dcacc, a_ego, rel, prev_rel, dt)
+        prev_rel = rel
+        if k > 200:
+            ours.append(accel_f)
+            theirs.append(dcacc)
+    assert np.std(ours) < 0.4
+    assert np.std(theirs) > 4 * np.std(ours)
+    assert abs(np.mean(ours[800:1100])) < 0.15  # while the ego brakes
+    # a predecessor braking at 2 m/s^2, exact radar
+    speed_f, accel_f = None, 0.0
+    for k in range(100):
+        speed_f, accel_f = smoothed_pred_accel(GAINS, speed_f, accel_f, 25.0 - 2.0 * k * dt,
+                                               dt)
+    assert accel_f == pytest.approx(-2.0, abs=0.2)
