@@ -476,6 +476,12 @@ class LiveWorld:
         self.clock = clock if clock is not None else WallClock(cfg.world.dt_s)
         self.platoon = Platoon(cfg.world, cfg.seed, cfg.target)
         self.platoon.estimate_pred_accel = True  # a daemon may say DCACC
+        if clock is None:
+            # on the wall clock a beacon is as old as the host's stalls make it: the
+            # controllers' own time-out is the rig's, as the daemons' is (RIG_VALIDITY);
+            # in virtual time it stays the world's, so both worlds drive the same
+            self.platoon.cacc_timeout_s = max(self.platoon.cacc_timeout_s,
+                                              cfg.heartbeat_timeout_s)
         self.stop = False
 
     # the rig's parts, for hooks and tests
