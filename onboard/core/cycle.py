@@ -53,6 +53,7 @@ from onboard.core.messages import (
     RadarSample,
     Reason,
     Reject,
+    leads_split,
 )
 from onboard.core.mode import ModeInputs, ModeState, next_mode
 from onboard.core.payoffs import beta_s, solve_paper_cached
@@ -246,9 +247,18 @@ def _health(pred: Beacon | None, leader: Beacon | None, radar: RadarSample | Non
         and now - leader.sent_s <= validity.beacon_timeout_s))
 
 
+def string_leader(pred: Beacon | None, leader: Beacon | None) -> Beacon | None:
+    """The leader of the string the vehicle is in: the platoon's, or, where the
+    predecessor's beacon says it leads a split (:func:`onboard.core.messages.leads_split`),
+    the predecessor, as the vehicle's controller then follows it. The guard judges the
+    leader's freshness and the detector's leader features by it."""
+    return pred if pred is not None and leads_split(pred) else leader
+
+
 def input_health(state: CycleState, now_s: float, cfg: CycleConfig) -> InputHealth:
     """The streams' health in a state, judged at ``now_s``, by the same rules as ``step``."""
-    return _health(state.pred, state.leader, state.radar, state.ego, now_s, cfg.validity)
+    return _health(state.pred, string_leader(state.pred, state.leader), state.radar,
+                   state.ego, now_s, cfg.validity)
 
 
 _new_tuple = tuple.__new__
@@ -279,8 +289,9 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     ego = _take_ego(state, inputs, cfg, rejected)
     radar, eps_filt, eps_samples, track, eps_var = _take_radar(state, inputs, cfg, rejected,
                                                                ego)
+    lead = string_leader(pred, leader)  # behind a split, the predecessor
 
-    radar_ok, ego_ok, beacons_fresh = _health(pred, leader, radar, ego, now, validity)
+    radar_ok, ego_ok, beacons_fresh = _health(pred, lead, radar, ego, now, validity)
     radar_accel = state.radar_accel
     if radar_ok and ego_ok and pred is not None and radar is inputs.radar:
         assert radar is not None and ego is not None  # a new valid radar sample
@@ -291,7 +302,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     features: Features | None = None
     window = state.window
     if beacons_fresh and radar_ok and ego_ok:
-        assert pred is not None and leader is not None and radar is not None and ego is not None
+        assert pred is not None and lead is not None and radar is not None and ego is not None
         # the predecessor's claimed speed carried forward to now by its claimed
         # acceleration: at 10 Hz a beacon is up to 0.1 s old when the radar is read
         age = now - pred.sent_s
@@ -310,7 +321,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
                                                            pred.position_conf_m),
               checks.kalman_z, z_accel)
         features = make_features(
-            pred, leader, ego, residual, window, mean,
+            pred, lead, ego, residual, window, mean,
             0.0 if gap is None else gap - policy_gap_m(
                 cfg.spacing.desired_gap_m, cfg.spacing.time_gap_s, ego.speed_mps),
             0.0 if gap_residual is None else gap_residual,

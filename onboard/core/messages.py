@@ -6,6 +6,13 @@ from enum import IntEnum, IntFlag
 from typing import NamedTuple
 
 
+class Mode(IntEnum):
+    CACC = 0
+    ACC = 1
+    FAULT = 2  # an input the controller needs is invalid: the vehicle falls back to ACC
+    DCACC = 3  # degraded CACC (radar only, a longer time gap): the fallback where chosen
+
+
 class Beacon(NamedTuple):
     """One V2V beacon as received (the attacker may have falsified any field)."""
 
@@ -21,6 +28,20 @@ class Beacon(NamedTuple):
     speed_conf_mps: float = 0.0
     accel_conf_mps2: float = 0.0
     heading_conf_deg: float = 0.0
+    # what the sender drives (its guard's mode as its controller obeys it, or ACC for a
+    # loss of its own beacons), and whether it follows someone other than the platoon's
+    # leader (it drives out of CACC, or its predecessor's beacon said detached): what a
+    # platooning message says of a member's role, so that those behind learn of a split
+    mode: Mode = Mode.CACC
+    detached: bool = False
+
+
+def leads_split(pred: Beacon) -> bool:
+    """Whether a follower takes its predecessor as its leader: the predecessor's beacon
+    says it drives out of CACC or is itself behind such a member, so the platoon's
+    leader no longer leads the string the follower is in (what CACC's leader terms, and
+    the guard's view of the leader, then follow)."""
+    return bool(pred.mode or pred.detached)
 
 
 class RadarSample(NamedTuple):
@@ -47,13 +68,6 @@ class CycleInputs(NamedTuple):
     # What the I/O edges refused since the last cycle (malformed beacons and frames), so the
     # core counts every reject in one place and a replay counts them again.
     edge_rejects: tuple[Reject, ...] = ()
-
-
-class Mode(IntEnum):
-    CACC = 0
-    ACC = 1
-    FAULT = 2  # an input the controller needs is invalid: the vehicle falls back to ACC
-    DCACC = 3  # degraded CACC (radar only, a longer time gap): the fallback where chosen
 
 
 class Reason(IntFlag):

@@ -1,6 +1,6 @@
 """The V2V beacon on the wire: versioned, fixed-size, little endian (72 bytes).
 
-    u8  version (2)        u8  flags (bit 0: authenticated)   u16 sender id
+    u8  version (2)        u8  flags                          u16 sender id
     u32 sequence number    f64 sender timestamp, s (shared clock: GNSS time in a car,
     f64 position, m        f64 speed, m/s                CLOCK_REALTIME in a rig)
     f64 acceleration, m/s^2 (the sender's command)
@@ -8,6 +8,11 @@
         acceleration m/s^2, heading deg (as a CAM's and a VeReMi log's)
     16 bytes authentication tag: HMAC-SHA256 under the sender's key over bytes 0-55,
        truncated to 16 bytes (flags bit 0 set); zeros when unauthenticated
+
+The flags: bit 0 authenticated; bits 1-2 the mode the sender drives (0 CACC, 1 ACC,
+2 FAULT, 3 DCACC); bit 3 detached (it follows someone other than the platoon's leader);
+bits 4-7 reserved, 0 (a beacon with any set is refused). A sender of the flags' first
+version, which sent 0 in bits 1-7, reads as a member in CACC behind the leader.
 
 Decoding checks length, version and, where keys are configured, the tag: a beacon that
 does not verify never reaches the cycle core. The core checks the values (finite, in
@@ -25,10 +30,14 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from onboard.core.messages import Beacon
+from onboard.core.messages import Beacon, Mode
 
 BEACON_VERSION = 2  # 1: without the confidences (56 bytes), refused
 FLAG_AUTHENTICATED = 0x01
+MODE_SHIFT, MODE_MASK = 1, 0x06
+FLAG_DETACHED = 0x08
+FLAGS_RESERVED = 0xF0
+_MODES = tuple(Mode)
 _WIRE = struct.Struct("<BBHIddddffff16s")
 BEACON_SIZE = _WIRE.size
 _BODY = BEACON_SIZE - 16
@@ -53,7 +62,11 @@ def encode_beacon(beacon: Beacon, key: bytes | None = None) -> bytes:
     if not 0 <= beacon.sender_id <= 0xFFFF or not 0 <= beacon.seq <= 0xFFFFFFFF:
         raise BeaconFormatError(f"sender id {beacon.sender_id} or sequence {beacon.seq} "
                                 "does not fit the wire format")
-    flags = 0 if key is None else FLAG_AUTHENTICATED
+    if beacon.mode not in _MODES:
+        raise BeaconFormatError(f"beacon of sender {beacon.sender_id}: mode {beacon.mode!r} "
+                                "is none of the wire format's")
+    flags = ((0 if key is None else FLAG_AUTHENTICATED) | int(beacon.mode) << MODE_SHIFT
+             | (FLAG_DETACHED if beacon.detached else 0))
     try:
         wire = _WIRE.pack(BEACON_VERSION, flags, beacon.sender_id, beacon.seq,
                           beacon.sent_s, beacon.position_m, beacon.speed_mps,
@@ -75,6 +88,8 @@ def decode_beacon(payload: bytes, keys: Mapping[int, bytes] | None = None) -> Be
      heading_conf, tag) = _WIRE.unpack(payload)
     if version != BEACON_VERSION:
         raise BeaconFormatError(f"beacon version {version}, expected {BEACON_VERSION}")
+    if flags & FLAGS_RESERVED:
+        raise BeaconFormatError(f"beacon flags 0x{flags:02x}: reserved bits (4-7) set")
     if keys is not None:
         key = keys.get(sender)
         if key is None:
@@ -84,7 +99,8 @@ def decode_beacon(payload: bytes, keys: Mapping[int, bytes] | None = None) -> Be
         if not hmac.compare_digest(tag, beacon_tag(key, payload[:_BODY])):
             raise BeaconAuthError(f"beacon claiming sender {sender}: the tag does not verify")
     return Beacon(sender, seq, sent, pos, speed, accel, pos_conf, speed_conf, accel_conf,
-                  heading_conf)
+                  heading_conf, _MODES[(flags & MODE_MASK) >> MODE_SHIFT],
+                  bool(flags & FLAG_DETACHED))
 
 
 class KeyFileError(ValueError):

@@ -73,17 +73,22 @@ RIG_VALIDITY = (("beacon_timeout_intervals", 30.0), ("radar_timeout_s", RIG_TIME
 
 
 def daemon_validity(rig_timeouts: bool, beacon_interval_s: float,
-                    radar_timeout_s: float = 0.0) -> tuple[tuple[str, float], ...]:
+                    radar_timeout_s: float = 0.0, beacon_timeout_intervals: float = 3.0
+                    ) -> tuple[tuple[str, float], ...]:
     """A rig daemon's ``[validity]`` for senders that beacon every ``beacon_interval_s``
     and a radar that needs a time-out of at least ``radar_timeout_s``
-    (:meth:`sim_harness.model.sensors.SensorConfig.radar_timeout_s`): the rig's time-outs
-    (``rig_timeouts``), or the vehicle's at those rates."""
+    (:meth:`sim_harness.model.sensors.SensorConfig.radar_timeout_s`), its beacons stale
+    after ``beacon_timeout_intervals`` (the planned guard's: the road's 10) or the rig's
+    time-out if longer (``rig_timeouts``); otherwise the vehicle's at those rates."""
     if rig_timeouts:
         rig = rig_validity(beacon_interval_s)
-        return tuple((k, max(v, radar_timeout_s)) if k == "radar_timeout_s" else (k, v)
-                     for k, v in rig)
+        return tuple((k, max(v, radar_timeout_s)) if k == "radar_timeout_s"
+                     else (k, max(v, beacon_timeout_intervals))
+                     if k == "beacon_timeout_intervals" else (k, v) for k, v in rig)
     radar = (("radar_timeout_s", radar_timeout_s),) if radar_timeout_s > 0.05 else ()
-    return (("beacon_interval_s", beacon_interval_s), *radar)
+    beacons = ((("beacon_timeout_intervals", beacon_timeout_intervals),)
+               if beacon_timeout_intervals != 3.0 else ())
+    return (("beacon_interval_s", beacon_interval_s), *beacons, *radar)
 
 
 def rig_validity(beacon_interval_s: float) -> tuple[tuple[str, float], ...]:

@@ -105,7 +105,9 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                         else cfg.can_log / f"{name}-vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  world.channel.beacon_interval_s,
-                                                 world.sensors.radar_timeout_s(world.dt_s)),
+                                                 world.sensors.radar_timeout_s(world.dt_s),
+                                                 planned.defence.cycle.validity
+                                                 .beacon_timeout_intervals),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
                         clock=clocks[v],

@@ -211,6 +211,9 @@ def summary(result: RunResult, stats: dict[int, dict[str, Any] | None], events: 
                                   if s.first_falsified_s is not None), default=None),
         "first_fallback_after_falsified_s": _first_fallback_after_falsified(result),
         "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
+        # the target's time out of CACC, by cause (a live run has no onset of its own:
+        # "post" is after the first falsified beacon)
+        **{key: round(value, 6) for key, value in result.fallback_fractions.items()},
         "daemons": {str(v): None if s is None else {
             "stages": s.get("stages"), "total": s.get("total"), "cycles": s.get("cycles"),
             "deadline_misses": s.get("deadline_misses"),
@@ -287,7 +290,9 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                         else cfg.can_log / f"vehicle{v}.log",
                         validity=daemon_validity(cfg.rig_timeouts,
                                                  world.channel.beacon_interval_s,
-                                                 world.sensors.radar_timeout_s(world.dt_s)),
+                                                 world.sensors.radar_timeout_s(world.dt_s),
+                                                 planned.defence.cycle.validity
+                                                 .beacon_timeout_intervals),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
                         clock=clocks[v], guard=guard)

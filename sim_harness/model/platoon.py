@@ -6,10 +6,11 @@ Every 10 ms step: each vehicle beacons its state into a :class:`Link` (the virtu
 in-process channel with its attacker, or the live rig's radio medium over zenoh); each
 follower's mode comes from a :class:`ModeSource` (the cycle core in-process, or the daemons'
 mode frames); every follower's controller obeys its mode (CACC on the beacons it received,
-ACC on its radar; a member that leaves CACC splits the platoon, and those behind it follow
-it as their leader until it rejoins); the engines lag; a collision ends the run. The
-drivers (``sim_harness.virtual.world.run``, ``sim_harness.live.harness.LiveWorld``) differ only in
-the link, the mode source and the clock (:class:`VirtualClock`, or the wall clock).
+ACC on its radar; a member that leaves CACC splits the platoon, and those behind it,
+told by its beacons, follow their predecessors as their leaders until it rejoins); the
+engines lag; a collision ends the run. The drivers (``sim_harness.virtual.world.run``,
+``sim_harness.live.harness.LiveWorld``) differ only in the link, the mode source and the
+clock (:class:`VirtualClock`, or the wall clock).
 """
 
 from __future__ import annotations
@@ -304,13 +305,18 @@ class RunMetrics:
     guard_post: int = 0
     first_fallback_after_onset_s: float | None = None
     first_report_after_onset_s: float | None = None
+    # CACC <-> ACC/FAULT changes per follower from when it first drove CACC: joining the
+    # platoon is not a switch (on a 10 Hz radio a follower starts out of CACC until its
+    # first beacons arrive)
     switches_by_vehicle: list[int] = field(default_factory=list)
     _in_acc: list[bool] = field(default_factory=list)
+    _joined: list[bool] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.min_gap_by_pair_m = [float("inf")] * self.n_followers
         self.switches_by_vehicle = [0] * self.n_followers
-        self._in_acc = [False] * self.n_followers
+        self._in_acc = [True] * self.n_followers  # not yet in CACC
+        self._joined = [False] * self.n_followers
 
     def step(self, t_s: float, gaps: list[float], modes: list[Mode], onset_s: float | None,
              reported: bool, cause: str | None = None) -> None:
@@ -322,7 +328,10 @@ class RunMetrics:
         for j in range(self.n_followers):
             now = modes[j + 1] is not Mode.CACC
             if now != in_acc[j]:
-                self.switches_by_vehicle[j] += 1
+                if self._joined[j]:
+                    self.switches_by_vehicle[j] += 1
+                else:  # its first CACC
+                    self._joined[j] = True
                 in_acc[j] = now
             if gaps[j] < mins[j]:
                 mins[j] = gaps[j]
@@ -357,7 +366,7 @@ class RunMetrics:
 
     @property
     def mode_switches(self) -> int:
-        """CACC <-> ACC/FAULT changes of the target (chattering)."""
+        """CACC <-> ACC/FAULT changes of the target (chattering), from its first CACC."""
         return self.switches_by_vehicle[self.target - 2]
 
     def pairs(self) -> dict[str, float]:
@@ -505,6 +514,8 @@ class Platoon:
         self.k = 0
         self.gaps: list[float] = []
         self.modes: list[Mode] = [Mode.CACC] * n
+        # whether each follows someone other than the leader (its beacons say so)
+        self.detached = [False] * n
         self.no_beacons = [False] * n  # in ACC this step for want of a fresh beacon
         # what each vehicle's clock reads this step, on the beacons' time base (the world's
         # stamp: scenario time, or the wall clock live): how old a held beacon is
@@ -532,7 +543,8 @@ class Platoon:
     def beacons(self, stamp_s: float) -> list[Beacon]:
         """Every vehicle's beacon of this step: what it measures of itself (its position
         and speed, :mod:`sim_harness.model.sensors`) and the acceleration it commands, its
-        own clock's timestamp; sequence numbers counting up. ``stamp_s``: the world's time
+        own clock's timestamp, the mode it drove last step and whether it was detached
+        (see :meth:`control`); sequence numbers counting up. ``stamp_s``: the world's time
         of sending (virtual or wall time). The true gaps and every measurement of the step
         are taken here."""
         x, v, u = self.x, self.v, self.u_prev
@@ -544,17 +556,18 @@ class Platoon:
         sensing.measure(self.k, x, v, self.a, self.gaps)
         px, pv = sensing.position_m, sensing.speed_mps
         new = tuple.__new__  # the NamedTuple without its Python-level __new__ (hot)
+        modes, detached = self.modes, self.detached  # what each drove last step
         if self._exact_clock and not self._confident:
             self.clock_now_s = [stamp_s] * self.n
-            return [new(Beacon, (i + 1, seq, stamp_s, px[i], pv[i], u[i], 0.0, 0.0, 0.0, 0.0))
-                    for i in range(self.n)]
+            return [new(Beacon, (i + 1, seq, stamp_s, px[i], pv[i], u[i], 0.0, 0.0, 0.0, 0.0,
+                                 modes[i], detached[i])) for i in range(self.n)]
         stamps = self.clock_now_s = sensing.stamps(stamp_s, self.t_s)
         if not self._confident:
             return [new(Beacon, (i + 1, seq, stamps[i], px[i], pv[i], u[i], 0.0, 0.0, 0.0,
-                                 0.0)) for i in range(self.n)]
+                                 0.0, modes[i], detached[i])) for i in range(self.n)]
         conf = sensing.confidences
-        return [new(Beacon, (i + 1, seq, stamps[i], px[i], pv[i], u[i], *conf(i + 1, v[i])))
-                for i in range(self.n)]
+        return [new(Beacon, (i + 1, seq, stamps[i], px[i], pv[i], u[i], *conf(i + 1, v[i]),
+                             modes[i], detached[i])) for i in range(self.n)]
 
     def radar(self, vehicle_id: int) -> tuple[float, float]:
         """(gap, relative speed) of vehicle ``vehicle_id``'s radar's newest track."""
@@ -577,11 +590,19 @@ class Platoon:
         return sensing.speed_mps[i], sensing.accel_mps2[i], sensing.position_m[i]
 
     def control(self, modes: list[Mode], received: Callable[[int], tuple[Beacon | None,
-                                                                         Beacon | None]],
-                sent: list[Beacon]) -> list[float]:
+                                                                         Beacon | None]]
+                ) -> list[float]:
         """The commands of this step. ``modes``: what each follower's mode source says
         (index 0 unused); ``received(vid)``: the newest (predecessor, leader) beacons the
-        vehicle holds. What each vehicle drives is left in ``self.modes``.
+        vehicle holds. What each vehicle drives is left in ``self.modes``, whether it is
+        detached in ``self.detached``: its next beacon says both.
+
+        A split is learnt from the beacons, as a platooning message announces it: a
+        follower whose predecessor's beacon says it drives out of CACC, or is detached
+        itself, takes the predecessor as its leader
+        (:func:`onboard.core.messages.leads_split`), and is detached; so is one that
+        drives out of CACC. Those behind learn of it by the next beacon (on the ideal
+        radio the next step), on a lossy radio later.
 
         A follower in CACC runs the cooperative law on the beacons it holds, each carried
         forward from when it was sent to now by what it claims (speed by its acceleration,
@@ -603,6 +624,7 @@ class Platoon:
         world = self.world
         cacc = Mode.CACC
         driven = [cacc] * n
+        detached = self.detached
         unfed = self.no_beacons
         clock_now, timeout = self.clock_now_s, self.cacc_timeout_s
         manoeuvre, previous = self._manoeuvre, self.modes  # what each drove last step
@@ -612,14 +634,14 @@ class Platoon:
             u[0] = speed_tracking_accel(v[0], self.v_ref[k], self.a_ref[k])
         else:
             u[0] = leader_command(self._maneuver, v[0], self.v_ref[k], self.a_ref[k])
-        head = 0  # the head of the (sub-)platoon vehicle i follows
         for i in range(1, n):
             mode = modes[i]
             pred, lead = received(i + 1)
-            if head:
-                # a split: the member that left CACC leads those behind it (its beacon
-                # stands in for the split manoeuvre's)
-                lead = sent[head]
+            # a split ahead: the predecessor leads those behind it (leads_split, inlined)
+            split = pred is not None and bool(pred.mode or pred.detached)
+            if split:
+                lead = pred
+            detached[i] = split
             seen = radar_seen[i]
             gap = radar_gap[i]
             rel = radar_rel[i]
@@ -671,6 +693,7 @@ class Platoon:
                 mode = Mode.ACC  # nothing received, or nothing fresh: radar only
                 unfed[i] = True
             driven[i] = mode
+            detached[i] = True
             if not seen:
                 command = CRUISE_GAIN_PER_S * (world.cruise_mps - v[i])
                 self.gap_ref[i] = None
@@ -689,7 +712,6 @@ class Platoon:
             else:
                 command = acc_accel(world.acc, v[i], gap, rel)
             u[i] = ctrl[i] = command
-            head = i
         self.modes = driven
         return u
 
@@ -842,7 +864,7 @@ def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
             return "arrived"
         sent = platoon.beacons(clock.stamp(t))
         link.transmit(sent, platoon)
-        u = platoon.control(modes.modes(platoon, link), link.received, sent)
+        u = platoon.control(modes.modes(platoon, link), link.received)
         gaps = platoon.gaps
         cause = None
         if platoon.modes[target_index] is not Mode.CACC:

@@ -79,3 +79,33 @@ def test_bad_flags_are_one_line() -> None:
         assert done.returncode == 2, (argv, done.stderr)
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], (argv, done.stderr)
+
+
+def test_the_road_live_agrees_with_its_virtual_run(tmp_path: Path) -> None:
+    """``platoon-sim live road`` (trucks, production sensors, the road's guard, Plexe's
+    radio with bursts) with a real daemon on vehicle 3, on the wall clock, against the
+    virtual run of the same plan and seed: the same outcome. The radio's fates are the
+    same draws in both, so both meet the same two loss bursts; the daemon's time-outs are
+    the road's (10 beacon intervals), as the virtual core's."""
+    from sim_harness.experiments.pool import job
+    from sim_harness.virtual.world import run
+
+    seed, distance_m = 9, 800.0
+    live = subprocess.run([*LIVE, "road", "--channel", "bursty", "--distance-m",
+                           str(distance_m), "--seed", str(seed), "--json", "--plot", "",
+                           "--workdir", str(tmp_path / "work")],
+                          capture_output=True, text=True, timeout=240)
+    assert live.returncode == 0, live.stderr[-2000:]
+    report = json.loads(live.stdout)
+    planned = job("road", "game", seed, {"attack.kind": "none", "defended": [3],
+                                         "world.distance_m": distance_m,
+                                         "channel.profile": "bursty"}).plan
+    virtual = run(planned.scenario.world, planned.scenario.attack, planned.defence, seed)
+    assert report["outcome"] == "ended" and not report["collided"] and not virtual.collided
+    assert virtual.mode_switches_by_vehicle == {"2": 0, "3": 4, "4": 0}  # two bursts
+    for vid, switches in virtual.mode_switches_by_vehicle.items():
+        assert abs(report["mode_switches_by_vehicle"][vid] - switches) <= 1, vid
+    assert abs(report["min_gap_m"] - virtual.min_gap_m) < 0.25
+    for key, fraction in virtual.fallback_fractions.items():
+        assert abs(report[key] - fraction) < 0.004, key  # 32 s: 0.4 % is 13 cycles
+    assert report["daemons"]["3"]["cycles"] >= 0.9 * virtual.end_time_s / 0.01  # all along

@@ -29,7 +29,7 @@ def test_a_held_beacon_is_carried_forward_by_its_age() -> None:
     platoon = _platoon()
     held = _held(0.08)
     u = platoon.control([Mode.CACC] * 4, lambda vid: (held, held) if vid == 2 else
-                        (None, None), [held] * 4)
+                        (None, None))
     v, _, _ = platoon.ego(2)
     gap, _ = platoon.radar(2)
     carried = 25.0 - 2.0 * 0.08
@@ -39,7 +39,7 @@ def test_a_held_beacon_is_carried_forward_by_its_age() -> None:
     # the same beacon fresh: the law on its claims as they stand
     fresh = _held(0.0)
     u = platoon.control([Mode.CACC] * 4, lambda vid: (fresh, fresh) if vid == 2 else
-                        (None, None), [fresh] * 4)
+                        (None, None))
     assert u[1] == pytest.approx(cacc_accel(WORLD.cacc.coefficients, v, gap, 2.0, 25.0,
                                             -2.0, 25.0, -2.0), rel=1e-12)
 
@@ -52,7 +52,7 @@ def test_a_beacon_older_than_the_time_out_is_not_followed(age_s: float, followed
     assert WORLD.cacc_timeout_s == pytest.approx(0.3)
     platoon = _platoon()
     held = _held(age_s)
-    platoon.control([Mode.CACC] * 4, lambda vid: (held, held), [held] * 4)
+    platoon.control([Mode.CACC] * 4, lambda vid: (held, held))
     assert (platoon.modes[1] is Mode.CACC) is followed
     assert platoon.no_beacons[1] is (not followed)
 
@@ -60,3 +60,64 @@ def test_a_beacon_older_than_the_time_out_is_not_followed(age_s: float, followed
 def test_the_time_out_is_refused_below_one_interval() -> None:
     with pytest.raises(ValueError, match="cacc_timeout_intervals"):
         WorldConfig(cacc_timeout_intervals=0.5)
+
+
+def test_a_split_is_learnt_from_the_beacons() -> None:
+    """Vehicle 3 leaves CACC: its next beacon says so, and vehicle 4 then takes it as its
+    leader (the cooperative law's leader terms are vehicle 3's) and says it is detached;
+    before that beacon vehicle 4 still follows the platoon's leader. When vehicle 3
+    rejoins, its next beacon says CACC behind the leader, and vehicle 4 follows the
+    leader again."""
+    platoon = Platoon(WorldConfig(sensors=sensor_config("ideal")), seed=3, target=3)
+    received: dict[int, tuple[Beacon, Beacon]] = {}
+
+    def law(vid: int, lead: Beacon) -> float:
+        v, _, _ = platoon.ego(vid)
+        gap, _ = platoon.radar(vid)
+        pred = received[vid][0]
+        return cacc_accel(platoon.coefficients, v, gap, 2.0, pred.speed_mps,
+                          pred.accel_mps2, lead.speed_mps, lead.accel_mps2)
+
+    def step(modes: list[Mode]) -> tuple[float, float, float, list[Beacon]]:
+        """Vehicle 4's command, and the law's with the predecessor and with the leader
+        as its leader."""
+        sent = platoon.beacons(platoon.t_s)
+        for vid in range(2, 5):
+            received[vid] = (sent[vid - 2], sent[0])
+        u = platoon.control(modes, lambda vid: received[vid])
+        by_pred, by_leader = law(4, sent[2]), law(4, sent[0])
+        platoon.advance(u)
+        return u[3], by_pred, by_leader, sent
+
+    cacc, acc = [Mode.CACC] * 4, [Mode.CACC, Mode.CACC, Mode.ACC, Mode.CACC]
+    for _ in range(20):
+        step(cacc)
+    u, by_pred, by_leader, sent = step(acc)  # vehicle 3 in ACC; its beacon said CACC
+    assert sent[2].mode is Mode.CACC and not sent[2].detached
+    assert platoon.modes[2] is Mode.ACC and platoon.detached == [False, False, True, False]
+    assert u == pytest.approx(by_leader, abs=1e-12) and abs(by_pred - by_leader) > 1e-6
+    u, by_pred, by_leader, sent = step(acc)
+    assert sent[2].mode is Mode.ACC and sent[2].detached and not sent[3].detached
+    assert platoon.detached == [False, False, True, True]
+    assert u == pytest.approx(by_pred, abs=1e-12) and abs(by_pred - by_leader) > 1e-6
+    *_, sent = step(cacc)
+    assert sent[3].detached  # vehicle 4 told of the split
+    u, by_pred, by_leader, sent = step(cacc)  # vehicle 3 back in CACC, and its beacon says it
+    assert sent[2].mode is Mode.CACC and not sent[2].detached
+    assert platoon.detached == [False, False, False, False]
+    assert u == pytest.approx(by_leader, abs=1e-12)
+
+
+def test_joining_is_not_a_switch() -> None:
+    """A follower that starts out of CACC (no beacon heard yet on a 10 Hz radio) joins
+    without a switch; every change after that is one."""
+    from sim_harness.model.platoon import RunMetrics
+
+    metrics = RunMetrics(target=3, n_followers=3)
+    acc, cacc = Mode.ACC, Mode.CACC
+    steps = [[cacc, acc, acc, cacc], [cacc, acc, cacc, cacc], [cacc, cacc, cacc, cacc],
+             [cacc, cacc, acc, cacc], [cacc, cacc, cacc, cacc]]
+    for k, modes in enumerate(steps):
+        metrics.step(k * 0.01, [2.0, 2.0, 2.0], modes, None, False)
+    assert metrics.switches() == {"2": 0, "3": 2, "4": 0}
+    assert metrics.acc_pre == 2  # the target's steps out of CACC, joining included

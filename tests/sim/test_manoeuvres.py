@@ -37,7 +37,7 @@ def _drive(world: WorldConfig, out_of_cacc: tuple[float, float], until_s: float
         modes = [Mode.CACC] * 4
         if out_of_cacc[0] <= platoon.t_s < out_of_cacc[1]:
             modes[2] = Mode.ACC
-        u = platoon.control(modes, lambda vid, s=sent: (s[vid - 2], s[0]), sent)
+        u = platoon.control(modes, lambda vid, s=sent: (s[vid - 2], s[0]))
         t.append(platoon.t_s)
         u3.append(u[2])
         u2.append(u[1])

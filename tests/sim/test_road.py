@@ -77,7 +77,7 @@ def test_the_radars_range_rate_takes_out_an_odometer_bias() -> None:
             sent = platoon.beacons(platoon.t_s)
             # vehicle 2's odometer reads 1 % high: its beacons claim it
             sent[1] = sent[1]._replace(speed_mps=sent[1].speed_mps * 1.01)
-            u = platoon.control([Mode.CACC] * 4, lambda vid, s=sent: (s[vid - 2], s[0]), sent)
+            u = platoon.control([Mode.CACC] * 4, lambda vid, s=sent: (s[vid - 2], s[0]))
             platoon.advance(u)
         return platoon.gaps[1]
 

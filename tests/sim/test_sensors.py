@@ -326,8 +326,7 @@ def test_the_live_rig_sends_what_the_virtual_cores_take() -> None:
                 assert got[RADAR]["gap"] == pytest.approx(max(gap, 0.0), abs=0.006)
                 assert got[RADAR]["rel_speed"] == pytest.approx(rel, abs=0.006)
             platoon.advance(platoon.control([Mode.CACC] * 4,
-                                            lambda vid, sent=sent: (sent[vid - 2], sent[0]),
-                                            sent))
+                                            lambda vid, sent=sent: (sent[vid - 2], sent[0])))
         assert 35 <= tracks <= 45  # a track every 72 ms, 1 % dropped: ~41 in 3 s
 
 

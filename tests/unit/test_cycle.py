@@ -176,6 +176,37 @@ def test_beacon_loss_forces_acc_within_the_timeout_and_recovers() -> None:
     assert back[0].mode is Mode.CACC
 
 
+@pytest.mark.parametrize("mode, detached", [(Mode.ACC, False), (Mode.DCACC, False),
+                                            (Mode.FAULT, False), (Mode.CACC, True)])
+def test_behind_a_split_the_predecessor_leads(mode: Mode, detached: bool) -> None:
+    """A predecessor whose beacons say it drives out of CACC, or is detached, leads the
+    vehicle's string: the leader's beacons are then not needed to stay in CACC, and the
+    detector's leader features are the predecessor's (as the controller then follows it).
+    Once it says CACC behind the leader again, the leader's beacons count again."""
+    cfg = CycleConfig(validity=ValidityConfig(beacon_interval_s=DT))
+
+    def split(k: int, leader: bool) -> CycleInputs:
+        t = k * DT
+        pred = Beacon(2, k + 1, t, 1000.0 + SPEED * t, SPEED, 0.0, mode=mode,
+                      detached=detached)
+        lead = Beacon(1, k + 1, t, 1100.0 + SPEED * t, SPEED, 0.0)
+        return inputs(k, beacons=(pred, lead) if leader else (pred,))
+
+    state, outs = drive(cfg, 40, make=lambda k: split(k, leader=k < 20))
+    assert all(o.mode is Mode.CACC for o in outs[25:])  # no leader beacon since k = 19
+    assert outs[-1].features is not None
+    assert outs[-1].features.leader_position_m == outs[-1].features.pred_position_m
+    assert outs[-1].features.leader_speed_mps == SPEED
+    # the predecessor back in CACC behind the leader: the leader's are stale, a loss
+    state, back = drive(cfg, 5, state=state, start=40, make=lambda k: inputs(
+        k, beacons=(Beacon(2, k + 1, k * DT, 1000.0 + SPEED * k * DT, SPEED, 0.0),)))
+    assert back[-1].mode is Mode.ACC and back[-1].reason & Reason.BEACON_LOSS
+    # a predecessor in CACC behind the leader: the leader's features are the leader's
+    state, outs = drive(cfg, 40)
+    assert outs[-1].features is not None
+    assert outs[-1].features.leader_position_m != outs[-1].features.pred_position_m
+
+
 def test_spacing_error_moves_the_game_and_the_filter_lags() -> None:
     cfg = CycleConfig(payoffs=PayoffConfig(alpha_m=30.0),
                       policy=PolicyConfig(rule=DecisionRule.THRESHOLD, threshold=0.5))

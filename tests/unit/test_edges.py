@@ -168,6 +168,35 @@ def test_beacon_wire_format() -> None:
     assert math.isnan(nan.position_conf_m)
 
 
+def test_a_beacon_says_what_its_sender_drives_and_whether_it_is_detached() -> None:
+    """Flags bits 1-2 the sender's mode, bit 3 detached; a beacon of the flags' first
+    version (bits 1-7 zero) is a member in CACC behind the leader; reserved bits refused."""
+    beacon = Beacon(3, 9, 12.5, 900.0, 24.0, -1.0)
+    assert beacon.mode is Mode.CACC and not beacon.detached
+    for mode in Mode:
+        for detached in (False, True):
+            sent = beacon._replace(mode=mode, detached=detached)
+            payload = encode_beacon(sent)
+            assert payload[1] == int(mode) << 1 | (8 if detached else 0)
+            got = decode_beacon(payload)
+            assert got == sent and got.mode is mode and got.detached is detached
+            key = bytes(range(16))  # the tag covers the flags
+            signed = encode_beacon(sent, key)
+            assert decode_beacon(signed, {3: key}) == sent
+            forged = bytearray(signed)
+            forged[1] ^= 0x08
+            with pytest.raises(BeaconFormatError, match="does not verify"):
+                decode_beacon(bytes(forged), {3: key})
+    for bit in range(4, 8):
+        payload = bytearray(encode_beacon(beacon))
+        payload[1] |= 1 << bit
+        with pytest.raises(BeaconFormatError, match="reserved bits"):
+            decode_beacon(bytes(payload))
+    for mode in (4, -1, 1.5, "ACC"):
+        with pytest.raises(BeaconFormatError, match="mode"):
+            encode_beacon(beacon._replace(mode=mode))
+
+
 def test_output_guard_never_lets_nan_reach_the_bus() -> None:
     command = guard(Mode.CACC, Reason.NONE, float("nan"), float("inf"), 0.3)
     values = mode_values(command)
