@@ -39,8 +39,9 @@ class Scenario:
 # How the guard and the vehicles handle a lossy radio and real sensors (docs/design.md,
 # "The guard on the road"): ``paper``, the paper's model (a jump to the fallback law and
 # straight back, eq. 6 on the exponentially filtered error in metres, PATH's relative speed
-# from the beacon); ``road``, the field's practice: transitions as manoeuvres, a second of a
-# content guard and three beacon intervals of a fresh link before a return, the spacing
+# from the beacon); ``road``, the field's practice: transitions as manoeuvres, half a second
+# of a content guard and three beacon intervals of a fresh link before a return (the hold
+# studies' choice, studies/car_holds.toml and road_holds.toml), the spacing
 # error from a Kalman filter that knows the radar's noise, judged where significant and as
 # a part of the desired gap (eps_max 0.1 m is then 10 % of it), and PATH's relative speed
 # from the radar's range rate, which no odometer scale error biases. Every scenario takes
@@ -50,7 +51,7 @@ GUARD_PROFILES: dict[str, tuple[tuple[str, object], ...]] = {  # and "auto" (pla
               ("policy.link_hold_s", 0.0),
               ("spacing.estimator", "exponential"), ("spacing.reference_gap_m", 0.0),
               ("cacc.relative_speed", "beacon")),
-    "road": (("manoeuvre.enabled", True), ("policy.return_hold_s", 1.0),
+    "road": (("manoeuvre.enabled", True), ("policy.return_hold_s", 0.5),
              ("policy.link_hold_s", 0.3),
              ("spacing.estimator", "kalman"), ("spacing.reference_gap_m", 1.0),
              ("cacc.relative_speed", "radar")),

@@ -29,7 +29,7 @@ def test_road_is_trucks_on_the_road_with_the_road_guard() -> None:
     assert world.manoeuvre.enabled and world.manoeuvre.time_gap_s == 2.5
     assert world.cacc_timeout_intervals == 10.0
     assert cycle.validity.beacon_timeout_intervals == 10.0
-    assert cycle.policy.return_hold_s == 1.0
+    assert cycle.policy.return_hold_s == 0.5
     assert cycle.spacing.estimator is SpacingEstimator.KALMAN
     assert cycle.spacing.reference_gap_m == 1.0
     assert world.cacc.relative_speed is RelativeSpeed.RADAR
@@ -45,7 +45,7 @@ def test_the_flags_override_the_scenarios_parts() -> None:
     assert cycle.spacing.estimator is SpacingEstimator.EXPONENTIAL
     # the paper's scenarios take the road guard as any other part
     s3 = _planned("S3", "--guard", "road")
-    assert s3.scenario.world.manoeuvre.enabled and s3.defence.cycle.policy.return_hold_s == 1.0
+    assert s3.scenario.world.manoeuvre.enabled and s3.defence.cycle.policy.return_hold_s == 0.5
     assert not _planned("S3").scenario.world.manoeuvre.enabled
     # a setting of the run beats its guard profile's
     held = plan("S3", "game", {"guard.profile": "road", "policy.return_hold_s": 3.0}, 1)
