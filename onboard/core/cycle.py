@@ -84,8 +84,9 @@ class CycleState(NamedTuple):
     eps_samples: int = 0  # radar samples the spacing filter has taken in
     checks: CheckState = EMPTY_CHECKS  # the plausibility checks of the predecessor's track
     radar_accel: RadarAccel | None = None  # the acceleration-against-radar check
-    track: GapTrack | None = None  # the kalman estimator's gap and relative speed
-    eps_var_m2: float = 0.0  # the kalman estimate's variance of the spacing error
+    # the kalman estimator's gap and relative speed, and their covariance (the spacing
+    # error's variance is the gap's, p_gg)
+    track: GapTrack | None = None
 
 
 class CycleOutputs(NamedTuple):
@@ -150,7 +151,6 @@ class _Spacing(NamedTuple):
     eps_filt_m: float | None
     eps_samples: int
     track: GapTrack | None
-    eps_var_m2: float
 
 
 def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
@@ -160,8 +160,8 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
     error's variance. Under a time-gap policy the desired gap needs the ego speed: without a
     valid ego sample the estimate is held, not updated against a guessed speed."""
     radar, eps_filt, eps_samples = state.radar, state.eps_filt_m, state.eps_samples
-    track, eps_var = state.track, state.eps_var_m2
-    held = _new_tuple(_Spacing, (radar, eps_filt, eps_samples, track, eps_var))
+    track = state.track
+    held = _new_tuple(_Spacing, (radar, eps_filt, eps_samples, track))
     if inputs.radar is None:
         return held
     reason = check_radar(inputs.radar, cfg.validity)
@@ -172,7 +172,7 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
         eps_filt, eps_samples, track = None, 0, None  # after a gap the old one is stale
     spacing = cfg.spacing
     if spacing.time_gap_s > 0.0 and ego is None:
-        return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples, track, eps_var))
+        return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples, track))
     v_mps = 0.0 if ego is None else ego.speed_mps  # no ego sample: a constant gap's policy
     desired = policy_gap_m(spacing.desired_gap_m, spacing.time_gap_s, v_mps)
     if spacing.estimator is SpacingEstimator.KALMAN:
@@ -181,12 +181,12 @@ def _take_radar(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
                            spacing.radar_gap_sd_m, spacing.radar_rel_sd_mps,
                            spacing.accel_sd_mps2)
         return _new_tuple(_Spacing, (inputs.radar, spacing_error_m(desired, track.gap_m),
-                                     eps_samples + 1, track, track.p_gg))
+                                     eps_samples + 1, track))
     raw = spacing_error_m(desired, inputs.radar.gap_m)
     # each sample weighs one period: samples that arrive bunched after a delay carry no
     # more information than samples on time
     eps_filt = filter_step(eps_filt, raw, cfg.period_s, spacing.filter_tau_s, eps_samples)
-    return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples + 1, track, eps_var))
+    return _new_tuple(_Spacing, (inputs.radar, eps_filt, eps_samples + 1, track))
 
 
 def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
@@ -201,12 +201,13 @@ def _take_ego(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
 
 
 def _solve(eps_filt: float | None, eps_samples: int, radar_ok: bool, cfg: CycleConfig,
-           eps_var_m2: float = 0.0, ego: EgoSample | None = None
+           track: GapTrack | None = None, ego: EgoSample | None = None
            ) -> tuple[float | None, Profile | None]:
     """bs of eq. 6 and, for the game defender, the selected equilibrium."""
     if eps_filt is None or not radar_ok:
         return None, None
     spacing = cfg.spacing
+    eps_var_m2 = 0.0 if track is None else track.p_gg
     if spacing.reference_gap_m > 0.0:  # the error as a part of the desired gap
         scale = spacing.reference_gap_m / policy_gap_m(
             spacing.desired_gap_m, spacing.time_gap_s, 0.0 if ego is None else ego.speed_mps)
@@ -287,8 +288,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
 
     pred, leader, checks = _accept_beacons(state, inputs, cfg, rejected)
     ego = _take_ego(state, inputs, cfg, rejected)
-    radar, eps_filt, eps_samples, track, eps_var = _take_radar(state, inputs, cfg, rejected,
-                                                               ego)
+    radar, eps_filt, eps_samples, track = _take_radar(state, inputs, cfg, rejected, ego)
     lead = string_leader(pred, leader)  # behind a split, the predecessor
 
     radar_ok, ego_ok, beacons_fresh = _health(pred, lead, radar, ego, now, validity)
@@ -337,7 +337,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         probe(STAGE_DETECT)
     last_report_s = now if detection.report else state.last_report_s
 
-    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg, eps_var, ego)
+    bs, profile = _solve(eps_filt, eps_samples, radar_ok, cfg, track, ego)
     if probe is not None:
         probe(STAGE_SOLVE)
     policy = cfg.policy
@@ -357,7 +357,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     new_state = _new_tuple(CycleState, (state.cycle + 1, pred, leader, radar, ego, eps_filt,
                                         last_report_s, mode_state,
                                         _count(state.rejects, rejected), window, eps_samples,
-                                        checks, radar_accel, track, eps_var))
+                                        checks, radar_accel, track))
     mode = mode_state.mode
     if mode is Mode.ACC and policy.fallback is Fallback.DCACC:
         mode = Mode.DCACC  # the same decision, driven on the radar's degraded CACC

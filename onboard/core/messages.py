@@ -104,6 +104,13 @@ class Reject(IntEnum):
     CAN_OUT_OF_RANGE = 16
     BEACON_UNAUTHENTICATED = 17  # no tag, an unknown sender's, or a tag that does not verify
     CAN_FOREIGN_OWN_ID = 18  # one of the daemon's own frame ids, sent by another node
+    # what the bus itself hands up that is no frame: a zenoh bus's payload too short for its
+    # encapsulation or inconsistent with it
+    CAN_MALFORMED = 19
+    CAN_RECEIVE_ERROR = 20  # the bus raised on receive (SocketCAN's errors, python-can's)
+    # an extended-id, remote or error frame: the DBC's frames are standard data frames
+    CAN_NOT_DATA_FRAME = 21
+    BEACON_WRONG_KEY = 22  # a beacon claiming a sender other than its key expression's
 
 
 N_REJECT_REASONS = len(Reject)
