@@ -119,6 +119,8 @@ class CanEdge:
         self._status_counter = 0
         self._log = RateLimitedLog(log)
         self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame that decoded
+        # of the bus's own count of payloads that were no frame, those already counted
+        self._malformed_seen = getattr(bus, "malformed_frames", 0)
 
     def warm(self, command: ModeCommand | None = None) -> None:
         """Decode the newest radar and ego frames again and encode a mode frame, results
@@ -129,17 +131,35 @@ class CanEdge:
             self.codec.encode(self.ids.mode, mode_values(command), 0)
 
     def drain(self, now_s: float) -> tuple[RadarSample | None, EgoSample | None, list[Reject]]:
-        """Every frame waiting, without blocking; the newest valid radar and ego samples."""
+        """Every frame waiting, without blocking; the newest valid radar and ego samples.
+        Nothing a bus hands up stops it: a receive error (SocketCAN's, python-can's) is a
+        CAN_RECEIVE_ERROR reject and ends this cycle's drain; a payload the bus dropped as
+        no frame (the zenoh bus's ``malformed_frames``) a CAN_MALFORMED one; an extended-id,
+        remote or error frame a CAN_NOT_DATA_FRAME one, whatever its id."""
+        import can
+
         radar: RadarSample | None = None
         ego: EgoSample | None = None
         rejects: list[Reject] = []
         radar_id, ego_id, position_id = self.ids.radar, self.ids.ego, self.ids.position
         for _ in range(self.cfg.max_frames_per_cycle):
-            msg = self.bus.recv(timeout=0.0)
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError) as err:
+                rejects.append(Reject.CAN_RECEIVE_ERROR)
+                self._log.warning("recv", "CAN receive error: %s", err)
+                break
             if msg is None:
                 break
             if self.logger is not None:
                 self.logger(msg)
+            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+                rejects.append(Reject.CAN_NOT_DATA_FRAME)
+                self._log.warning("not-data", "CAN %s frame 0x%X: not one of the DBC's "
+                                  "standard data frames", "error" if msg.is_error_frame
+                                  else "remote" if msg.is_remote_frame else "extended-id",
+                                  msg.arbitration_id)
+                continue
             if msg.arbitration_id in self._own:
                 # no interface we open loops our own frames back (socketcan, virtual and
                 # zenoh all leave them out): another node is sending with our ids
@@ -186,6 +206,10 @@ class CanEdge:
             if reason is not None:
                 rejects.append(reason)
                 self._log.warning(reason.name, "CAN stream %s: %s", decoded.name, reason.name)
+        malformed = getattr(self.bus, "malformed_frames", 0)
+        if malformed != self._malformed_seen:  # the bus logs what each was
+            rejects.extend([Reject.CAN_MALFORMED] * (malformed - self._malformed_seen))
+            self._malformed_seen = malformed
         return radar, ego, rejects
 
     def _held_position(self, now_s: float) -> float | None:

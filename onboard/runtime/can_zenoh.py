@@ -4,10 +4,19 @@ Registered as the ``zenoh`` interface (entry point group ``can.interface``), so 
 daemon's code is the same as on vcan0: ``can.Bus(interface="zenoh", channel="vehicle3",
 connect=["tcp/127.0.0.1:7447"])``. Every bus on one channel sees the frames the others
 send (not its own, as on SocketCAN), in order, through a bounded ring.
+
+Anyone on the zenoh network can put anything on a channel's key: a payload that is no
+frame (shorter than the 22-byte header, unknown flag bits, an id, DLC or data length a CAN
+frame cannot have, a timestamp that is not a number) is dropped, counted in
+``malformed_frames`` and logged at most once a second, as a controller drops a corrupted
+frame: a receiver never raises for what another node sent (the daemon's CAN edge counts
+each as a CAN_MALFORMED reject).
 """
 
 from __future__ import annotations
 
+import logging
+import math
 import os
 import struct
 import time
@@ -17,8 +26,42 @@ import can
 
 from onboard.runtime.zenoh_config import ZenohConfig, ZenohConfigError, open_session
 
+log = logging.getLogger(__name__)
+
 _HEADER = struct.Struct("<8sIBBd")  # sender token, id, dlc, flags, timestamp
 _EXTENDED, _REMOTE, _ERROR, _FD = 1, 2, 4, 8
+_FLAGS = _EXTENDED | _REMOTE | _ERROR | _FD
+# payloads that are no frame one receive call drops at most before it returns (nothing):
+# a flood of them costs a reader's cycle a bounded time
+MAX_DROPPED_PER_RECV = 32
+
+
+class MalformedFrame(ValueError):
+    pass
+
+
+def decode_frame(payload: bytes, channel: str) -> tuple[bytes, can.Message]:
+    """(sender token, message) of one payload on the bus's key; MalformedFrame naming what
+    is wrong where it is no CAN frame."""
+    if len(payload) < _HEADER.size:
+        raise MalformedFrame(f"{len(payload)} bytes, the header alone has {_HEADER.size}")
+    token, frame_id, dlc, flags, stamp = _HEADER.unpack_from(payload)
+    if flags & ~_FLAGS:
+        raise MalformedFrame(f"flags 0x{flags:02x}: unknown bits")
+    if not math.isfinite(stamp):
+        raise MalformedFrame(f"timestamp {stamp!r}")
+    data = payload[_HEADER.size:]
+    remote = bool(flags & _REMOTE)
+    if not remote and len(data) != can.util.dlc2len(can.util.len2dlc(len(data))):
+        raise MalformedFrame(f"{len(data)} data bytes")
+    try:
+        msg = can.Message(timestamp=stamp, arbitration_id=frame_id,
+                          is_extended_id=bool(flags & _EXTENDED), is_remote_frame=remote,
+                          is_error_frame=bool(flags & _ERROR), is_fd=bool(flags & _FD),
+                          dlc=dlc, data=data, channel=channel, is_rx=True, check=True)
+    except (ValueError, TypeError) as err:  # python-can's own checks of id, DLC, data
+        raise MalformedFrame(str(err)) from None
+    return token, msg
 
 
 def endpoints(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
@@ -47,6 +90,8 @@ class ZenohBus(can.BusABC):
         self._channel_name = channel  # a logger writes it in its channel field: one token
         self._token = os.urandom(8)
         self._own = bool(receive_own_messages)
+        self.malformed_frames = 0  # payloads on the key that were no frame, dropped
+        self._said_malformed_s = -math.inf
         self._owns_session = session is None
         if session is None:
             cfg = ZenohConfig(mode=str(mode), connect=endpoints(connect),
@@ -79,20 +124,27 @@ class ZenohBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout
+        dropped = 0
         while True:
             sample = self._subscriber.try_recv()
             if sample is not None:
-                payload = sample.payload.to_bytes()
-                token, frame_id, dlc, flags, stamp = _HEADER.unpack_from(payload)
+                try:
+                    token, msg = decode_frame(sample.payload.to_bytes(), self._channel_name)
+                except MalformedFrame as err:
+                    self.malformed_frames += 1
+                    now = time.monotonic()
+                    if now - self._said_malformed_s >= 1.0:
+                        self._said_malformed_s = now
+                        log.warning("zenoh CAN bus %s: dropped a payload that is no frame "
+                                    "(%s); %d so far", self._channel_name, err,
+                                    self.malformed_frames)
+                    dropped += 1
+                    if dropped >= MAX_DROPPED_PER_RECV:  # a flood: hand back, bounded
+                        return None, False
+                    continue
                 if token == self._token and not self._own:
                     continue
-                return can.Message(timestamp=stamp, arbitration_id=frame_id,
-                                   is_extended_id=bool(flags & _EXTENDED),
-                                   is_remote_frame=bool(flags & _REMOTE),
-                                   is_error_frame=bool(flags & _ERROR),
-                                   is_fd=bool(flags & _FD), dlc=dlc,
-                                   data=payload[_HEADER.size:], channel=self._channel_name,
-                                   is_rx=True), False
+                return msg, False
             if deadline is not None and time.monotonic() >= deadline:
                 return None, False
             time.sleep(0.0002)

@@ -100,7 +100,9 @@ class Daemon:
             beacon_keys=keys)
         try:
             self.claim = NetworkClaim(self.v2v.source.session,  # type: ignore[attr-defined]
-                                      cfg.platoon_id, self.cycle_cfg.vehicle_id)
+                                      cfg.platoon_id, self.cycle_cfg.vehicle_id,
+                                      None if keys is None
+                                      else keys.get(self.cycle_cfg.vehicle_id))
             self.bus = open_bus(cfg.can)
         except Exception:
             self.v2v.close()

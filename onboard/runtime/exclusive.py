@@ -5,20 +5,29 @@ their counters and nothing downstream can tell which one to obey, so:
   vehicle (Linux; released by the kernel when the process ends, however it ends): a second
   one cannot bind it and refuses to start, naming the holder's pid and command line;
 * across the zenoh network, each daemon declares a liveliness token
-  ``platoon/<p>/daemon/<vehicle>/<start time>-<host>-<pid>`` and watches that prefix: when it
-  sees another, the one that started later stops (exit status 2) naming the other, and the
-  older one logs that it saw it.
+  ``platoon/<p>/daemon/<vehicle>/<start ns>-<host>-<pid>[-<tag>]`` and watches that prefix:
+  when it sees another, the one that started later (start times compared as numbers, then
+  host and pid) stops (exit status 2) naming the other, and the older one logs that it saw
+  it. Anyone on the network can declare a token, so a token is only believed where it
+  shows it is the vehicle's: with beacon keys, the daemon signs its token (``tag``: an
+  HMAC-SHA256 under its vehicle's key over the platoon, vehicle, start, host and pid,
+  truncated to 16 bytes) and believes only tokens whose tag verifies; a token it cannot
+  parse, or whose tag is missing or wrong, is ignored, counted by reason and logged. Without
+  keys a token is believed as it stands (a router's access control on the daemon key
+  expression is then what keeps others from declaring one).
 """
 
 from __future__ import annotations
 
 import hashlib
+import hmac
 import logging
 import os
+import re
 import socket
 import threading
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 log = logging.getLogger(__name__)
 
@@ -75,46 +84,136 @@ def claim_on_this_machine(platoon_id: int, vehicle_id: int, network: str
     return sock
 
 
-class NetworkClaim:
-    """The liveliness token and the watch on the others'; ``conflict`` says whether this
-    daemon must stop (it is the younger of two)."""
+class Claim(NamedTuple):
+    """One daemon's token: it orders by start time (as a number), then host and pid."""
 
-    def __init__(self, session: Any, platoon_id: int, vehicle_id: int) -> None:
+    start_ns: int
+    host: str
+    pid: int
+    tag: str = ""  # hex, where signed
+
+
+class ClaimError(ValueError):
+    pass
+
+
+TAG_HEX = 32  # 16 bytes
+_HOST = re.compile(r"[A-Za-z0-9._-]{1,253}")
+
+
+def claim_tag(key: bytes, platoon_id: int, vehicle_id: int, claim: Claim) -> str:
+    body = (f"platoon-guard daemon claim/{platoon_id}/{vehicle_id}/{claim.start_ns}/"
+            f"{claim.host}/{claim.pid}").encode()
+    return hmac.new(key, body, hashlib.sha256).hexdigest()[:TAG_HEX]
+
+
+def claim_name(claim: Claim) -> str:
+    """The token's last chunk: ``<start ns>-<host>-<pid>[-<tag>]``."""
+    return f"{claim.start_ns}-{claim.host}-{claim.pid}" + (f"-{claim.tag}" if claim.tag else "")
+
+
+def parse_claim(name: str) -> Claim:
+    """A token's last chunk as a claim; ClaimError naming what is wrong."""
+    head, tag = name, ""
+    first, _, last = name.rpartition("-")
+    if len(last) == TAG_HEX and all(c in "0123456789abcdef" for c in last):
+        head, tag = first, last
+    start, _, rest = head.partition("-")
+    host, _, pid = rest.rpartition("-")
+    if not (start.isdigit() and pid.isdigit() and _HOST.fullmatch(host)):
+        raise ClaimError(f"{name!r} is not <start ns>-<host>-<pid>[-<tag>]")
+    if len(start) > 20 or len(pid) > 10:
+        raise ClaimError(f"{name!r}: start time or pid out of range")
+    return Claim(int(start), host, int(pid), tag)
+
+
+def _host_name() -> str:
+    host = socket.gethostname()
+    return host if _HOST.fullmatch(host) else hashlib.sha1(host.encode()).hexdigest()[:12]
+
+
+class NetworkClaim:
+    """The liveliness token and the watch on the others'; ``check`` says whether this
+    daemon must stop (it is the younger of two). ``key``: its vehicle's beacon key, to sign
+    its token and believe only signed ones; ``ignored``: the tokens not believed, by
+    reason."""
+
+    def __init__(self, session: Any, platoon_id: int, vehicle_id: int,
+                 key: bytes | None = None) -> None:
         self.prefix = f"platoon/{platoon_id}/daemon/{vehicle_id}"
-        self.me = f"{time.time_ns()}-{socket.gethostname()}-{os.getpid()}"
-        self.vehicle_id = vehicle_id
+        self.platoon_id, self.vehicle_id, self._key = platoon_id, vehicle_id, key
+        mine = Claim(time.time_ns(), _host_name(), os.getpid())
+        if key is not None:
+            mine = mine._replace(tag=claim_tag(key, platoon_id, vehicle_id, mine))
+        self.mine = mine
+        self.me = claim_name(mine)
         self._lock = threading.Lock()
-        self._conflict: str | None = None
-        self._seen: set[str] = set()
+        self._conflict: Claim | None = None
+        self._seen: dict[str, Claim] = {}
         self._reported: set[str] = set()
+        self.ignored: dict[str, int] = {}
+        self._to_say: list[str] = []
         self._token = session.liveliness().declare_token(f"{self.prefix}/{self.me}")
-        # the callback runs on zenoh's thread: it only records what it saw
+        # the callback runs on zenoh's thread: it only records what it saw, and raises
+        # nothing whatever a token says
         self._watch = session.liveliness().declare_subscriber(f"{self.prefix}/*", self._on,
                                                               history=True)
 
     def _on(self, sample: Any) -> None:
         import zenoh
 
-        other = str(sample.key_expr).rsplit("/", 1)[-1]
-        if other == self.me or sample.kind != zenoh.SampleKind.PUT:
-            return
-        with self._lock:
-            if other in self._seen:
+        try:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            if name == self.me or sample.kind != zenoh.SampleKind.PUT:
                 return
-            self._seen.add(other)
-            if other < self.me:  # it started first (start time leads the key)
+            self.judge(name)
+        except Exception as err:  # a callback must not die: counted, said from the loop
+            self._ignore("error", f"{err!r}")
+
+    def judge(self, name: str) -> None:
+        """Take in another daemon's token (its last chunk)."""
+        with self._lock:
+            if name in self._seen:
+                return
+        try:
+            other = parse_claim(name)
+        except ClaimError as err:
+            self._ignore("unparseable", str(err))
+            return
+        if self._key is not None:
+            want = claim_tag(self._key, self.platoon_id, self.vehicle_id, other._replace(tag=""))
+            if not other.tag:
+                self._ignore("unsigned", f"{name!r} carries no tag")
+                return
+            if not hmac.compare_digest(other.tag, want):
+                self._ignore("bad tag", f"{name!r}: the tag does not verify")
+                return
+        with self._lock:
+            self._seen[name] = other
+            if other[:3] < self.mine[:3]:  # it started first
                 self._conflict = other
+
+    def _ignore(self, reason: str, detail: str) -> None:
+        with self._lock:
+            self.ignored[reason] = self.ignored.get(reason, 0) + 1
+            if len(self._to_say) < 16:
+                self._to_say.append(f"{reason}: {detail}")
 
     def check(self) -> None:
         """From the loop: stop if an older daemon of this vehicle is on the network; say so
-        once if a younger one appeared (it stops itself)."""
+        once if a younger one appeared (it stops itself), and say what was ignored."""
         with self._lock:
             conflict = self._conflict
-            new = sorted(s for s in self._seen if s not in self._reported and s > self.me)
+            new = sorted(n for n, c in self._seen.items()
+                         if n not in self._reported and c[:3] > self.mine[:3])
             self._reported.update(new)
+            said, self._to_say = self._to_say, []
+        for line in said:
+            log.warning("daemon claim of vehicle %d ignored (%s)", self.vehicle_id, line)
         for other in new:
             log.warning("another daemon of vehicle %d appeared on the network (%s); it "
-                        "started later and stops", self.vehicle_id, _describe(other))
+                        "started later and stops", self.vehicle_id,
+                        _describe(self._seen[other]))
         if conflict is not None:
             raise AlreadyRunning(f"another daemon of vehicle {self.vehicle_id} runs on the "
                                  f"zenoh network ({_describe(conflict)}), started before this "
@@ -127,11 +226,9 @@ class NetworkClaim:
             self._token.undeclare()
 
 
-def _describe(key: str) -> str:
-    start, _, rest = key.partition("-")
-    host, _, pid = rest.rpartition("-")
+def _describe(claim: Claim) -> str:
     try:
-        when = time.strftime("%H:%M:%S", time.localtime(int(start) / 1e9))
-    except ValueError:
+        when = time.strftime("%H:%M:%S", time.localtime(claim.start_ns / 1e9))
+    except (ValueError, OverflowError, OSError):
         when = "?"
-    return f"host {host}, pid {pid}, started {when}"
+    return f"host {claim.host}, pid {claim.pid}, started {when}"

@@ -51,13 +51,26 @@ def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
 
 
 def decode_payloads(payloads: list[bytes], keys: dict[int, bytes] | None,
-                    log: RateLimitedLog | None = None) -> tuple[list[Beacon], list[Reject]]:
-    """Each payload becomes a beacon or exactly one reject (the edge's half of validity)."""
+                    log: RateLimitedLog | None = None,
+                    senders: list[int | None] | None = None
+                    ) -> tuple[list[Beacon], list[Reject]]:
+    """Each payload becomes a beacon or exactly one reject (the edge's half of validity).
+    ``senders``: per payload, the sender its key expression names (None: not known); a
+    beacon that claims another is refused (BEACON_WRONG_KEY): a member may publish only on
+    its own key, and the key, not the claim, is what a router's access control checks."""
     beacons: list[Beacon] = []
     rejects: list[Reject] = []
-    for payload in payloads:
+    for k, payload in enumerate(payloads):
         try:
-            beacons.append(decode_beacon(payload, keys))
+            beacon = decode_beacon(payload, keys)
+            want = None if senders is None else senders[k]
+            if want is not None and beacon.sender_id != want:
+                rejects.append(Reject.BEACON_WRONG_KEY)
+                if log is not None:
+                    log.warning("wrong-key", "beacon claiming sender %d on sender %d's key "
+                                "rejected", beacon.sender_id, want)
+                continue
+            beacons.append(beacon)
         except BeaconAuthError as err:
             rejects.append(Reject.BEACON_UNAUTHENTICATED)
             if log is not None:
@@ -70,9 +83,10 @@ def decode_payloads(payloads: list[bytes], keys: dict[int, bytes] | None,
 
 
 class PayloadSource(Protocol):
-    """Where a V2V edge's payloads come from: every payload received since the last take."""
+    """Where a V2V edge's payloads come from: every payload received since the last take,
+    each with the sender its key expression names (None where it has no such key)."""
 
-    def take(self) -> list[bytes]: ...
+    def take(self) -> list[tuple[int | None, bytes]]: ...
 
     def close(self) -> None: ...
 
@@ -81,19 +95,22 @@ class ZenohBeacons:
     """Beacons heard on zenoh, one bounded ring per sender's key, pulled with try_recv (the
     zenoh callback thread only enqueues)."""
 
-    def __init__(self, cfg: ZenohConfig, keys: list[str], ring_size: int = 64) -> None:
+    def __init__(self, cfg: ZenohConfig, keys: list[str], ring_size: int = 64,
+                 senders: list[int | None] | None = None) -> None:
+        """``senders``: the sender each key names, in the order of ``keys``."""
         import zenoh
 
         self.keys = keys
+        self.senders = senders or [None] * len(keys)
         self.session = open_session(cfg)
         self._subscribers = [self.session.declare_subscriber(
             key, zenoh.handlers.RingChannel(ring_size)) for key in keys]
 
-    def take(self) -> list[bytes]:
-        payloads: list[bytes] = []
-        for sub in self._subscribers:
+    def take(self) -> list[tuple[int | None, bytes]]:
+        payloads: list[tuple[int | None, bytes]] = []
+        for sender, sub in zip(self.senders, self._subscribers, strict=True):
             while (sample := sub.try_recv()) is not None:
-                payloads.append(sample.payload.to_bytes())
+                payloads.append((sender, sample.payload.to_bytes()))
         return payloads
 
     def close(self) -> None:
@@ -109,12 +126,13 @@ class QueuedPayloads:
     the edge takes them as it would from zenoh."""
 
     def __init__(self) -> None:
-        self._queue: deque[bytes] = deque()
+        self._queue: deque[tuple[int | None, bytes]] = deque()
 
-    def put(self, payload: bytes) -> None:
-        self._queue.append(payload)
+    def put(self, payload: bytes, sender: int | None = None) -> None:
+        """``sender``: the sender of the key it came on, where there is one."""
+        self._queue.append((sender, payload))
 
-    def take(self) -> list[bytes]:
+    def take(self) -> list[tuple[int | None, bytes]]:
         payloads = list(self._queue)
         self._queue.clear()
         return payloads
@@ -132,6 +150,7 @@ class V2VEdge:
         self.beacon_keys = beacon_keys
         self._log = RateLimitedLog(log)
         self.last_payloads: list[bytes] = []
+        self._last_senders: list[int | None] = []
 
     @classmethod
     def over_zenoh(cls, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
@@ -145,25 +164,28 @@ class V2VEdge:
             if missing:
                 raise KeyFileError(f"no beacon key for senders {sorted(missing)}: every "
                                    "sender heard must have one")
-        keys = [beacon_key(platoon_id, s, receiver_id, key_template)
-                for s in sorted(set(senders))]
-        return cls(ZenohBeacons(cfg, keys, ring_size), beacon_keys)
+        heard: list[int | None] = [s for s in sorted(set(senders))]
+        keys = [beacon_key(platoon_id, s, receiver_id, key_template) for s in heard]
+        return cls(ZenohBeacons(cfg, keys, ring_size, heard), beacon_keys)
 
     @property
     def keys(self) -> list[str]:
         return list(getattr(self.source, "keys", []))
 
     def drain(self) -> tuple[tuple[Beacon, ...], list[Reject]]:
-        payloads = self.source.take()
-        beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log)
-        if payloads:
-            self.last_payloads = payloads
+        taken = self.source.take()
+        if not taken:
+            return (), []
+        senders = [sender for sender, _ in taken]
+        payloads = [payload for _, payload in taken]
+        beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log, senders)
+        self.last_payloads, self._last_senders = payloads, senders
         return tuple(beacons), rejects
 
     def warm(self) -> None:
         """Decode the last drain's payloads again, results dropped (pure: nothing counted,
         nothing logged), to bring the decoder back into the caches before a deadline."""
-        decode_payloads(self.last_payloads, self.beacon_keys)
+        decode_payloads(self.last_payloads, self.beacon_keys, None, self._last_senders)
 
     def close(self) -> None:
         self.source.close()

@@ -146,3 +146,33 @@ def test_router_acl_drops_a_publisher_that_is_not_the_sender(tmp_path: Path) -> 
         edge.close()
         router.close()
     assert [b.seq for b in got] == list(range(1, 11)) and rejects == []
+
+
+def test_an_insider_cannot_speak_for_the_leader_on_its_own_key() -> None:
+    """Vehicle 2 holds a valid key (its own) and may publish on its own key expression: a
+    beacon on it that claims the leader, signed with the leader's key it somehow has or not,
+    is refused at the edge (BEACON_WRONG_KEY), on a real session."""
+    port = free_loopback_port()
+    edge = V2VEdge.over_zenoh(ZenohConfig(listen=(f"tcp/127.0.0.1:{port}",)), 1, (1, 2),
+                              receiver_id=3, beacon_keys=KEYS)
+    session = open_session(ZenohConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+    pub = open_publisher(session, 1, 2)
+    try:
+        time.sleep(0.5)
+        for k in range(1, 6):
+            pub.put(encode_beacon(beacon(seq=k)._replace(sender_id=1), KEYS[1]))
+            pub.put(encode_beacon(beacon(seq=100 + k), KEYS[2]))  # its own, genuine
+        deadline = time.monotonic() + 5
+        got: list[Beacon] = []
+        rejects: list[Reject] = []
+        while time.monotonic() < deadline and len(got) + len(rejects) < 10:
+            b, r = edge.drain()
+            got += b
+            rejects += r
+            time.sleep(0.01)
+    finally:
+        pub.undeclare()
+        session.close()
+        edge.close()
+    assert [(b.sender_id, b.seq) for b in got] == [(2, 100 + k) for k in range(1, 6)]
+    assert rejects == [Reject.BEACON_WRONG_KEY] * 5

@@ -73,3 +73,51 @@ def test_an_older_daemon_on_the_network_stops_the_younger(
         session.close()
     assert "another daemon of vehicle 3 appeared on the network (host elsewhere, pid 4343" \
         in said
+
+
+def test_with_keys_only_a_signed_token_is_believed(
+        daemon_toml: Callable[..., Path], loopback_endpoint: Callable[[], str],
+        tmp_path: Path) -> None:
+    """One message used to stop a daemon: any peer declaring ``0-x-1`` under its vehicle's
+    prefix (the start times compared as strings, and anyone may declare a token). With
+    beacon keys the daemon signs its own token and ignores, counts and says every token
+    that is unsigned, badly signed or unparseable; one signed with the vehicle's key that
+    started earlier still stops it."""
+    from onboard.runtime.beacon_wire import write_keys
+    from onboard.runtime.exclusive import Claim, claim_name, claim_tag
+
+    keys = {v: bytes([v]) * 16 for v in (1, 2, 3)}
+    key_file = tmp_path / "keys.toml"
+    write_keys(str(key_file), keys)
+    endpoint = loopback_endpoint()
+    session = open_session(ZenohConfig(listen=(endpoint,)))
+    prefix = "platoon/1/daemon/3"
+    older = Claim(time.time_ns() - 10**9, "elsewhere", 4242)
+    forged = [session.liveliness().declare_token(f"{prefix}/{name}") for name in (
+        "0-x-1", claim_name(older), claim_name(older._replace(tag="0" * 32)), "not-a-claim",
+        claim_name(older._replace(tag=claim_tag(keys[2], 1, 3, older))))]  # 2's key
+    path = daemon_toml(zenoh={"connect": (endpoint,)},
+                       can={"options": (("connect", loopback_endpoint()),)},
+                       auth={"beacon_keys": str(key_file)})
+    first = _start(path)
+    try:
+        time.sleep(2.5)
+        assert first.poll() is None, first.stderr.read() if first.stderr else ""
+        signed = session.liveliness().declare_token(
+            f"{prefix}/{claim_name(older._replace(tag=claim_tag(keys[3], 1, 3, older)))}")
+        try:
+            first.wait(timeout=10)
+        finally:
+            signed.undeclare()
+        said = first.stderr.read() if first.stderr else ""
+    finally:
+        if first.poll() is None:
+            first.send_signal(signal.SIGTERM)
+            first.wait(timeout=10)
+        for token in forged:
+            token.undeclare()
+        session.close()
+    assert first.returncode == 2, said
+    assert "runs on the zenoh network (host elsewhere, pid 4242" in said.strip().splitlines()[-1]
+    for reason in ("unsigned: '0-x-1'", "unsigned: '", "bad tag", "unparseable"):
+        assert f"ignored ({reason}" in said, reason

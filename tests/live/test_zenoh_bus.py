@@ -31,3 +31,55 @@ def test_zenoh_can_bus_carries_frames_between_buses() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_a_payload_that_is_no_frame_is_dropped_counted_and_never_raises() -> None:
+    """Anyone on the network can put anything on a bus's key: a 1-byte payload used to
+    raise struct.error out of recv (and stop the daemon reading it). Each kind of
+    malformed payload is dropped and counted; the frames around them arrive; the daemon's
+    CAN edge counts each as a CAN_MALFORMED reject."""
+    import math
+    import struct
+
+    import zenoh
+
+    from onboard.core.messages import Reject
+    from onboard.runtime.can_codec import CanCodec
+    from onboard.runtime.can_edge import CanConfig, CanEdge
+    from onboard.runtime.can_zenoh import _HEADER
+
+    port = free_loopback_port()
+    bus = can.Bus(interface="zenoh", channel="t2", listen=[f"tcp/127.0.0.1:{port}"])
+    raw = zenoh.open(zenoh.Config.from_json5(
+        f'{{mode: "peer", connect: {{endpoints: ["tcp/127.0.0.1:{port}"]}},'
+        ' scouting: {multicast: {enabled: false}}}'))
+    try:
+        time.sleep(0.5)
+        pub = raw.declare_publisher("can/t2")
+        token = b"attacker"
+        good = _HEADER.pack(token, 0x120, 2, 0, 1.0) + b"\x01\x02"
+        bad = [b"", b"\x01", good[:21],
+               _HEADER.pack(token, 0x120, 2, 0x40, 1.0) + b"\x01\x02",  # unknown flag
+               _HEADER.pack(token, 0x120, 2, 0, math.nan) + b"\x01\x02",
+               _HEADER.pack(token, 0x800, 2, 0, 1.0) + b"\x01\x02",  # past 11 bits
+               _HEADER.pack(token, 0x120, 9, 0, 1.0) + bytes(9),  # no classic DLC
+               _HEADER.pack(token, 0x120, 4, 0, 1.0) + b"\x01\x02",  # DLC against data
+               struct.pack("<8sIBBd", token, 0x120, 10, 8, 1.0) + bytes(10)]  # no FD length
+        for payload in [good, *bad, good]:
+            pub.put(payload)
+        got = []
+        deadline = time.monotonic() + 3
+        while len(got) < 2 and time.monotonic() < deadline:
+            m = bus.recv(timeout=0.1)
+            if m is not None:
+                got.append(m)
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x120, b"\x01\x02")] * 2
+        assert bus.malformed_frames == len(bad)
+        edge = CanEdge(bus, CanCodec(), CanConfig())
+        for payload in bad[:3]:
+            pub.put(payload)
+        time.sleep(0.3)
+        assert edge.drain(0.0)[2] == [Reject.CAN_MALFORMED] * 3
+    finally:
+        raw.close()
+        bus.shutdown()

@@ -265,6 +265,28 @@ def test_v2v_edge_decodes_a_fake_source_and_counts_each_reject() -> None:
     assert edge.drain() == ((), [])  # taken once; the warm pass added nothing
 
 
+def test_a_beacon_claiming_another_sender_than_its_key_is_refused() -> None:
+    """Through a router's access control vehicle 2 may publish only on its own key, but the
+    edge used to drop the key and take the beacon's claim: vehicle 2's beacons claiming the
+    leader were taken as the leader's. Now each beacon must claim its key's sender, signed
+    or not (an insider holds a valid key of its own)."""
+    from onboard.runtime.v2v_edge import QueuedPayloads, V2VEdge
+
+    keys = {1: bytes([1]) * 32, 2: bytes([2]) * 32}
+    source = QueuedPayloads()
+    edge = V2VEdge(source, keys)
+    leader = Beacon(1, 7, 100.0, 80.0, 20.0, 0.0)
+    source.put(encode_beacon(leader, keys[1]), sender=1)
+    source.put(encode_beacon(leader, keys[1]), sender=2)  # replayed onto 2's key
+    source.put(encode_beacon(leader._replace(seq=8), keys[1]))  # no key known: by claim
+    beacons, rejects = edge.drain()
+    assert beacons == (leader, leader._replace(seq=8))
+    assert rejects == [Reject.BEACON_WRONG_KEY]
+    unsigned = V2VEdge(QueuedPayloads())
+    unsigned.source.put(encode_beacon(leader), sender=2)  # type: ignore[attr-defined]
+    assert unsigned.drain() == ((), [Reject.BEACON_WRONG_KEY])
+
+
 def test_own_id_from_another_node_is_counted_and_said(caplog: pytest.LogCaptureFixture) -> None:
     """Another node writing this daemon's GUARD_MODE id on its bus (a second daemon of the
     vehicle, say): refused, counted, and said in the log."""
@@ -324,3 +346,57 @@ def test_the_ego_sample_carries_the_newest_position(caplog: pytest.LogCaptureFix
     finally:
         rig.shutdown()
         mine.shutdown()
+
+
+def test_frames_that_are_not_the_dbcs_data_frames_are_refused_whatever_their_id() -> None:
+    """An extended-id, remote or error frame carrying the radar's id is no RADAR_TRACK: each
+    is a CAN_NOT_DATA_FRAME reject (they used to be decoded as radar tracks)."""
+    from onboard.runtime.can_edge import CanConfig, CanEdge
+
+    codec = CanCodec()
+    other = can.Bus(interface="virtual", channel="not-data-test")
+    mine = can.Bus(interface="virtual", channel="not-data-test")
+    try:
+        edge = CanEdge(mine, codec, CanConfig(interface="virtual"))
+        data = codec.encode(codec.ids.radar, SAMPLES[RADAR], 0)
+        for kind in ({"is_extended_id": True}, {"is_remote_frame": True, "dlc": 8},
+                     {"is_error_frame": True}):
+            other.send(can.Message(arbitration_id=codec.ids.radar, data=None if
+                                   kind.get("is_remote_frame") else data,
+                                   **{"is_extended_id": False, **kind}))
+        radar, _, rejects = edge.drain(0.0)
+        assert radar is None and rejects == [Reject.CAN_NOT_DATA_FRAME] * 3
+    finally:
+        other.shutdown()
+        mine.shutdown()
+
+
+class _FailingBus(can.BusABC):
+    """A bus whose receive fails as SocketCAN's does on an interface that went down."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="failing")
+        self.calls = 0
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self.calls += 1
+        raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise can.CanOperationError("down")
+
+
+def test_a_receive_error_is_a_counted_reject_not_an_exit(caplog: pytest.LogCaptureFixture
+                                                          ) -> None:
+    import logging
+
+    from onboard.runtime.can_edge import CanConfig, CanEdge
+
+    bus = _FailingBus()
+    edge = CanEdge(bus, CanCodec(), CanConfig(interface="virtual"))
+    with caplog.at_level(logging.WARNING):
+        for _ in range(3):
+            assert edge.drain(0.0) == (None, None, [Reject.CAN_RECEIVE_ERROR])
+    assert bus.calls == 3  # one try a cycle, not a spin
+    assert any("CAN receive error" in r.getMessage() for r in caplog.records)
+    bus.shutdown()
