@@ -107,21 +107,49 @@ class KeyFileError(ValueError):
     pass
 
 
+MAX_SENDER_ID = 0xFFFF  # the wire's u16
+
+
 def load_keys(path: str) -> dict[int, bytes]:
-    """A TOML file of ``[keys]`` sender id = hex key (at least 16 bytes each)."""
+    """A TOML file of ``[keys]`` sender id = hex key (at least 16 bytes each), readable by
+    its owner only (as ssh refuses a private key others can read). KeyFileError, one line
+    naming the file and what is wrong: unreadable, not UTF-8 TOML, group- or world-readable,
+    no ``[keys]`` table, an id that is not one of the wire's senders (1-65535), the same id
+    twice (``2`` and ``"02"``), a key that is not hex or is too short."""
+    where = Path(path)
     try:
-        raw = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise KeyFileError(f"beacon keys {path}: {err}") from err
+        mode = where.stat().st_mode
+        text = where.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise KeyFileError(f"beacon keys {path}: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise KeyFileError(f"beacon keys {path}: not UTF-8 text (byte {err.start})") from None
+    if mode & 0o077:
+        raise KeyFileError(f"beacon keys {path}: permissions {mode & 0o777:04o} let others "
+                           f"read these secrets; chmod 600 {path}")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise KeyFileError(f"beacon keys {path}: {err}") from None
     table = raw.get("keys")
-    if not isinstance(table, dict) or not table:
-        raise KeyFileError(f"beacon keys {path}: needs a [keys] table of sender id = hex key")
+    if not isinstance(table, dict) or not table or set(raw) != {"keys"}:
+        raise KeyFileError(f"beacon keys {path}: needs one [keys] table of sender id = hex "
+                           "key, and nothing else")
     keys: dict[int, bytes] = {}
     for name, value in table.items():
+        if not (name.isascii() and name.isdigit()) or not isinstance(value, str):
+            raise KeyFileError(f"beacon keys {path}: {name} = ... is not id = \"hex key\"")
+        sender = int(name)
+        if not 1 <= sender <= MAX_SENDER_ID:
+            raise KeyFileError(f"beacon keys {path}: sender id {name} is not one of the "
+                               f"wire's (1-{MAX_SENDER_ID})")
+        if sender in keys:
+            raise KeyFileError(f"beacon keys {path}: sender {sender} has two keys")
         try:
-            sender, key = int(name), bytes.fromhex(str(value))
+            key = bytes.fromhex(value)
         except ValueError:
-            raise KeyFileError(f"beacon keys {path}: {name} = ... is not id = hex key") from None
+            raise KeyFileError(f"beacon keys {path}: the key of sender {sender} is not "
+                               "hex") from None
         if len(key) < MIN_KEY_BYTES:
             raise KeyFileError(f"beacon keys {path}: the key of sender {sender} has "
                                f"{len(key)} bytes, fewer than {MIN_KEY_BYTES}")
@@ -130,7 +158,22 @@ def load_keys(path: str) -> dict[int, bytes]:
 
 
 def write_keys(path: str, keys: Mapping[int, bytes]) -> None:
-    """Owner-only permissions: these are secrets."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as fh:
-        fh.write("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n' for s, k in sorted(keys.items())))
+    """Owner-only permissions, whatever the file had: written beside it with mode 0600 and
+    moved over it, so a reader sees the old file or the new one, never a part."""
+    for sender, key in keys.items():
+        if not 1 <= sender <= MAX_SENDER_ID or len(key) < MIN_KEY_BYTES:
+            raise KeyFileError(f"beacon keys {path}: sender {sender} or its key of "
+                               f"{len(key)} bytes cannot be written")
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n'
+                                          for s, k in sorted(keys.items())))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -92,6 +92,17 @@ def config_main(args: argparse.Namespace) -> int:
         cfg: Any = daemon_config.DaemonConfig()
     else:
         cfg = daemon_config.load(args.config)
+    if cfg.auth.beacon_keys:  # the key file as the daemon would read it, or one line why not
+        from onboard.runtime.beacon_wire import KeyFileError, load_keys
+
+        keys = load_keys(cfg.auth.beacon_keys)
+        heard = {cfg.cycle.predecessor_id, cfg.cycle.leader_id}
+        if heard - set(keys):
+            raise KeyFileError(f"beacon keys {cfg.auth.beacon_keys}: no key for senders "
+                               f"{sorted(heard - set(keys))}, whom vehicle "
+                               f"{cfg.cycle.vehicle_id} hears")
+        print(f"onboard: beacon keys {cfg.auth.beacon_keys}: {len(keys)} senders, owner-only, "
+              f"every sender heard has one", file=sys.stderr)
     print(to_toml(cfg, docs=True), end="")
     return 0
 

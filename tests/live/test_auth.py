@@ -60,13 +60,37 @@ def test_key_files(tmp_path: Path) -> None:
     path = tmp_path / "keys.toml"
     write_keys(str(path), KEYS)
     assert load_keys(str(path)) == KEYS
-    assert path.stat().st_mode & 0o077 == 0  # secrets: owner only
-    for text, message in (("[keys]\n2 = 'abcd'\n", "fewer than 16"),
-                          ("[keys]\ntwo = '00'\n", "not id = hex key"),
-                          ("x = 1\n", r"\[keys\] table"), ("[keys\n", "keys.toml")):
-        path.write_text(text)
-        with pytest.raises(KeyFileError, match=message):
+    assert path.stat().st_mode & 0o777 == 0o600  # secrets: owner only
+    two = "a" * 32
+    for data, message in (
+            (b"[keys]\n2 = 'abcd'\n", "fewer than 16"),
+            (b"[keys]\ntwo = '00'\n", 'not id = "hex key"'),
+            (b"[keys]\n2 = 1234\n", 'not id = "hex key"'),
+            (f"[keys]\n2 = '{two}'\n'02' = '{two}'\n".encode(), "sender 2 has two keys"),
+            (f"[keys]\n0 = '{two}'\n".encode(), "sender id 0 is not one of the wire's"),
+            (f"[keys]\n65536 = '{two}'\n".encode(), "sender id 65536 is not"),
+            (f"[keys]\n-1 = '{two}'\n".encode(), "not id"),
+            (f"[keys]\n2 = 'zz{two}'\n".encode(), "is not hex"),
+            (f"x = 1\n[keys]\n2 = '{two}'\n".encode(), "nothing else"),
+            (b"x = 1\n", r"\[keys\] table"), (b"[keys\n", "keys.toml"),
+            (b"[keys]\n2 = '\xff\xfe'\n", "not UTF-8")):
+        path.write_bytes(data)
+        path.chmod(0o600)
+        with pytest.raises(KeyFileError, match=message) as caught:
             load_keys(str(path))
+        assert "\n" not in str(caught.value) and str(path) in str(caught.value)
+    # others may not read it: refused as ssh refuses such a key, whatever it holds
+    write_keys(str(path), KEYS)
+    for mode in (0o640, 0o604, 0o644):
+        path.chmod(mode)
+        with pytest.raises(KeyFileError, match=f"permissions {mode:04o}.*chmod 600"):
+            load_keys(str(path))
+    # writing it again makes it owner-only, whatever it was, and leaves nothing beside it
+    write_keys(str(path), KEYS)
+    assert path.stat().st_mode & 0o777 == 0o600 and load_keys(str(path)) == KEYS
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keys.toml"]
+    with pytest.raises(KeyFileError, match=r"(?i)no such file"):
+        load_keys(str(tmp_path / "missing.toml"))
 
 
 def test_edge_accepts_only_beacons_whose_tag_verifies() -> None:

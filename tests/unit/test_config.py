@@ -244,6 +244,29 @@ def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[st
     assert shown.realtime.warm_us == 500.0 and shown.can.max_frames_per_cycle == 9
 
 
+def test_onboard_config_checks_the_key_file(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path) -> None:
+    """``onboard config`` reads the key file as the daemon would: a readable one is said
+    (on stderr, the TOML stays alone on stdout), and a file others can read, or one without
+    a sender the vehicle hears, is refused in one line."""
+    from onboard.runtime.beacon_wire import write_keys
+    from onboard.runtime.cli import main
+
+    keys = tmp_path / "keys.toml"
+    write_keys(str(keys), {1: bytes(16), 2: bytes(16)})
+    path = tmp_path / "d.toml"
+    path.write_text('[auth]\nbeacon_keys = "keys.toml"\n')
+    assert main(["config", "--config", str(path)]) == 0
+    out = capsys.readouterr()
+    assert "2 senders, owner-only" in out.err and parse(out.out).auth.beacon_keys
+    keys.chmod(0o644)
+    assert main(["config", "--config", str(path)]) == 2
+    assert "permissions 0644" in capsys.readouterr().err
+    write_keys(str(keys), {1: bytes(16)})
+    assert main(["config", "--config", str(path)]) == 2
+    assert "no key for senders [2]" in capsys.readouterr().err
+
+
 def test_shipped_configs_keep_their_keys_and_parse() -> None:
     zen = load(ROOT / "configs" / "vehicle3.toml")
     assert Path(zen.model).is_file()
