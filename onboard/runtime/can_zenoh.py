@@ -64,6 +64,15 @@ def decode_frame(payload: bytes, channel: str) -> tuple[bytes, can.Message]:
     return token, msg
 
 
+def _flag(value: object) -> bool:
+    """A boolean option as python-can's tools pass it (a string from the command line)."""
+    if isinstance(value, str):
+        if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ValueError(f"{value!r} is not true or false")
+        return value.lower() in ("true", "1", "yes")
+    return bool(value)
+
+
 def endpoints(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
     """One endpoint as a string, several as a comma-separated string or a list: python-can's
     and cantools' tools (``--bus-kwargs connect=tcp/127.0.0.1:7448``) pass strings."""
@@ -74,17 +83,31 @@ def endpoints(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...
     return tuple(str(v) for v in value)
 
 
+# python-can's options of any bus, which its tools and config files may pass: taken, and
+# (but for the filters) meaningless on zenoh
+_GENERIC_OPTIONS = frozenset({"can_filters", "bitrate", "data_bitrate", "fd", "timing"})
+
+
 class ZenohBus(can.BusABC):
     def __init__(self, channel: str = "can0", connect: str | list[str] | tuple[str, ...] = (),
                  listen: str | list[str] | tuple[str, ...] = (), mode: str = "peer",
                  ring_size: int = 4096, receive_own_messages: bool = False,
                  multicast_scouting: bool = False, wait_for_connect: bool = True,
+                 config_file: str = "", listen_on_every_interface: bool = False,
                  session: Any = None, **kwargs: Any) -> None:
         """``session``: an open zenoh session to carry the frames (in-process users such as
         the live harness share theirs); it stays open at shutdown. Otherwise one of its own
         from ``mode``, ``connect`` and ``listen`` (each one endpoint, a comma-separated
-        string of them, or a list)."""
+        string of them, or a list) over ``config_file`` (a zenoh json5 file: access control,
+        credentials, TLS). An option it does not know is refused, naming it."""
         import zenoh
+
+        unknown = sorted(set(kwargs) - _GENERIC_OPTIONS)
+        if unknown:
+            raise can.CanInitializationError(
+                f"zenoh CAN bus {channel!r}: unknown option {', '.join(unknown)}; it takes "
+                "connect, listen, mode, config_file, ring_size, receive_own_messages, "
+                "multicast_scouting, wait_for_connect, listen_on_every_interface")
 
         self.channel_info = f"zenoh can/{channel}"
         self._channel_name = channel  # a logger writes it in its channel field: one token
@@ -94,10 +117,14 @@ class ZenohBus(can.BusABC):
         self._said_malformed_s = -math.inf
         self._owns_session = session is None
         if session is None:
-            cfg = ZenohConfig(mode=str(mode), connect=endpoints(connect),
-                              listen=endpoints(listen),
-                              multicast_scouting=bool(multicast_scouting),
-                              wait_for_connect=bool(wait_for_connect))
+            try:
+                cfg = ZenohConfig(mode=str(mode), connect=endpoints(connect),
+                                  listen=endpoints(listen), config_file=str(config_file),
+                                  multicast_scouting=_flag(multicast_scouting),
+                                  wait_for_connect=_flag(wait_for_connect),
+                                  listen_on_every_interface=_flag(listen_on_every_interface))
+            except ValueError as err:  # ConfigError: one line naming the option
+                raise can.CanInitializationError(f"zenoh CAN bus {channel!r}: {err}") from None
             if not (cfg.connect or cfg.listen or cfg.multicast_scouting):
                 raise can.CanInitializationError(
                     f"zenoh CAN bus {channel!r}: no endpoint, and scouting is off, so it "

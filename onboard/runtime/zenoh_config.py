@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,13 +33,49 @@ class ZenohConfig:
     wait_for_connect: bool = spec(True, doc="opening waits (up to 0.5 s, zenoh's scouting "
                                   "delay) for the connect endpoints; false: it returns at "
                                   "once and they connect in the background")
+    listen_on_every_interface: bool = spec(False, doc="let a listen endpoint name every "
+                                           "interface (0.0.0.0, [::] and their other "
+                                           "spellings); off: each must name one")
 
     def __post_init__(self) -> None:
         validate(self)
         for endpoint in (*self.connect, *self.listen):
             require("/" in endpoint, f"zenoh endpoint {endpoint!r} is not proto/address")
-            require(not endpoint.split("/", 1)[1].startswith(("0.0.0.0", "[::]")),
-                    f"{endpoint!r} listens on every interface; name one")
+        if not self.listen_on_every_interface:
+            for endpoint in self.listen:
+                require(not listens_everywhere(endpoint),
+                        f"{endpoint!r} listens on every interface; name one (or set "
+                        "listen_on_every_interface)")
+
+
+# the endpoints whose address is a host and a port
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def listens_everywhere(endpoint: str) -> bool:
+    """Whether a listen endpoint names every interface: an empty host, or an unspecified
+    address in any spelling the resolver takes (``0.0.0.0``, ``0``, ``0x0``, ``[::]``,
+    ``[::0]``, ``[::ffff:0.0.0.0]``)."""
+    proto, _, rest = endpoint.partition("/")
+    if proto not in _IP_PROTOCOLS:
+        return False
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    if address.startswith("["):
+        host = address[1:address.find("]")] if "]" in address else address[1:]
+    else:
+        host = address.rpartition(":")[0] if ":" in address else address
+    host = host.split("%", 1)[0]
+    if not host:
+        return True
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        try:  # the legacy IPv4 spellings the resolver also takes (0, 0x0, 0.0)
+            ip = ipaddress.IPv4Address(socket.inet_aton(host))
+        except OSError:
+            return False  # a name: resolved to one interface's address
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return ip.is_unspecified or (mapped is not None and mapped.is_unspecified)
 
 
 def build(cfg: ZenohConfig) -> Any:

@@ -83,3 +83,22 @@ def test_a_payload_that_is_no_frame_is_dropped_counted_and_never_raises() -> Non
     finally:
         raw.close()
         bus.shutdown()
+
+
+def test_a_bus_takes_a_zenoh_config_file(tmp_path) -> None:
+    """The CAN-over-zenoh bus opens its session over a json5 file (access control,
+    credentials, TLS live there), as the V2V session does; the explicit options win."""
+    conf = tmp_path / "bus.json5"
+    conf.write_text('{ mode: "client", scouting: { multicast: { enabled: true } } }\n')
+    port = free_loopback_port()
+    a = can.Bus(interface="zenoh", channel="t3", listen=f"tcp/127.0.0.1:{port}",
+                config_file=str(conf), mode="peer", multicast_scouting="false")
+    b = can.Bus(interface="zenoh", channel="t3", connect=f"tcp/127.0.0.1:{port}")
+    try:
+        time.sleep(0.5)
+        b.send(can.Message(arbitration_id=0x42, data=b"\x07", is_extended_id=False))
+        got = a.recv(timeout=2.0)
+        assert got is not None and got.arbitration_id == 0x42
+    finally:
+        a.shutdown()
+        b.shutdown()

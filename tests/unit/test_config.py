@@ -64,6 +64,11 @@ BAD = [
      "'game', got 'magic'"),
     ("[zenoh]\nmode = \"hub\"", "[zenoh] mode must be one of 'peer', 'client', 'router'"),
     ("[zenoh]\nlisten = [\"tcp/0.0.0.0:7447\"]", "listens on every interface"),
+    # every spelling of the unspecified address (tcp/0 and tcp/[::0] used to pass)
+    ("[zenoh]\nlisten = [\"tcp/[::0]:7447\"]", "listens on every interface"),
+    ("[zenoh]\nlisten = [\"tcp/0:7447\"]", "listens on every interface"),
+    ("[zenoh]\nlisten = [\"tcp/[::ffff:0.0.0.0]:7447\"]", "listens on every interface"),
+    ("[zenoh]\nlisten = [\"udp/:7447\"]", "listens on every interface"),
     ("[zenoh]\nconnect = \"tcp/127.0.0.1:7447\"", "[zenoh] connect must be a list of strings"),
     ("[zenoh]\nbeacon_key = \"platoon/v2v\"", "[zenoh] beacon_key"),
     ("[realtime]\nlock_memory = \"yes\"", "[realtime] lock_memory must be true or false"),
@@ -265,6 +270,29 @@ def test_onboard_config_checks_the_key_file(capsys: pytest.CaptureFixture[str],
     write_keys(str(keys), {1: bytes(16)})
     assert main(["config", "--config", str(path)]) == 2
     assert "no key for senders [2]" in capsys.readouterr().err
+
+
+def test_listening_everywhere_must_be_said() -> None:
+    from onboard.runtime.zenoh_config import ZenohConfig, listens_everywhere
+
+    assert ZenohConfig(listen=("tcp/[::]:7447",), listen_on_every_interface=True)
+    for endpoint in ("tcp/127.0.0.1:7447", "tcp/localhost:7447", "tcp/[::1]:7447",
+                     "tcp/10.1.2.3:7447", "unixsock-stream//tmp/z.sock"):
+        assert not listens_everywhere(endpoint), endpoint
+    assert ZenohConfig(connect=("tcp/0.0.0.0:7447",))  # connecting there is local
+
+
+def test_the_zenoh_can_bus_refuses_options_it_does_not_know() -> None:
+    """It silently dropped them: a typo'd ``conect=`` left a bus that heard nothing."""
+    import can
+
+    for kwargs, message in (({"conect": "tcp/127.0.0.1:7447"}, "unknown option conect"),
+                            ({"listen": "tcp/0:7447"}, "every interface"),
+                            ({"config_file": "/nonexistent.json5", "connect": "tcp/x:1"},
+                             "does not exist"),
+                            ({"wait_for_connect": "perhaps"}, "not true or false")):
+        with pytest.raises(can.CanInitializationError, match=message):
+            can.Bus(interface="zenoh", channel="opts", **kwargs)
 
 
 def test_shipped_configs_keep_their_keys_and_parse() -> None:
