@@ -112,6 +112,22 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "temporary folder)")
     lv.set_defaults(func=live_main)
 
+    rt = sub.add_parser(
+        "redteam", help="attacks on the runtime itself, each against a live rig",
+        description="Runs each probe of the red team (sim_harness.live.redteam) against a "
+        "fresh live rig (S1, authenticated beacons, a real daemon on vehicle 3) and says "
+        "whether it was refused, whether every daemon kept running, how long until vehicle "
+        "3 drove CACC again, and whether the platoon stayed safe. Exit status 1 where any "
+        "probe got through.")
+    rt.add_argument("--only", metavar="NAMES", help="comma-separated probe names "
+                    "(default: all; --list names them)")
+    rt.add_argument("--list", action="store_true", help="the probes, and stop")
+    rt.add_argument("--seed", type=int_at_least(0), default=0)
+    rt.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    rt.add_argument("--workdir", type=Path, help="the rigs' configs, logs and recordings "
+                    "(default: a temporary folder)")
+    rt.set_defaults(func=redteam_main)
+
     r = sub.add_parser("router", help="a zenoh router on one endpoint, until Ctrl-C",
                        description="Opens a zenoh session in router mode (the router code of "
                        "zenohd, through the Python bindings) listening on the endpoint.")
@@ -286,3 +302,39 @@ def router_main(args: argparse.Namespace) -> int:
 def _absolute(path: Path | None) -> Path | None:
     """The daemons run in their own work directories: a relative DIR is the caller's."""
     return None if path is None else path.resolve()
+
+
+def redteam_main(args: argparse.Namespace) -> int:
+    import logging
+    import tempfile
+
+    from sim_harness.live.redteam import PROBES, run_probe, table
+
+    if args.list:
+        for probe in PROBES:
+            print(f"{probe.name}: {probe.adversary}; {probe.what}")
+        return 0
+    names = [n.strip() for n in args.only.split(",")] if args.only else [p.name for p in PROBES]
+    known = {p.name for p in PROBES}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise UsageError(f"redteam: no probe {', '.join(map(repr, unknown))}; the probes: "
+                         f"{', '.join(sorted(known))}")
+    # the probes' own garbage, as the rig's buses log it, is not news here
+    logging.getLogger("onboard.runtime.can_zenoh").setLevel(logging.ERROR)
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="platoon-redteam-"))
+    stream = sys.stderr if args.json else sys.stdout
+    rows = []
+    for k, probe in enumerate(p for p in PROBES if p.name in names):
+        print(f"[{k + 1}/{len(names)}] {probe.name} ({probe.adversary}) ...", file=stream,
+              flush=True)
+        row = run_probe(probe, workdir / probe.name.replace(" ", "-"), args.seed)
+        rows.append(row)
+        print(f"    refused: {'yes' if row['refused'] else 'NO'}, daemons running: "
+              f"{'yes' if row['daemons_running'] else 'NO'}, rejects {row['rejects']}",
+              file=stream, flush=True)
+    if args.json:
+        print(json.dumps({"probes": rows}, indent=2))
+    else:
+        print(table(rows))
+    return 0 if all(r["refused"] and r["daemons_running"] and r["safe"] for r in rows) else 1
