@@ -94,12 +94,14 @@ class ZenohBus(can.BusABC):
                  ring_size: int = 4096, receive_own_messages: bool = False,
                  multicast_scouting: bool = False, wait_for_connect: bool = True,
                  config_file: str = "", listen_on_every_interface: bool = False,
-                 session: Any = None, **kwargs: Any) -> None:
+                 tls_root_ca: str = "", tls_certificate: str = "", tls_private_key: str = "",
+                 tls_mutual: bool = True, session: Any = None, **kwargs: Any) -> None:
         """``session``: an open zenoh session to carry the frames (in-process users such as
         the live harness share theirs); it stays open at shutdown. Otherwise one of its own
         from ``mode``, ``connect`` and ``listen`` (each one endpoint, a comma-separated
         string of them, or a list) over ``config_file`` (a zenoh json5 file: access control,
-        credentials, TLS). An option it does not know is refused, naming it."""
+        credentials), with ``tls_*`` for tls/ endpoints (onboard.runtime.zenoh_config). An
+        option it does not know is refused, naming it."""
         import zenoh
 
         unknown = sorted(set(kwargs) - _GENERIC_OPTIONS)
@@ -107,7 +109,8 @@ class ZenohBus(can.BusABC):
             raise can.CanInitializationError(
                 f"zenoh CAN bus {channel!r}: unknown option {', '.join(unknown)}; it takes "
                 "connect, listen, mode, config_file, ring_size, receive_own_messages, "
-                "multicast_scouting, wait_for_connect, listen_on_every_interface")
+                "multicast_scouting, wait_for_connect, listen_on_every_interface, "
+                "tls_root_ca, tls_certificate, tls_private_key, tls_mutual")
 
         self.channel_info = f"zenoh can/{channel}"
         self._channel_name = channel  # a logger writes it in its channel field: one token
@@ -122,7 +125,11 @@ class ZenohBus(can.BusABC):
                                   listen=endpoints(listen), config_file=str(config_file),
                                   multicast_scouting=_flag(multicast_scouting),
                                   wait_for_connect=_flag(wait_for_connect),
-                                  listen_on_every_interface=_flag(listen_on_every_interface))
+                                  listen_on_every_interface=_flag(listen_on_every_interface),
+                                  tls_root_ca=str(tls_root_ca),
+                                  tls_certificate=str(tls_certificate),
+                                  tls_private_key=str(tls_private_key),
+                                  tls_mutual=_flag(tls_mutual))
             except ValueError as err:  # ConfigError: one line naming the option
                 raise can.CanInitializationError(f"zenoh CAN bus {channel!r}: {err}") from None
             if not (cfg.connect or cfg.listen or cfg.multicast_scouting):

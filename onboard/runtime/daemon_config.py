@@ -163,7 +163,10 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
         _check_chance_rates(model, cfg.chance_rates)
     return replace(
         cfg, model=model,
-        zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir)),
+        zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir),
+                      tls_root_ca=_relative(cfg.zenoh.tls_root_ca, base_dir),
+                      tls_certificate=_relative(cfg.zenoh.tls_certificate, base_dir),
+                      tls_private_key=_relative(cfg.zenoh.tls_private_key, base_dir)),
         can=replace(cfg.can, channel=cfg.can_channel, dbc=_relative(cfg.can.dbc, base_dir)),
         auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir)),
         recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir),

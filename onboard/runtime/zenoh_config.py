@@ -36,6 +36,13 @@ class ZenohConfig:
     listen_on_every_interface: bool = spec(False, doc="let a listen endpoint name every "
                                            "interface (0.0.0.0, [::] and their other "
                                            "spellings); off: each must name one")
+    tls_root_ca: str = spec("", doc="tls/ endpoints: the PEM certificate of the authority "
+                            "that signs every node's certificate")
+    tls_certificate: str = spec("", doc="tls/ endpoints: this node's PEM certificate")
+    tls_private_key: str = spec("", doc="tls/ endpoints: this node's PEM private key (owner "
+                                "only, as ssh wants a key)")
+    tls_mutual: bool = spec(True, doc="tls/ endpoints: each side proves itself with its "
+                            "certificate (mutual TLS); off: only the listener does")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -46,6 +53,16 @@ class ZenohConfig:
                 require(not listens_everywhere(endpoint),
                         f"{endpoint!r} listens on every interface; name one (or set "
                         "listen_on_every_interface)")
+        tls = (self.tls_root_ca, self.tls_certificate, self.tls_private_key)
+        require(all(tls) or not any(tls), "tls_root_ca, tls_certificate and tls_private_key "
+                "go together: name all three or none")
+        for endpoint in (*self.connect, *self.listen):
+            require(not endpoint.startswith(("tls/", "quic/")) or all(tls),
+                    f"{endpoint!r} needs tls_root_ca, tls_certificate and tls_private_key")
+
+    @property
+    def tls(self) -> bool:
+        return bool(self.tls_root_ca)
 
 
 # the endpoints whose address is a host and a port
@@ -95,12 +112,34 @@ def build(cfg: ZenohConfig) -> Any:
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast_scouting))
     conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    if cfg.tls:
+        conf.insert_json5("transport/link/tls", json.dumps(tls_settings(cfg)))
     if not cfg.wait_for_connect and not cfg.connect_timeout_s:
         conf.insert_json5("scouting/delay", "0")
     if cfg.connect_timeout_s > 0 and cfg.connect:
         conf.insert_json5("connect/timeout_ms", json.dumps(int(cfg.connect_timeout_s * 1000)))
         conf.insert_json5("connect/exit_on_failure", "true")
     return conf
+
+
+def tls_settings(cfg: ZenohConfig) -> dict[str, Any]:
+    """zenoh's ``transport/link/tls`` for the node's certificate and key (for both its
+    listeners and its connections), the files checked first: each must be there, and the
+    private key readable by its owner only."""
+    for name, path in (("tls_root_ca", cfg.tls_root_ca), ("tls_certificate",
+                                                         cfg.tls_certificate),
+                       ("tls_private_key", cfg.tls_private_key)):
+        try:
+            mode = Path(path).stat().st_mode
+        except OSError as err:
+            raise ZenohConfigError(f"{name} {path}: {err.strerror or err}") from None
+        if name == "tls_private_key" and mode & 0o077:
+            raise ZenohConfigError(f"tls_private_key {path}: permissions {mode & 0o777:04o} "
+                                   f"let others read it; chmod 600 {path}")
+    return {"root_ca_certificate": cfg.tls_root_ca, "enable_mtls": cfg.tls_mutual,
+            "listen_certificate": cfg.tls_certificate, "listen_private_key": cfg.tls_private_key,
+            "connect_certificate": cfg.tls_certificate,
+            "connect_private_key": cfg.tls_private_key}
 
 
 def open_session(cfg: ZenohConfig) -> Any:

@@ -211,6 +211,10 @@ def test_every_key_is_settable(section: str, key: str, tp: Any, meta: dict[str, 
     raw = _raw(section, key, value)
     if key == "alpha_m":
         raw["game"]["k_c"] = 40.0  # the rule k_c > alpha_d + alpha_m - beta_t still holds
+    tls = ("tls_root_ca", "tls_certificate", "tls_private_key")
+    if key in tls:  # the three go together
+        for other in tls:
+            raw["zenoh"].setdefault(other, "elsewhere")
     cfg = from_table(DaemonConfig, raw)
     got = _get(cfg, section, key)
     if isinstance(got, enum.Enum):
