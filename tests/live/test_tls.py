@@ -90,7 +90,7 @@ def test_tls_files_are_checked_before_a_session_opens(tmp_path: Path) -> None:
     pki["vehicle3"][1].chmod(0o644)
     with pytest.raises(ZenohConfigError, match=r"permissions 0644.*chmod 600"):
         open_session(_tls(pki, "vehicle3", listen=(f"tls/localhost:{free_loopback_port()}",)))
-    with pytest.raises(ZenohConfigError, match="tls_root_ca .*missing"):
+    with pytest.raises(ZenohConfigError, match=r"tls_root_ca .*missing"):
         open_session(ZenohConfig(tls_root_ca=str(tmp_path / "missing.pem"),
                                  tls_certificate=str(pki["vehicle3"][0]),
                                  tls_private_key=str(pki["vehicle3"][1])))

@@ -18,7 +18,7 @@ def make_pki(folder: Path, nodes: tuple[str, ...], authority: str = "platoon 1 a
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import NameOID
 
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     folder.mkdir(parents=True, exist_ok=True)
 
     def save(name: str, key: ec.EllipticCurvePrivateKey, cert: x509.Certificate
