@@ -59,6 +59,12 @@ def open_bus(cfg: CanConfig) -> Any:
 
     kwargs = dict(cfg.options)
     if cfg.interface == "zenoh":
+        from onboard.runtime.can_zenoh import ZENOH_BUS_OPTIONS
+
+        unknown = sorted(set(kwargs) - ZENOH_BUS_OPTIONS)
+        if unknown:  # a typo'd option would leave a bus that hears nothing, silently
+            raise CanEdgeError(f"[can] options: {', '.join(unknown)} not an option of the "
+                               f"zenoh bus (it takes {', '.join(sorted(ZENOH_BUS_OPTIONS))})")
         kwargs.setdefault("wait_for_connect", False)  # the daemon does not wait: see V2VConfig
     if cfg.interface not in _NO_BITRATE:
         kwargs["bitrate"] = cfg.bitrate

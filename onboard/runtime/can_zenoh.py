@@ -83,9 +83,13 @@ def endpoints(value: str | list[str] | tuple[str, ...] | None) -> tuple[str, ...
     return tuple(str(v) for v in value)
 
 
-# python-can's options of any bus, which its tools and config files may pass: taken, and
-# (but for the filters) meaningless on zenoh
-_GENERIC_OPTIONS = frozenset({"can_filters", "bitrate", "data_bitrate", "fd", "timing"})
+# the bus's own options, which a daemon's [can] options may set (onboard.runtime.can_edge
+# refuses any other there); python-can's tools pass their whole command line as keyword
+# arguments besides (log_file, verbosity, ...), so the bus itself takes and ignores the rest
+ZENOH_BUS_OPTIONS = frozenset({
+    "connect", "listen", "mode", "config_file", "ring_size", "receive_own_messages",
+    "multicast_scouting", "wait_for_connect", "listen_on_every_interface", "tls_root_ca",
+    "tls_certificate", "tls_private_key", "tls_mutual"})
 
 
 class ZenohBus(can.BusABC):
@@ -100,17 +104,14 @@ class ZenohBus(can.BusABC):
         the live harness share theirs); it stays open at shutdown. Otherwise one of its own
         from ``mode``, ``connect`` and ``listen`` (each one endpoint, a comma-separated
         string of them, or a list) over ``config_file`` (a zenoh json5 file: access control,
-        credentials), with ``tls_*`` for tls/ endpoints (onboard.runtime.zenoh_config). An
-        option it does not know is refused, naming it."""
+        credentials), with ``tls_*`` for tls/ endpoints (onboard.runtime.zenoh_config).
+        Other keyword arguments (python-can's tools pass their command line) are not the
+        bus's: it ignores them, and says which at debug level."""
         import zenoh
 
-        unknown = sorted(set(kwargs) - _GENERIC_OPTIONS)
-        if unknown:
-            raise can.CanInitializationError(
-                f"zenoh CAN bus {channel!r}: unknown option {', '.join(unknown)}; it takes "
-                "connect, listen, mode, config_file, ring_size, receive_own_messages, "
-                "multicast_scouting, wait_for_connect, listen_on_every_interface, "
-                "tls_root_ca, tls_certificate, tls_private_key, tls_mutual")
+        if kwargs:
+            log.debug("zenoh CAN bus %s: not options of this bus, ignored: %s", channel,
+                      ", ".join(sorted(kwargs)))
 
         self.channel_info = f"zenoh can/{channel}"
         self._channel_name = channel  # a logger writes it in its channel field: one token

@@ -122,7 +122,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--only", metavar="NAMES", help="comma-separated probe names "
                     "(default: all; --list names them)")
     rt.add_argument("--list", action="store_true", help="the probes, and stop")
-    rt.add_argument("--seed", type=int_at_least(0), default=0)
+    rt.add_argument("--seed", type=int_at_least(0), default=0,
+                    help="of the rigs' worlds and the daemons' draws (default 0)")
     rt.add_argument("--json", action="store_true", help="one JSON object on stdout")
     rt.add_argument("--workdir", type=Path, help="the rigs' configs, logs and recordings "
                     "(default: a temporary folder)")

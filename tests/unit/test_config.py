@@ -286,12 +286,17 @@ def test_listening_everywhere_must_be_said() -> None:
     assert ZenohConfig(connect=("tcp/0.0.0.0:7447",))  # connecting there is local
 
 
-def test_the_zenoh_can_bus_refuses_options_it_does_not_know() -> None:
-    """It silently dropped them: a typo'd ``conect=`` left a bus that heard nothing."""
+def test_the_zenoh_can_bus_refuses_what_cannot_work() -> None:
+    """A daemon's [can] options are the bus's or refused by name (they were dropped
+    silently: a typo'd ``conect`` left a bus that heard nothing); the bus itself takes
+    python-can's tools' other arguments, and refuses values that cannot work."""
     import can
 
-    for kwargs, message in (({"conect": "tcp/127.0.0.1:7447"}, "unknown option conect"),
-                            ({"listen": "tcp/0:7447"}, "every interface"),
+    from onboard.runtime.can_edge import CanConfig, CanEdgeError, open_bus
+
+    with pytest.raises(CanEdgeError, match="conect not an option of the zenoh bus"):
+        open_bus(CanConfig(options=(("conect", "tcp/127.0.0.1:7447"),)))
+    for kwargs, message in (({"listen": "tcp/0:7447"}, "every interface"),
                             ({"config_file": "/nonexistent.json5", "connect": "tcp/x:1"},
                              "does not exist"),
                             ({"wait_for_connect": "perhaps"}, "not true or false")):
