@@ -37,6 +37,21 @@ def beacon(sender: int = 2, seq: int = 1) -> Beacon:
     return Beacon(sender, seq, time.time(), 500.0, 25.0, 0.1)
 
 
+def _drain(edge: V2VEdge, outcomes: int, timeout_s: float = 5.0
+           ) -> tuple[list[Beacon], list[Reject]]:
+    """What the edge takes in until ``outcomes`` beacons and rejects have come, or the
+    time-out."""
+    deadline = time.monotonic() + timeout_s
+    got: list[Beacon] = []
+    rejects: list[Reject] = []
+    while time.monotonic() < deadline and len(got) + len(rejects) < outcomes:
+        b, r = edge.drain()
+        got += b
+        rejects += r
+        time.sleep(0.01)
+    return got, rejects
+
+
 def test_tag_verifies_and_any_change_breaks_it() -> None:
     wire = encode_beacon(beacon(), KEYS[2])
     assert len(wire) == BEACON_SIZE
@@ -107,14 +122,7 @@ def test_edge_accepts_only_beacons_whose_tag_verifies() -> None:
             pub.put(encode_beacon(beacon(seq=k), KEYS[2]))
             pub.put(encode_beacon(beacon(seq=1000 + k)))  # outsider, no key
             pub.put(encode_beacon(beacon(seq=2000 + k), os.urandom(32)))  # outsider's key
-        deadline = time.monotonic() + 5
-        got: list[Beacon] = []
-        rejects: list[Reject] = []
-        while time.monotonic() < deadline and len(got) + len(rejects) < 30:
-            b, r = edge.drain()
-            got += b
-            rejects += r
-            time.sleep(0.01)
+        got, rejects = _drain(edge, 30)
     finally:
         pub.undeclare()
         session.close()
@@ -186,14 +194,7 @@ def test_an_insider_cannot_speak_for_the_leader_on_its_own_key() -> None:
         for k in range(1, 6):
             pub.put(encode_beacon(beacon(seq=k)._replace(sender_id=1), KEYS[1]))
             pub.put(encode_beacon(beacon(seq=100 + k), KEYS[2]))  # its own, genuine
-        deadline = time.monotonic() + 5
-        got: list[Beacon] = []
-        rejects: list[Reject] = []
-        while time.monotonic() < deadline and len(got) + len(rejects) < 10:
-            b, r = edge.drain()
-            got += b
-            rejects += r
-            time.sleep(0.01)
+        got, rejects = _drain(edge, 10)
     finally:
         pub.undeclare()
         session.close()
