@@ -127,6 +127,9 @@ class CanEdge:
         self.last_frames: dict[int, bytes] = {}  # the newest radar and ego frame that decoded
         # of the bus's own count of payloads that were no frame, those already counted
         self._malformed_seen = getattr(bus, "malformed_frames", 0)
+        import can
+
+        self._recv_errors = (can.CanError, OSError, ValueError)  # what a bus's recv raises
 
     def warm(self, command: ModeCommand | None = None) -> None:
         """Decode the newest radar and ego frames again and encode a mode frame, results
@@ -142,8 +145,6 @@ class CanEdge:
         CAN_RECEIVE_ERROR reject and ends this cycle's drain; a payload the bus dropped as
         no frame (the zenoh bus's ``malformed_frames``) a CAN_MALFORMED one; an extended-id,
         remote or error frame a CAN_NOT_DATA_FRAME one, whatever its id."""
-        import can
-
         radar: RadarSample | None = None
         ego: EgoSample | None = None
         rejects: list[Reject] = []
@@ -151,7 +152,7 @@ class CanEdge:
         for _ in range(self.cfg.max_frames_per_cycle):
             try:
                 msg = self.bus.recv(timeout=0.0)
-            except (can.CanError, OSError, ValueError) as err:
+            except self._recv_errors as err:
                 rejects.append(Reject.CAN_RECEIVE_ERROR)
                 self._log.warning("recv", "CAN receive error: %s", err)
                 break
