@@ -92,6 +92,11 @@ class Claim(NamedTuple):
     pid: int
     tag: str = ""  # hex, where signed
 
+    @property
+    def order(self) -> tuple[int, str, int]:
+        """Earlier is older: start time, then host and pid (the tag does not order)."""
+        return self.start_ns, self.host, self.pid
+
 
 class ClaimError(ValueError):
     pass
@@ -190,7 +195,7 @@ class NetworkClaim:
                 return
         with self._lock:
             self._seen[name] = other
-            if other[:3] < self.mine[:3]:  # it started first
+            if other.order < self.mine.order:  # it started first
                 self._conflict = other
 
     def _ignore(self, reason: str, detail: str) -> None:
@@ -205,7 +210,7 @@ class NetworkClaim:
         with self._lock:
             conflict = self._conflict
             new = sorted(n for n, c in self._seen.items()
-                         if n not in self._reported and c[:3] > self.mine[:3])
+                         if n not in self._reported and c.order > self.mine.order)
             self._reported.update(new)
             said, self._to_say = self._to_say, []
         for line in said:

@@ -28,7 +28,7 @@ import numpy as np
 
 from onboard.core.messages import Mode
 from onboard.runtime.beacon_wire import decode_beacon, encode_beacon, load_keys
-from onboard.runtime.can_codec import MODE, RADAR, CanCodec
+from onboard.runtime.can_codec import MODE, RADAR, CanCodec, FrameError
 from onboard.runtime.recorder import read
 from sim_harness.live.daemons import DaemonSpec
 from sim_harness.live.harness import LiveConfig, LiveError
@@ -195,7 +195,7 @@ def _forged_frame(ctx: Context, frame: str, values: dict[str, float]) -> None:
             try:
                 ctx.state["counters"][msg.arbitration_id] = codec.decode(
                     msg.arbitration_id, bytes(msg.data)).counter
-            except Exception:
+            except FrameError:  # not a frame of the DBC: nothing to follow
                 continue
     counter = (ctx.state["counters"].get(frame_id, 0) + 1) % 16
     ctx.bus.send(can.Message(arbitration_id=frame_id, is_extended_id=False,

@@ -24,7 +24,7 @@ def test_start_times_order_as_numbers() -> None:
     """As strings "10..." sorts before "9...": a daemon started at 9 s would have stopped for
     one started at 10 s."""
     nine, ten = parse_claim("9000000000-a-1"), parse_claim("10000000000-a-1")
-    assert nine[:3] < ten[:3]
+    assert nine.order < ten.order
     assert "9000000000-a-1" > "10000000000-a-1"  # what the string compare said
 
 
