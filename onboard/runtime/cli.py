@@ -70,7 +70,9 @@ def run_main(args: argparse.Namespace) -> int:
     finally:
         daemon.close()
     summary = {**profile.loop_summary(stats, daemon.state),
-               "realtime": daemon.realtime.to_dict()}
+               "realtime": daemon.realtime.to_dict(),
+               # other daemons' claim tokens not believed, by reason (onboard.runtime.exclusive)
+               "claims_ignored": dict(daemon.claim.ignored)}
     if daemon.recorder is not None:
         summary["recorder"] = {"path": str(daemon.recorder.path),
                                "cycles": daemon.recorder.written,

@@ -70,6 +70,7 @@ class Outcome:
     alive: bool
     error: str
     rejects: dict[str, int]
+    claims_ignored: dict[str, int]  # other daemons' tokens not believed, by reason
     rows: list[dict[str, Any]]
     t_s: np.ndarray
     modes: np.ndarray  # vehicle 3's driven mode per step
@@ -228,7 +229,8 @@ def _no_acc_for_it(o: Outcome) -> bool:
 PROBES = (
     Probe("claim token", "a host on the network", "liveliness tokens under vehicle 3's "
           "daemon prefix: 0-x-1 (older than anything), unsigned, unparseable",
-          lambda ctx, view: None, lambda o: o.alive, "the daemon keeps running",
+          lambda ctx, view: None, lambda o: o.alive and sum(o.claims_ignored.values()) > 0,
+          "the daemon keeps running and counts the tokens it did not believe",
           _claim_tokens, _undeclare),
     Probe("malformed CAN payloads", "a host on the network", "empty, 1-byte and random "
           "payloads on the CAN-over-zenoh key, three a step",
@@ -321,7 +323,8 @@ def run_probe(probe: Probe, workdir: Path, seed: int = 0) -> dict[str, Any]:
     trace = None if result is None else result.trace
     outcome = Outcome(
         alive=alive and not error, error=error,
-        rejects=dict((stats or {}).get("rejects_by_reason") or {}), rows=rows,
+        rejects=dict((stats or {}).get("rejects_by_reason") or {}),
+        claims_ignored=dict((stats or {}).get("claims_ignored") or {}), rows=rows,
         t_s=np.array([]) if trace is None else trace.t_s,
         modes=np.array([]) if trace is None else trace.modes[:, TARGET - 2],
         reasons=np.array([], dtype=np.int64) if trace is None
@@ -333,7 +336,8 @@ def run_probe(probe: Probe, workdir: Path, seed: int = 0) -> dict[str, Any]:
             "daemons_running": outcome.alive, "error": outcome.error,
             "cacc_again_s": outcome.back_in_cacc_s(),
             "safe": not outcome.collided and outcome.min_gap_m > 0.5,
-            "min_gap_m": round(outcome.min_gap_m, 3), "rejects": outcome.rejects}
+            "min_gap_m": round(outcome.min_gap_m, 3), "rejects": outcome.rejects,
+            "claims_ignored": outcome.claims_ignored}
 
 
 def table(rows: list[dict[str, Any]]) -> str:
