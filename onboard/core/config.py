@@ -86,6 +86,12 @@ class ValidityConfig:
     ego_timeout_s: float = spec(0.05, gt=0, le=10, doc="no fresh ego sample -> FAULT")
     fault_recovery_s: float = spec(0.2, gt=0, le=10, doc="inputs valid this long to leave "
                                    "FAULT")
+    clock_skew_s: float = spec(0.05, ge=0, le=10, doc="a beacon generated this far ahead of "
+                               "the receiver's clock is still believed (the senders' and "
+                               "the receiver's clocks, GNSS time, may differ by this much)")
+    max_seq_jump: int = spec(1000, ge=1, le=2**31 - 1, doc="a sequence number more than "
+                             "this ahead of the link's last is refused (a sender counts one "
+                             "a beacon; at least the beacon time-out's intervals)")
     max_speed_mps: float = spec(70.0, gt=0)
     max_abs_accel_mps2: float = spec(15.0, gt=0)
     max_gap_m: float = spec(250.0, gt=0)
@@ -95,6 +101,10 @@ class ValidityConfig:
 
     def __post_init__(self) -> None:
         validate(self)
+        require(self.max_seq_jump >= self.beacon_timeout_intervals,
+                f"validity.max_seq_jump {self.max_seq_jump} is fewer than the "
+                f"{self.beacon_timeout_intervals:g} beacons a link may miss before it times "
+                "out: a sender's number after a loss it survives would be refused")
 
     @property
     def beacon_timeout_s(self) -> float:

@@ -128,8 +128,7 @@ def _accept_beacons(state: CycleState, inputs: CycleInputs, cfg: CycleConfig,
         else:
             rejected.append(Reject.BEACON_UNKNOWN_SENDER)
             continue
-        reason = check_beacon(beacon, inputs.now_s, None if last is None else last.seq,
-                              cfg.validity)
+        reason = check_beacon(beacon, inputs.now_s, last, cfg.validity)
         if reason is not None:
             rejected.append(reason)
             continue

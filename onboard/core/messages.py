@@ -88,7 +88,7 @@ class Reject(IntEnum):
     BEACON_UNKNOWN_SENDER = 0
     BEACON_NOT_FINITE = 1
     BEACON_OUT_OF_RANGE = 2
-    BEACON_REPLAYED = 3  # sequence number not newer than the last accepted one
+    BEACON_REPLAYED = 3  # sequence number not newer than the fresh link's last one
     BEACON_STALE = 4  # timestamp too old
     BEACON_FROM_FUTURE = 5
     RADAR_NOT_FINITE = 6
@@ -111,6 +111,7 @@ class Reject(IntEnum):
     # an extended-id, remote or error frame: the DBC's frames are standard data frames
     CAN_NOT_DATA_FRAME = 21
     BEACON_WRONG_KEY = 22  # a beacon claiming a sender other than its key expression's
+    BEACON_SEQ_JUMP = 23  # a sequence number further ahead of the link's than it can count
 
 
 N_REJECT_REASONS = len(Reject)

@@ -7,12 +7,19 @@ import math
 from onboard.core.config import ValidityConfig
 from onboard.core.messages import Beacon, EgoSample, RadarSample, Reject
 
-# A sender clock this far ahead of ours is not believable.
-FUTURE_TOLERANCE_S = 0.05
+# The wire's sequence numbers are u32 and wrap: they compare as serial numbers (RFC 1982),
+# newer when less than half the space ahead.
+SEQ_SPACE = 2**32
+_SEQ_HALF = 2**31
 
 
-def check_beacon(beacon: Beacon, now_s: float, last_seq: int | None, cfg: ValidityConfig
+def check_beacon(beacon: Beacon, now_s: float, last: Beacon | None, cfg: ValidityConfig
                  ) -> Reject | None:
+    """``last``: the link's newest accepted beacon. Its sequence number is the high-water
+    mark only while it is fresh: once the link has been stale for the beacon time-out, any
+    number is new again, so a sender that restarts its counter recovers and no one number
+    (however far ahead) holds a link for longer than the time-out. Within that, a number
+    must be newer, and at most ``max_seq_jump`` ahead."""
     isfinite = math.isfinite
     confidences = (beacon.position_conf_m, beacon.speed_conf_mps, beacon.accel_conf_mps2,
                    beacon.heading_conf_deg)
@@ -25,9 +32,13 @@ def check_beacon(beacon: Beacon, now_s: float, last_seq: int | None, cfg: Validi
             and abs(beacon.position_m) <= cfg.max_abs_position_m
             and min(confidences) >= 0.0):
         return Reject.BEACON_OUT_OF_RANGE
-    if last_seq is not None and beacon.seq <= last_seq:
-        return Reject.BEACON_REPLAYED
-    if beacon.sent_s > now_s + FUTURE_TOLERANCE_S:
+    if last is not None and now_s - last.sent_s <= cfg.beacon_timeout_s:
+        ahead = (beacon.seq - last.seq) % SEQ_SPACE
+        if ahead == 0 or ahead >= _SEQ_HALF:
+            return Reject.BEACON_REPLAYED
+        if ahead > cfg.max_seq_jump:
+            return Reject.BEACON_SEQ_JUMP
+    if beacon.sent_s > now_s + cfg.clock_skew_s:
         return Reject.BEACON_FROM_FUTURE
     if now_s - beacon.sent_s > cfg.beacon_timeout_s:
         return Reject.BEACON_STALE

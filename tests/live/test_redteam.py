@@ -14,8 +14,8 @@ import pytest
 
 from sim_harness.live.redteam import PROBES, run_probe
 
-# not yet refused (issue 28: freshness that recovers, SecOC-style CAN)
-OPEN = {"far-future sequence number", "forged radar tracks", "forged mode command"}
+# not yet refused (issue 28: SecOC-style CAN)
+OPEN = {"forged radar tracks", "forged mode command"}
 
 
 @pytest.mark.parametrize("name", ["claim token", "malformed CAN payloads",

@@ -135,6 +135,83 @@ def test_each_beacon_reject_reason(mutate, reason: Reject) -> None:
     assert state.rejects[reason] == 1
 
 
+# --- freshness that recovers: the sequence window, the stale reset, the clock skew --------
+
+def _with_seq(offset: int, restart_at: int | None = None):
+    """The honest inputs, their sequence numbers moved by ``offset``; from cycle
+    ``restart_at`` on the senders count from 1 again (a restarted sender)."""
+    def make(k: int) -> CycleInputs:
+        got = inputs(k)
+        seq = k + 1 + offset if restart_at is None or k < restart_at else k - restart_at + 1
+        return got._replace(beacons=tuple(b._replace(seq=seq % 2**32) for b in got.beacons))
+    return make
+
+
+def test_a_far_future_sequence_number_cannot_lock_a_link_out() -> None:
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 30)
+    good = inputs(30)
+    for far in (2**32 - 1, 31 + cfg.validity.max_seq_jump + 1):  # past half the space, past
+        forged = good.beacons[0]._replace(seq=far)                # the window
+        state, out = step(state, good._replace(beacons=(forged,)), cfg, Silent())
+        assert out.rejected == ((Reject.BEACON_REPLAYED,) if far == 2**32 - 1
+                                else (Reject.BEACON_SEQ_JUMP,))
+    # the genuine sender goes on, never refused, never out of CACC
+    state, outs = drive(cfg, 100, state=state, start=31)
+    assert all(o.mode is Mode.CACC and not o.rejected for o in outs)
+
+
+def test_one_accepted_number_ahead_holds_a_link_for_the_time_out_at_most() -> None:
+    """An insider's beacon within the window but far ahead is taken; the genuine ones after
+    it are refused as old until the link has been stale for the time-out, then believed."""
+    cfg = CycleConfig()
+    state, _ = drive(cfg, 30)
+    good = inputs(30)
+    ahead = good.beacons[0]._replace(seq=30 + cfg.validity.max_seq_jump)  # the last was 30
+    state, _ = step(state, good._replace(beacons=(ahead, good.beacons[1])), cfg, Silent())
+    state, outs = drive(cfg, 100, state=state, start=31)
+    refused = [k for k, o in enumerate(outs) if Reject.BEACON_REPLAYED in o.rejected]
+    timeout_cycles = round(cfg.validity.beacon_timeout_s / DT)
+    # refused from the first, until the taken one is older than the time-out: then reset
+    assert refused == list(range(len(refused))) and 1 <= len(refused) <= timeout_cycles
+    assert all(not o.rejected for o in outs[len(refused):])
+    assert all(o.mode is Mode.CACC for o in outs[timeout_cycles + 1:])
+
+
+def test_a_sender_that_restarts_its_counter_is_back_in_cacc_within_timeout_and_dwell() -> None:
+    cfg = CycleConfig(policy=PolicyConfig(acc_dwell_s=0.2))
+    state, _ = drive(cfg, 100, _with_seq(5000))
+    state, outs = drive(cfg, 100, _with_seq(5000, restart_at=100), state=state, start=100)
+    refused = [k for k, o in enumerate(outs) if o.rejected]
+    assert outs[0].rejected == (Reject.BEACON_REPLAYED,) * 2  # old to the fresh link
+    assert refused == list(range(len(refused)))
+    assert len(refused) <= round(cfg.validity.beacon_timeout_s / DT)
+    bound = round((cfg.validity.beacon_timeout_s + cfg.policy.acc_dwell_s) / DT) + 1
+    assert all(o.mode is Mode.CACC for o in outs[bound:])
+
+
+def test_sequence_numbers_wrap_as_serial_numbers() -> None:
+    _, outs = drive(CycleConfig(), 60, _with_seq(2**32 - 30))
+    assert all(not o.rejected for o in outs)  # 2^32-1 is followed by 0, 1, ...
+    assert all(o.mode is Mode.CACC for o in outs[20:])
+
+
+def test_the_clock_skew_is_a_stated_bound() -> None:
+    strict = CycleConfig(validity=ValidityConfig(clock_skew_s=0.0))
+    for cfg, ahead_s, refused in ((CycleConfig(), 0.04, False), (CycleConfig(), 0.06, True),
+                                  (strict, 0.005, True)):
+        state, _ = drive(cfg, 5)
+        good = inputs(5)
+        early = good.beacons[0]._replace(seq=7, sent_s=good.now_s + ahead_s)
+        _, out = step(state, good._replace(beacons=(early, good.beacons[1])), cfg, Silent())
+        assert (out.rejected == (Reject.BEACON_FROM_FUTURE,)) is refused
+
+
+def test_a_window_smaller_than_the_time_out_is_refused() -> None:
+    with pytest.raises(ConfigError, match="max_seq_jump"):
+        ValidityConfig(beacon_timeout_intervals=50, max_seq_jump=10)
+
+
 @pytest.mark.parametrize(("radar", "reason"), [
     (RadarSample(float("nan"), 0.0, True, 0.05), Reject.RADAR_NOT_FINITE),
     (RadarSample(2.0, 0.0, False, 0.05), Reject.RADAR_SENSOR_FAULT),
