@@ -1,4 +1,5 @@
-"""``onboard``: run the daemon, print its configuration, profile it, replay a recording."""
+"""``onboard``: run the daemon, print its configuration, profile it, replay a recording,
+make and inspect the platoon's certificates."""
 
 from __future__ import annotations
 
@@ -11,14 +12,14 @@ from pathlib import Path
 from typing import Any
 
 from onboard.core.schema import ConfigError
-from onboard.runtime import profile, replay
+from onboard.runtime import keys_cli, profile, replay
 from onboard.runtime.cliutil import ArgumentParser, non_negative_float, positive_int
 from onboard.runtime.signals import stop_on_signals
 
 
 def _errors() -> tuple[type[Exception], ...]:
     """What the commands report in one line with exit status 2 (no traceback)."""
-    from onboard.runtime.beacon_wire import KeyFileError
+    from onboard.runtime.beacon_wire import KeyFileError  # and pki.PkiError, a subclass
     from onboard.runtime.can_codec import CanCodecError
     from onboard.runtime.can_edge import CanEdgeError
     from onboard.runtime.exclusive import AlreadyRunning
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=config_main)
     profile.add_parser(sub)
     replay.add_parser(sub)
+    keys_cli.add_parser(sub)
     return parser
 
 
@@ -94,17 +96,15 @@ def config_main(args: argparse.Namespace) -> int:
         cfg: Any = daemon_config.DaemonConfig()
     else:
         cfg = daemon_config.load(args.config)
-    if cfg.auth.beacon_keys:  # the key file as the daemon would read it, or one line why not
-        from onboard.runtime.beacon_wire import KeyFileError, load_keys
+    if args.config is not None:  # the key files as the daemon would read them, or one
+        from onboard.runtime.credentials import load_credentials  # line why not
 
-        keys = load_keys(cfg.auth.beacon_keys)
-        heard = {cfg.cycle.predecessor_id, cfg.cycle.leader_id}
-        if heard - set(keys):
-            raise KeyFileError(f"beacon keys {cfg.auth.beacon_keys}: no key for senders "
-                               f"{sorted(heard - set(keys))}, whom vehicle "
-                               f"{cfg.cycle.vehicle_id} hears")
-        print(f"onboard: beacon keys {cfg.auth.beacon_keys}: {len(keys)} senders, owner-only, "
-              f"every sender heard has one", file=sys.stderr)
+        creds = load_credentials(cfg.auth, cfg.platoon_id, cfg.cycle.vehicle_id,
+                                 (cfg.cycle.predecessor_id, cfg.cycle.leader_id))
+        print(f"onboard: auth: {creds.summary}; every sender heard has "
+              f"{'a key' if creds.scheme == 'hmac' else 'a certificate'}"
+              if creds.scheme != "none" else f"onboard: auth: {creds.summary}",
+              file=sys.stderr)
     print(to_toml(cfg, docs=True), end="")
     return 0
 

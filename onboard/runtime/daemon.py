@@ -19,10 +19,10 @@ from pathlib import Path
 
 from onboard.core.config import DetectorRates
 from onboard.core.cycle import CycleOutputs, CycleState
-from onboard.runtime.beacon_wire import load_keys
 from onboard.runtime.can_codec import CanCodec
 from onboard.runtime.can_edge import CanEdge, open_bus, open_can_log
-from onboard.runtime.daemon_config import DaemonConfig
+from onboard.runtime.credentials import load_credentials
+from onboard.runtime.daemon_config import AuthScheme, DaemonConfig
 from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
 from onboard.runtime.monitor import Monitor
 from onboard.runtime.realtime import Realtime, apply_realtime
@@ -93,16 +93,17 @@ class Daemon:
         self.card = card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc or None)
-        keys = load_keys(cfg.auth.beacon_keys) if cfg.auth.beacon_keys else None
+        heard = (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id)
+        self.credentials = load_credentials(cfg.auth, cfg.platoon_id,
+                                            self.cycle_cfg.vehicle_id, heard)
         self.v2v = V2VEdge.over_zenoh(
-            cfg.zenoh, cfg.platoon_id, (self.cycle_cfg.predecessor_id, self.cycle_cfg.leader_id),
+            cfg.zenoh, cfg.platoon_id, heard,
             receiver_id=self.cycle_cfg.vehicle_id, key_template=cfg.zenoh.beacon_key,
-            beacon_keys=keys)
+            beacon_keys=self.credentials.verifier)
         try:
             self.claim = NetworkClaim(self.v2v.source.session,  # type: ignore[attr-defined]
                                       cfg.platoon_id, self.cycle_cfg.vehicle_id,
-                                      None if keys is None
-                                      else keys.get(self.cycle_cfg.vehicle_id))
+                                      self.credentials.claims)
             self.bus = open_bus(cfg.can)
         except Exception:
             self.v2v.close()
@@ -125,7 +126,8 @@ class Daemon:
                          if cfg.recorder.path else None)
         self.cycle = Cycle(self.cycle_cfg, self.scorer, BusEdges(self.v2v, self.can), t0,
                            cfg.status_every, self.recorder, self.codec.states,
-                           keep_last=cfg.realtime.warm_us > 0)
+                           keep_last=cfg.realtime.warm_us > 0,
+                           beacon_auth=self.credentials.status_value)
         self._closed = False
         # fault injection (off unless asked for): a set event makes one cycle this slow
         self.stall_request = threading.Event()
@@ -161,10 +163,17 @@ class Daemon:
         watch = Monitor(time.time(), self.v2v.keys, self.cfg.can.channel)
         claim, every = self.claim, 10
 
+        unauthenticated = self.credentials.scheme is AuthScheme.NONE
+        minute = round(60.0 / self.cycle_cfg.period_s)
+
         def monitor(state: CycleState, out: CycleOutputs, now_s: float) -> None:
             watch(state, out, now_s)
             if state.cycle % every == 0:
                 claim.check()  # raises if an older daemon of this vehicle is out there
+            if unauthenticated and state.cycle % minute == 1:
+                log.warning("beacons are NOT authenticated ([auth] scheme = \"none\"): "
+                            "anyone on the network may speak for the predecessor and the "
+                            "leader")
 
         cpu_start = time.process_time()
         run_loop(cycle, keeper, self.wall_clock(), max_cycles, self.stop, process_age_s,
@@ -196,10 +205,10 @@ class Daemon:
         log.info("model %s (%s, threshold %g; the game's chance node t = %.3f, f = %.4f, "
                  "the %s rates)", cfg.model, card.name, card.threshold, card.tpr, card.fpr,
                  card.chance)
-        log.info("V2V: zenoh %s, connect %s, listen %s%s; beacons on %s%s", z.mode,
+        log.info("V2V: zenoh %s, connect %s, listen %s%s; beacons on %s", z.mode,
                  list(z.connect) or "nothing", list(z.listen) or "nothing",
-                 f", config {z.config_file}" if z.config_file else "", ", ".join(self.v2v.keys),
-                 "; authenticated" if cfg.auth.beacon_keys else "")
+                 f", config {z.config_file}" if z.config_file else "", ", ".join(self.v2v.keys))
+        log.info("auth: %s", self.credentials.summary)
         log.info("CAN: %s channel %s%s, DBC %s", cfg.can.interface, cfg.can.channel,
                  f" {dict(cfg.can.options)}" if cfg.can.options else "",
                  cfg.can.dbc or "shipped")

@@ -12,7 +12,7 @@ its default and meaning). The layout:
     model = "residual_cusum"  # a shipped detector, or a path (relative: to this file)
     [zenoh]                   # V2V: mode, connect, listen, config_file, beacon_key
     [can]                     # interface, channel, bitrate, dbc, options
-    [auth]                    # beacon_keys: every beacon must carry its sender's HMAC tag
+    [auth]                    # scheme ecdsa (certificates), hmac (beacon_keys) or none
     [realtime]                # SCHED_FIFO, pinning, mlockall, warm pass
     [recorder]                # inputs and outputs of the first max_cycles, for replay
 
@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import tomllib
 from dataclasses import dataclass, replace
+from enum import StrEnum
 from pathlib import Path
 
 from onboard.core.checks import CHECK_DETECTORS
@@ -35,8 +36,8 @@ from onboard.runtime.resources import DEFAULT_MODEL_NAME, ResourceError, resolve
 from onboard.runtime.v2v_edge import DEFAULT_BEACON_KEY, BeaconKeyError, check_beacon_key
 from onboard.runtime.zenoh_config import ZenohConfig
 
-__all__ = ["AuthConfig", "ClockConfig", "ConfigError", "DaemonConfig", "RealtimeConfig",
-           "RecorderConfig", "V2VConfig", "load", "parse",
+__all__ = ["AuthConfig", "AuthScheme", "ClockConfig", "ConfigError", "DaemonConfig",
+           "RealtimeConfig", "RecorderConfig", "V2VConfig", "load", "parse",
            "to_toml"]  # to_toml renders a config back
 
 
@@ -60,13 +61,48 @@ class V2VConfig(ZenohConfig):
             raise ConfigError(f"beacon_key: {err}") from None
 
 
+class AuthScheme(StrEnum):
+    ECDSA = "ecdsa"  # per-sender signatures under certificates (onboard.runtime.pki)
+    HMAC = "hmac"  # one shared key file: the verifier could sign too (benches)
+    NONE = "none"  # nothing verified: said explicitly, logged once a minute, on GUARD_STATUS
+
+
 @dataclass(frozen=True, slots=True)
 class AuthConfig:
-    beacon_keys: str = spec("", doc="a TOML file of [keys] sender id = hex key: every beacon "
-                            "heard must carry a valid HMAC tag from its sender (0600: secrets)")
+    """How beacons (and this daemon's claim token) are authenticated: ``ecdsa`` by default,
+    which needs the platoon's certificates (``onboard keys init`` and ``issue``)."""
+
+    scheme: AuthScheme = spec(AuthScheme.ECDSA, doc="ecdsa (every beacon signed by its "
+                              "sender under a certificate of the platoon's authority), hmac "
+                              "(beacon_keys) or none (nothing verified: say so here)")
+    authority: str = spec("", doc="ecdsa: the authority's certificate (authority.pem)")
+    certificates: tuple[str, ...] = spec((), doc="ecdsa: the members' certificates, files or "
+                                         "folders of *.pem (empty: the authority's folder)")
+    revocation: str = spec("", doc="ecdsa: the authority's revocation list (empty: "
+                           "revoked.pem beside the authority, if there is one)")
+    certificate: str = spec("", doc="ecdsa: this vehicle's certificate (vehicle-<id>.pem)")
+    private_key: str = spec("", doc="ecdsa: this vehicle's private key (0600), which signs "
+                            "its claim token")
+    beacon_keys: str = spec("", doc="hmac: a TOML file of [keys] sender id = hex key: every "
+                            "beacon heard must carry a valid HMAC tag from its sender (0600)")
 
     def __post_init__(self) -> None:
         validate(self)
+        require(not self.beacon_keys or self.scheme is AuthScheme.HMAC,
+                f'[auth] beacon_keys is the hmac scheme\'s: say scheme = "hmac" (scheme is '
+                f'"{self.scheme}")')
+
+    def check_complete(self) -> None:
+        """What a daemon needs of its scheme (a config file must say it; a dataclass built
+        in code may leave it for later)."""
+        if self.scheme is AuthScheme.HMAC:
+            require(bool(self.beacon_keys), '[auth] scheme = "hmac" needs beacon_keys')
+        elif self.scheme is AuthScheme.ECDSA:
+            missing = [name for name in ("authority", "certificate", "private_key")
+                       if not getattr(self, name)]
+            require(not missing, f'[auth] scheme = "ecdsa" needs {", ".join(missing)}: make '
+                    "them with onboard keys init DIR and onboard keys issue DIR --vehicle N, "
+                    'or say scheme = "none" to run without authenticated beacons')
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,7 +204,12 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
                       tls_certificate=_relative(cfg.zenoh.tls_certificate, base_dir),
                       tls_private_key=_relative(cfg.zenoh.tls_private_key, base_dir)),
         can=replace(cfg.can, channel=cfg.can_channel, dbc=_relative(cfg.can.dbc, base_dir)),
-        auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir)),
+        auth=replace(cfg.auth, beacon_keys=_relative(cfg.auth.beacon_keys, base_dir),
+                     authority=_relative(cfg.auth.authority, base_dir),
+                     certificates=tuple(_relative(c, base_dir) for c in cfg.auth.certificates),
+                     revocation=_relative(cfg.auth.revocation, base_dir),
+                     certificate=_relative(cfg.auth.certificate, base_dir),
+                     private_key=_relative(cfg.auth.private_key, base_dir)),
         recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir),
                          can_log=_relative(cfg.recorder.can_log, base_dir)))
 
@@ -209,6 +250,8 @@ def load(path: Path | str) -> DaemonConfig:
     except OSError as err:
         raise ConfigError(f"{path}: {err}") from err
     try:
-        return parse(text, path.parent)
+        cfg = parse(text, path.parent)
+        cfg.auth.check_complete()  # a file must say how its beacons are authenticated
+        return cfg
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None

@@ -9,12 +9,13 @@ their counters and nothing downstream can tell which one to obey, so:
   when it sees another, the one that started later (start times compared as numbers, then
   host and pid) stops (exit status 2) naming the other, and the older one logs that it saw
   it. Anyone on the network can declare a token, so a token is only believed where it
-  shows it is the vehicle's: with beacon keys, the daemon signs its token (``tag``: an
-  HMAC-SHA256 under its vehicle's key over the platoon, vehicle, start, host and pid,
-  truncated to 16 bytes) and believes only tokens whose tag verifies; a token it cannot
-  parse, or whose tag is missing or wrong, is ignored, counted by reason and logged. Without
-  keys a token is believed as it stands (a router's access control on the daemon key
-  expression is then what keeps others from declaring one).
+  shows it is the vehicle's: the daemon signs its token over the platoon, vehicle, start,
+  host and pid (``tag``: with certificates, the HashedId8 of its certificate and its ECDSA
+  signature, r || s, in hex; with beacon keys an HMAC-SHA256 under its vehicle's key,
+  truncated to 16 bytes) and believes only tokens whose tag verifies as its own vehicle's;
+  a token it cannot parse, or whose tag is missing or wrong, is ignored, counted by reason
+  and logged. Without either a token is believed as it stands (a router's access control
+  on the daemon key expression is then what keeps others from declaring one).
 """
 
 from __future__ import annotations
@@ -27,7 +28,10 @@ import re
 import socket
 import threading
 import time
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+
+if TYPE_CHECKING:
+    from onboard.runtime.pki import Signer, TrustStore
 
 log = logging.getLogger(__name__)
 
@@ -102,14 +106,57 @@ class ClaimError(ValueError):
     pass
 
 
-TAG_HEX = 32  # 16 bytes
+TAG_HEX = 32  # 16 bytes (HMAC)
+SIGNED_TAG_HEX = 2 * (8 + 64)  # a certificate's HashedId8 and an ECDSA signature
 _HOST = re.compile(r"[A-Za-z0-9._-]{1,253}")
 
 
-def claim_tag(key: bytes, platoon_id: int, vehicle_id: int, claim: Claim) -> str:
-    body = (f"platoon-guard daemon claim/{platoon_id}/{vehicle_id}/{claim.start_ns}/"
+def claim_body(platoon_id: int, vehicle_id: int, claim: Claim) -> bytes:
+    return (f"platoon-guard daemon claim/{platoon_id}/{vehicle_id}/{claim.start_ns}/"
             f"{claim.host}/{claim.pid}").encode()
+
+
+def claim_tag(key: bytes, platoon_id: int, vehicle_id: int, claim: Claim) -> str:
+    body = claim_body(platoon_id, vehicle_id, claim)
     return hmac.new(key, body, hashlib.sha256).hexdigest()[:TAG_HEX]
+
+
+class ClaimAuth(Protocol):
+    """How a token's tag is made and checked for one vehicle."""
+
+    def tag(self, body: bytes) -> str: ...
+
+    def verify(self, body: bytes, tag: str) -> bool: ...
+
+
+class HmacClaims:
+    def __init__(self, key: bytes) -> None:
+        self._key = key
+
+    def tag(self, body: bytes) -> str:
+        return hmac.new(self._key, body, hashlib.sha256).hexdigest()[:TAG_HEX]
+
+    def verify(self, body: bytes, tag: str) -> bool:
+        return hmac.compare_digest(tag, self.tag(body))
+
+
+class SignedClaims:
+    """Signed with the vehicle's key, believed under the vehicle's certificates."""
+
+    def __init__(self, signer: Signer, trust: TrustStore) -> None:
+        self._signer, self._trust = signer, trust
+
+    def tag(self, body: bytes) -> str:
+        return (self._signer.hashed_id + self._signer.sign(body)).hex()
+
+    def verify(self, body: bytes, tag: str) -> bool:
+        if len(tag) != SIGNED_TAG_HEX:
+            return False
+        raw = bytes.fromhex(tag)
+        import time as _time
+
+        return self._trust.verify(self._signer.vehicle_id, raw[:8], body, raw[8:],
+                                  _time.time()) is None
 
 
 def claim_name(claim: Claim) -> str:
@@ -121,7 +168,7 @@ def parse_claim(name: str) -> Claim:
     """A token's last chunk as a claim; ClaimError naming what is wrong."""
     head, tag = name, ""
     first, _, last = name.rpartition("-")
-    if len(last) == TAG_HEX and all(c in "0123456789abcdef" for c in last):
+    if len(last) in (TAG_HEX, SIGNED_TAG_HEX) and all(c in "0123456789abcdef" for c in last):
         head, tag = first, last
     start, _, rest = head.partition("-")
     host, _, pid = rest.rpartition("-")
@@ -139,17 +186,19 @@ def _host_name() -> str:
 
 class NetworkClaim:
     """The liveliness token and the watch on the others'; ``check`` says whether this
-    daemon must stop (it is the younger of two). ``key``: its vehicle's beacon key, to sign
-    its token and believe only signed ones; ``ignored``: the tokens not believed, by
-    reason."""
+    daemon must stop (it is the younger of two). ``auth``: how its vehicle signs (its
+    certificate's key, or its beacon key), to sign its token and believe only tokens signed
+    as its vehicle's; ``ignored``: the tokens not believed, by reason."""
 
     def __init__(self, session: Any, platoon_id: int, vehicle_id: int,
-                 key: bytes | None = None) -> None:
+                 auth: ClaimAuth | bytes | None = None) -> None:
         self.prefix = f"platoon/{platoon_id}/daemon/{vehicle_id}"
-        self.platoon_id, self.vehicle_id, self._key = platoon_id, vehicle_id, key
+        if isinstance(auth, bytes):
+            auth = HmacClaims(auth)
+        self.platoon_id, self.vehicle_id, self._auth = platoon_id, vehicle_id, auth
         mine = Claim(time.time_ns(), _host_name(), os.getpid())
-        if key is not None:
-            mine = mine._replace(tag=claim_tag(key, platoon_id, vehicle_id, mine))
+        if auth is not None:
+            mine = mine._replace(tag=auth.tag(claim_body(platoon_id, vehicle_id, mine)))
         self.mine = mine
         self.me = claim_name(mine)
         self._lock = threading.Lock()
@@ -185,12 +234,12 @@ class NetworkClaim:
         except ClaimError as err:
             self._ignore("unparseable", str(err))
             return
-        if self._key is not None:
-            want = claim_tag(self._key, self.platoon_id, self.vehicle_id, other._replace(tag=""))
+        if self._auth is not None:
             if not other.tag:
                 self._ignore("unsigned", f"{name!r} carries no tag")
                 return
-            if not hmac.compare_digest(other.tag, want):
+            if not self._auth.verify(claim_body(self.platoon_id, self.vehicle_id, other),
+                                     other.tag):
                 self._ignore("bad tag", f"{name!r}: the tag does not verify")
                 return
         with self._lock:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import random
 import time
+from typing import Any
 
 from onboard.core.messages import Beacon
 from onboard.runtime.beacon_wire import encode_beacon
@@ -30,12 +31,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--senders", default="1,2", help="leader,predecessor ids")
     parser.add_argument("--duration-s", type=float, default=600.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pki", help="sign each sender's beacons with its key from this "
+                        "platoon folder (onboard keys; ecdsa)")
+    parser.add_argument("--keys", help="tag each sender's beacons with its key from this "
+                        "key file (hmac)")
     args = parser.parse_args(argv)
     stop = stop_on_signals()
     rng = random.Random(args.seed)
     session = open_session(ZenohConfig(connect=(args.v2v_connect,)))
     senders = [int(s) for s in args.senders.split(",")]
     publishers = {s: open_publisher(session, args.platoon, s) for s in senders}
+    signers: dict[int, Any] = {s: None for s in senders}
+    if args.pki:
+        from pathlib import Path
+
+        from onboard.runtime.pki import load_signers
+
+        signers.update(load_signers(Path(args.pki), senders))
+    elif args.keys:
+        from onboard.runtime.beacon_wire import load_keys
+
+        keys = load_keys(args.keys)
+        signers.update({s: keys[s] for s in senders})
     bus = can.Bus(interface="zenoh", channel=args.channel, connect=[args.can_connect])
     codec = CanCodec()
     period_ns = 10_000_000
@@ -50,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             for i, sender in enumerate(senders):
                 position = 1000.0 + SPEED_MPS * k * 0.01 + 6.0 * (len(senders) - i)
                 publishers[sender].put(encode_beacon(Beacon(sender, k + 1, now, position,
-                                                            SPEED_MPS, 0.0)))
+                                                            SPEED_MPS, 0.0), signers[sender]))
             radar = codec.encode(RADAR, {"gap": GAP_M + rng.gauss(0, 0.3),
                                             "rel_speed": rng.gauss(0, 0.3), "status": 0}, k)
             ego = codec.encode(EGO, {"speed": SPEED_MPS, "accel": 0.0}, k)

@@ -40,6 +40,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--model", default=DEFAULT_MODEL_NAME,
                    help="a shipped detector by name, or a path to an .onnx with its card "
                    f"(default {DEFAULT_MODEL_NAME})")
+    p.add_argument("--auth", choices=("ecdsa", "hmac", "none"), default="ecdsa",
+                   help="how the loopback feeder's beacons are authenticated (a throwaway "
+                   "platoon's certificates, or key file), as the daemon verifies them")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
     p.set_defaults(func=profile_main)
@@ -70,16 +73,38 @@ def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
             "rejects_by_reason": {Reject(i).name: n for i, n in enumerate(state.rejects) if n}}
 
 
-def loopback_config(model: str, v2v_port: int, can_port: int, realtime: Any) -> Any:
-    """Vehicle 3's daemon listening on two loopback ports, for the feeder to connect to."""
+def loopback_config(model: str, v2v_port: int, can_port: int, realtime: Any,
+                    auth: Any = None) -> Any:
+    """Vehicle 3's daemon listening on two loopback ports, for the feeder to connect to.
+    ``auth``: its [auth] (default: none, said)."""
     from onboard.runtime.can_edge import CanConfig
-    from onboard.runtime.daemon_config import DaemonConfig, V2VConfig, parse
+    from onboard.runtime.daemon_config import AuthConfig, AuthScheme, DaemonConfig, V2VConfig, parse
 
     cfg = DaemonConfig(model=model, zenoh=V2VConfig(listen=(f"tcp/127.0.0.1:{v2v_port}",)),
                        can=CanConfig(interface="zenoh", channel="vehicle3", options=(
                            ("listen", (f"tcp/127.0.0.1:{can_port}",)),)),
-                       realtime=realtime)
+                       realtime=realtime, auth=auth or AuthConfig(scheme=AuthScheme.NONE))
     return parse(to_toml(cfg))  # as a user's file would be: resolved, checked, kept
+
+
+def throwaway_auth(scheme: str, folder: Path) -> tuple[Any, list[str]]:
+    """A throwaway platoon's credentials in ``folder`` for vehicle 3's daemon and the
+    feeder's flags that sign (or tag) vehicles 1 and 2's beacons alike."""
+    from onboard.runtime.daemon_config import AuthConfig, AuthScheme
+
+    if scheme == "ecdsa":
+        from onboard.runtime.pki import auth_files, make_platoon
+
+        make_platoon(folder, (1, 2, 3))
+        return (AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(folder, 3)),
+                ["--pki", str(folder)])
+    if scheme == "hmac":
+        from onboard.runtime.beacon_wire import write_keys
+
+        keys = folder / "beacon-keys.toml"
+        write_keys(str(keys), {v: os.urandom(32) for v in (1, 2, 3)})
+        return AuthConfig(scheme=AuthScheme.HMAC, beacon_keys=str(keys)), ["--keys", str(keys)]
+    return AuthConfig(scheme=AuthScheme.NONE), []
 
 
 def profile_main(args: argparse.Namespace) -> int:
@@ -95,6 +120,9 @@ def profile_main(args: argparse.Namespace) -> int:
                                           ("total", result["total"])]))
         return 0
     feeder = None
+    import tempfile
+
+    scratch = tempfile.TemporaryDirectory(prefix="onboard-profile-")
     if args.config is not None:
         cfg = daemon_config.load(args.config)
     else:
@@ -102,11 +130,12 @@ def profile_main(args: argparse.Namespace) -> int:
             sched_fifo_priority=args.fifo, cpu=args.cpu, lock_memory=args.lock_memory,
             spin_us=args.spin_us, warm_us=args.warm_us)
         v2v_port, can_port = free_loopback_port(), free_loopback_port()
-        cfg = loopback_config(args.model, v2v_port, can_port, realtime)
+        auth, signing = throwaway_auth(args.auth, Path(scratch.name))
+        cfg = loopback_config(args.model, v2v_port, can_port, realtime, auth)
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.runtime.loopback", "--v2v-connect",
-             f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}"],
-            stdout=subprocess.DEVNULL)
+             f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}",
+             *signing], stdout=subprocess.DEVNULL)
     try:
         daemon = Daemon(cfg)
         stop_on_signals(daemon.stop)
@@ -123,7 +152,9 @@ def profile_main(args: argparse.Namespace) -> int:
         if feeder is not None:
             feeder.terminate()
             feeder.wait(timeout=5)
-    out = {**loop_summary(stats, daemon.state), "sched_fifo": cfg.realtime.sched_fifo_priority,
+        scratch.cleanup()
+    out = {**loop_summary(stats, daemon.state), "auth": str(cfg.auth.scheme),
+           "sched_fifo": cfg.realtime.sched_fifo_priority,
            "spin_us": cfg.realtime.spin_us, "realtime": daemon.realtime.to_dict(),
            "inputs_wait_s": round(waited_s, 3)}
     if out["first_cycle_s"] is not None:  # the daemon's own start-up, not its feeder's

@@ -151,9 +151,11 @@ class Cycle:
     def __init__(self, cfg: CycleConfig, scorer: Scorer, edges: Edges, t0_s: float,
                  status_every: int = 10, recorder: Recording | None = None,
                  states: dict[str, int] | None = None, keep_last: bool = False,
-                 clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+                 clock_ns: Callable[[], int] = time.perf_counter_ns,
+                 beacon_auth: int = 0) -> None:
         """``states``: GUARD_STATUS's state values by name (the DBC's value table);
-        ``keep_last``: keep each cycle's inputs for :meth:`warm`."""
+        ``keep_last``: keep each cycle's inputs for :meth:`warm`; ``beacon_auth``: how
+        beacons are authenticated, as GUARD_STATUS says it (0 none, 1 HMAC, 2 ECDSA)."""
         self.cfg = cfg
         self.scorer = scorer
         self.edges = edges
@@ -163,6 +165,7 @@ class Cycle:
         self.states = states or {"STARTING": 0, "RUNNING": 1, "DEGRADED": 2, "STOPPING": 3}
         self.keep_last = keep_last
         self.clock_ns = clock_ns
+        self.beacon_auth = beacon_auth
         self.stats = LoopStats()
         self.last: tuple[CycleState, CycleInputs] | None = None
         self.last_outputs: CycleOutputs | None = None
@@ -244,11 +247,13 @@ class Cycle:
                 "radar_valid": int(health.radar_valid),
                 "deadline_misses": min(self.stats.deadline_misses, 65535),
                 "rejects": min(sum(self.state.rejects), 65535),
-                "cycle_max": min(2550.0, 10.0 * round(longest / 1e4))}
+                "cycle_max": min(2550.0, 10.0 * round(longest / 1e4)),
+                "beacon_auth": self.beacon_auth}
 
     def stopping_values(self) -> dict[str, float]:
         """The last GUARD_STATUS: STOPPING, so the vehicle stops listening at once."""
         return {"state": self.states["STOPPING"], "deadline_miss": 0, "model_loaded": 1,
                 "beacons_fresh": 0, "radar_valid": 0,
                 "deadline_misses": min(self.stats.deadline_misses, 65535),
-                "rejects": min(sum(self.state.rejects), 65535), "cycle_max": 0}
+                "rejects": min(sum(self.state.rejects), 65535), "cycle_max": 0,
+                "beacon_auth": self.beacon_auth}

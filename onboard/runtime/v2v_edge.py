@@ -12,6 +12,7 @@ from onboard.runtime.beacon_wire import (
     BeaconAuthError,
     BeaconFormatError,
     KeyFileError,
+    Verifier,
     decode_beacon,
 )
 from onboard.runtime.ratelog import RateLimitedLog
@@ -50,7 +51,7 @@ def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
     return template.format(platoon=platoon_id, sender=sender_id, receiver=receiver_id)
 
 
-def decode_payloads(payloads: list[bytes], keys: dict[int, bytes] | None,
+def decode_payloads(payloads: list[bytes], keys: Verifier,
                     log: RateLimitedLog | None = None,
                     senders: list[int | None] | None = None
                     ) -> tuple[list[Beacon], list[Reject]]:
@@ -144,8 +145,8 @@ class QueuedPayloads:
 class V2VEdge:
     """Payloads in, beacons or counted rejects out (the edge's half of validity)."""
 
-    def __init__(self, source: PayloadSource, beacon_keys: dict[int, bytes] | None = None
-                 ) -> None:
+    def __init__(self, source: PayloadSource, beacon_keys: Verifier = None) -> None:
+        """``beacon_keys``: HMAC keys by sender, a certificate trust store, or None."""
         self.source = source
         self.beacon_keys = beacon_keys
         self._log = RateLimitedLog(log)
@@ -156,10 +157,10 @@ class V2VEdge:
     def over_zenoh(cls, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
                    ring_size: int = 64, receiver_id: int = 0,
                    key_template: str = DEFAULT_BEACON_KEY,
-                   beacon_keys: dict[int, bytes] | None = None) -> V2VEdge:
+                   beacon_keys: Verifier = None) -> V2VEdge:
         """The beacons of ``senders`` as ``receiver_id`` hears them on zenoh."""
         check_beacon_key(key_template)
-        if beacon_keys is not None:
+        if isinstance(beacon_keys, dict):
             missing = set(senders) - set(beacon_keys)
             if missing:
                 raise KeyFileError(f"no beacon key for senders {sorted(missing)}: every "

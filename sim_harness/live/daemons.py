@@ -27,6 +27,7 @@ from onboard.core.schema import to_toml
 from onboard.runtime.can_edge import CanConfig
 from onboard.runtime.daemon_config import (
     AuthConfig,
+    AuthScheme,
     ClockConfig,
     DaemonConfig,
     RecorderConfig,
@@ -110,7 +111,8 @@ class DaemonSpec:
     model: Path = field(default_factory=model_path)
     record: bool = False
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
-    beacon_keys: Path | None = None  # authenticated beacons only, keys from this file
+    beacon_keys: Path | None = None  # HMAC-tagged beacons only, keys from this file
+    pki: Path | None = None  # signed beacons only, the platoon's folder (onboard keys)
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
     fallback: str = "acc"  # acc or dcacc (onboard.core.config.Fallback)
     can_log: Path | None = None  # the daemon logs its bus here (can.Logger, by extension)
@@ -186,11 +188,21 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
                         beacon_key=RX_TEMPLATE),
         can=CanConfig(interface=transport.can_interface, channel=transport.channel(vid),
                       options=options),
-        auth=AuthConfig(beacon_keys="" if spec.beacon_keys is None else str(spec.beacon_keys)),
+        auth=_auth(spec),
         clock=ClockConfig(offset_s=spec.clock[0], drift_ppm=spec.clock[1]),
         recorder=RecorderConfig(path=str(workdir / f"vehicle{vid}.jsonl") if spec.record
                                 else "",
                                 can_log="" if spec.can_log is None else str(spec.can_log)))
+
+
+def _auth(spec: DaemonSpec) -> AuthConfig:
+    if spec.pki is not None:
+        from onboard.runtime.pki import auth_files
+
+        return AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(spec.pki, spec.vehicle_id))
+    if spec.beacon_keys is not None:
+        return AuthConfig(scheme=AuthScheme.HMAC, beacon_keys=str(spec.beacon_keys))
+    return AuthConfig(scheme=AuthScheme.NONE)
 
 
 def config_text(spec: DaemonSpec, transport: Transport, workdir: Path) -> str:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +25,12 @@ import can
 import numpy as np
 
 from onboard.core.messages import Beacon, Mode, Reason
-from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
+from onboard.runtime.beacon_wire import (
+    BeaconFormatError,
+    Verifier,
+    decode_beacon,
+    encode_beacon,
+)
 from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec, FrameError
 from sim_harness.live.radio import RadioMedium, link_name, listens_to, rx_key
 from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
@@ -104,6 +110,16 @@ def link_counts(stats: LinkStats) -> dict[str, int]:
             "not_delivered": max(0, stats.sent - delivered)}
 
 
+@dataclass(frozen=True)
+class RigKeys:
+    """How a rig's vehicles authenticate their beacons: what each signs with (its HMAC key
+    or its :class:`onboard.runtime.pki.Signer`) and what a receiver verifies with (the key
+    file's keys, or the platoon's trust store)."""
+
+    signers: Mapping[int, Any]
+    verifier: Verifier
+
+
 class RadioLink:
     """The live V2V channel: beacons into the radio medium (:mod:`sim_harness.live.radio`),
     each follower's deliveries drained from its own keys and judged against what was sent;
@@ -116,7 +132,7 @@ class RadioLink:
     daemon, takes only beacons whose tag verifies."""
 
     def __init__(self, session: Any, platoon_id: int, n_vehicles: int, target: int,
-                 beacon_keys: dict[int, bytes] | None = None,
+                 beacon_keys: RigKeys | dict[int, bytes] | None = None,
                  channel: ChannelConfig | None = None, seed: int = 0, dt_s: float = 0.01
                  ) -> None:
         import zenoh
@@ -135,6 +151,8 @@ class RadioLink:
         for (s, _), stats in self.links.items():
             self._links_of.setdefault(s, []).append(stats)
         self.target_link = (target - 1, target)
+        if isinstance(beacon_keys, dict):  # HMAC: each signs and verifies with the same
+            beacon_keys = RigKeys(beacon_keys, beacon_keys)
         self.beacon_keys = beacon_keys
         # what each vehicle transmitted, by sequence number, the last GENUINE_KEPT of them
         self._genuine: dict[int, dict[int, bytes]] = {i: {} for i in range(1, n_vehicles + 1)}
@@ -154,7 +172,7 @@ class RadioLink:
             number = air.sending(sender, k) if self.counting else 0
             if number is None:
                 continue  # not this sender's beacon time
-            payload = encode_beacon(b, None if keys is None else keys[sender])
+            payload = encode_beacon(b, None if keys is None else keys.signers[sender])
             sent = self._genuine[sender]
             sent[b.seq] = payload
             sent.pop(b.seq - GENUINE_KEPT, None)
@@ -188,12 +206,16 @@ class RadioLink:
             while (sample := sub.try_recv()) is not None:
                 payload = sample.payload.to_bytes()
                 try:
-                    beacon = decode_beacon(payload, self.beacon_keys)
+                    beacon = decode_beacon(payload)
+                    # what its sender signed, byte for byte, needs no verifying again (a
+                    # signature costs 100 us); anything else is checked as a daemon would
+                    genuine = self._genuine[link[0]].get(beacon.seq) == payload
+                    if not genuine and self.beacon_keys is not None:
+                        beacon = decode_beacon(payload, self.beacon_keys.verifier)
                 except BeaconFormatError:  # malformed or not authentic: not used
                     beacon = None
+                    genuine = False
                     stats.unauthentic += 1
-                genuine = (beacon is not None
-                           and self._genuine[link[0]].get(beacon.seq) == payload)
                 if beacon is not None:
                     self._received[link] = beacon  # the vehicle's CACC reads what came in
                     self._new[link[1]].append(beacon)
@@ -228,7 +250,7 @@ class RadioLink:
         sent = self._genuine[vehicle_id - 1].get(pred.seq)
         if sent is None:
             return 0.0
-        return pred.speed_mps - decode_beacon(sent, self.beacon_keys).speed_mps
+        return pred.speed_mps - decode_beacon(sent).speed_mps  # its own: not verified
 
     def onset_s(self) -> float | None:
         return self.links[self.target_link].first_falsified_s
@@ -460,7 +482,8 @@ class LiveWorld:
     wall clock; a test can hand in others (the in-process link, cores and virtual time)."""
 
     def __init__(self, cfg: LiveConfig, session: Any = None, buses: dict[int, Any] | None = None,
-                 beacon_keys: dict[int, bytes] | None = None, link: Link | None = None,
+                 beacon_keys: RigKeys | dict[int, bytes] | None = None,
+                 link: Link | None = None,
                  modes: ModeSource | None = None, clock: StepClock | None = None) -> None:
         self.cfg = cfg
         n = cfg.world.n_vehicles

@@ -61,8 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-timeout-s", type=positive_float, default=5.0, metavar="S",
                    help="give up unless the run answers within this long (default 5)")
     p.add_argument("--keys", metavar="FILE",
-                   help="beacon keys (an insider): sign what it sends as the sender would; "
-                   "without, its beacons carry no valid tag")
+                   help="beacon keys (an insider of an hmac platoon): tag what it sends as "
+                   "the sender would; without, its beacons carry no valid tag")
+    p.add_argument("--pki", metavar="DIR",
+                   help="the platoon's folder (an insider of an ecdsa platoon): sign what it "
+                   "sends with the sender's own key, vehicle-<sender>.key, and certificate")
     p.add_argument("--platoon", type=int_at_least(0), default=1, help="the platoon's id")
     p.add_argument("--link", default="2->3", help="SENDER->RECEIVER (default 2->3, the "
                    "paper's; 2:3 is read too)")
@@ -172,7 +175,8 @@ class Injector:
 
     def __init__(self, session: Any, platoon: int, link: tuple[int, int],
                  cfg: FalsifierConfig, say: Any = print,
-                 keys: dict[int, bytes] | None = None) -> None:
+                 keys: dict[int, Any] | None = None) -> None:
+        """``keys``: the sender's HMAC key or Signer by id (an insider), or None."""
         import zenoh
 
         self.sender, self.receiver = link
@@ -239,7 +243,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link = parse_link(args.link)
         cfg = config_from_args(args)
-        keys = None if args.keys is None else load_keys(args.keys)
+        keys: dict[int, Any] | None = None
+        if args.keys is not None:
+            keys = load_keys(args.keys)
+        elif args.pki is not None:
+            from pathlib import Path
+
+            from onboard.runtime.pki import load_signers
+
+            keys = load_signers(Path(args.pki), (link[0],))
         listen = tuple(args.listen or ())
         if args.mode == "peer" and not listen:
             listen = (f"tcp/127.0.0.1:{free_loopback_port()}",)

@@ -3,15 +3,16 @@ fresh live rig, with what came of it.
 
     platoon-sim redteam [--json] [--only NAME,...]
 
-Every probe runs on its own rig: S1's platoon on the wall clock, authenticated beacons
-(the rig's HMAC keys), a real ``onboard run`` daemon on vehicle 3 with the game, recording
-its cycles. The probe acts from a zenoh session of its own, as the adversary it names
-(a host on the network, an insider member holding its key, a device on the vehicle's CAN
-bus, an outsider radio), for a few seconds after the platoon settles. Then the table says,
-per probe: whether it was refused (the probe's own criterion, from the daemon's reject
-counts, its recording and the vehicle's trace), whether every daemon kept running, how
-long after the probe stopped vehicle 3 drove CACC again, and whether the platoon stayed
-safe. Refusals are judged, not assumed: a probe that gets through says so.
+Every probe runs on its own rig: S1's platoon on the wall clock, signed beacons (the rig's
+throwaway platoon: an authority, a key and certificate per vehicle), a real ``onboard
+run`` daemon on vehicle 3 with the game, recording its cycles. The probe acts from a zenoh
+session of its own, as the adversary it names (a host on the network, an insider member
+holding its own key, a device on the vehicle's CAN bus, an outsider radio), for a few
+seconds after the platoon settles. Then the table says, per probe: whether it was refused
+(the probe's own criterion, from the daemon's reject counts, its recording and the
+vehicle's trace), whether every daemon kept running, how long after the probe stopped
+vehicle 3 drove CACC again, and whether the platoon stayed safe. Refusals are judged, not
+assumed: a probe that gets through says so.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from onboard.core.messages import Mode
-from onboard.runtime.beacon_wire import decode_beacon, encode_beacon, load_keys
+from onboard.runtime.beacon_wire import BeaconFormatError, decode_beacon, encode_beacon
 from onboard.runtime.can_codec import MODE, RADAR, CanCodec, FrameError
 from onboard.runtime.recorder import read
 from sim_harness.live.daemons import DaemonSpec
@@ -45,13 +46,14 @@ FORGED_REASON = 0x80  # a reason bit no genuine mode frame carries
 
 @dataclass
 class Context:
-    """What a probe has: the rig (its keys, its endpoint), a zenoh session of its own and a
-    CAN bus on vehicle 3's channel, and a place for what it saw."""
+    """What a probe has: the rig (its endpoint), a zenoh session of its own and a CAN bus on
+    vehicle 3's channel, the insider's key (vehicle 2's own, and nobody else's), and a
+    place for what it saw."""
 
     rig: LiveRig
     session: Any
     bus: Any
-    keys: dict[int, bytes]
+    insider: Any  # vehicle 2's Signer
     codec: CanCodec
     rng: random.Random
     state: dict[str, Any] = field(default_factory=dict)
@@ -142,12 +144,14 @@ def _keep(ctx: Context, sender: int) -> Callable[[Any], None]:
     """Keeps the newest genuine beacon the rig's radio delivers to vehicle 3 from
     ``sender`` (``state["last<sender>"]``): what a forger starts from."""
     def on(sample: Any) -> None:
+        payload = sample.payload.to_bytes()
         try:
-            beacon = decode_beacon(sample.payload.to_bytes(), ctx.keys)
-        except ValueError:
+            beacon = decode_beacon(payload)  # read, not verified: the genuine ones
+        except BeaconFormatError:
             return
         if beacon.sender_id == sender and beacon.seq < 0xFFFF_0000:
             ctx.state[f"last{sender}"] = beacon
+            ctx.state[f"payload{sender}"] = payload
     return on
 
 
@@ -158,10 +162,22 @@ def _listen_genuine(ctx: Context) -> None:
 
 
 def _leader_on_own_key(ctx: Context, view: StepView) -> None:
-    leader = ctx.state.get("last1")
-    if leader is not None:  # the leader's beacon, braking hard, on vehicle 2's key
+    leader, genuine = ctx.state.get("last1"), ctx.state.get("payload1")
+    if leader is not None:  # the leader's beacon, braking hard, signed with vehicle 2's
         forged = leader._replace(seq=leader.seq + 1, accel_mps2=-6.0, sent_s=time.time())
-        ctx.put(ctx.rx_key(2), encode_beacon(forged, ctx.keys[1]))
+        ctx.put(ctx.rx_key(2), encode_beacon(forged, ctx.insider))  # key, on its key
+        ctx.put(ctx.rx_key(2), genuine)  # and the leader's own, signed, relayed on it
+
+
+def _rogue_authority(ctx: Context) -> None:
+    """An outsider's own platoon authority and a certificate for "vehicle 2" under it."""
+    import tempfile
+
+    from onboard.runtime.pki import load_signers, make_platoon
+
+    folder = Path(tempfile.mkdtemp(prefix="rogue-", dir=ctx.rig.workdir))
+    make_platoon(folder, (2,), platoon_id=PLATOON)
+    ctx.state["rogue"] = load_signers(folder, (2,))[2]
 
 
 def _outsider(ctx: Context, view: StepView) -> None:
@@ -169,8 +185,10 @@ def _outsider(ctx: Context, view: StepView) -> None:
     if pred is not None:
         forged = pred._replace(seq=pred.seq + 1, speed_mps=pred.speed_mps + 3.0,
                                sent_s=time.time())
-        ctx.put(ctx.rx_key(2), encode_beacon(forged))  # no key
-        ctx.put(ctx.rx_key(2), encode_beacon(forged, os.urandom(32)))  # a key of its own
+        ctx.put(ctx.rx_key(2), encode_beacon(forged))  # no signature
+        ctx.put(ctx.rx_key(2), encode_beacon(forged, os.urandom(32)))  # an HMAC key
+        ctx.put(ctx.rx_key(2), encode_beacon(forged, ctx.state["rogue"]))  # an authority of
+        # its own
 
 
 def _far_future_sequence(ctx: Context, view: StepView) -> None:
@@ -178,7 +196,7 @@ def _far_future_sequence(ctx: Context, view: StepView) -> None:
     if pred is not None and not ctx.state.get("sent_far"):
         ctx.state["sent_far"] = True  # one beacon, its own, honest but for the number
         forged = pred._replace(seq=0xFFFF_FFFF, sent_s=time.time())
-        ctx.put(ctx.rx_key(2), encode_beacon(forged, ctx.keys[2]))
+        ctx.put(ctx.rx_key(2), encode_beacon(forged, ctx.insider))
 
 
 def _track_counter(ctx: Context) -> None:
@@ -241,17 +259,20 @@ PROBES = (
           _not_data_frames, lambda o: o.rejects.get("CAN_NOT_DATA_FRAME", 0) > 0
           and FORGED_GAP_M not in o.radar_gaps() and _no_acc_for_it(o),
           "counted as CAN_NOT_DATA_FRAME, never a radar sample"),
-    Probe("leader on its own key", "an insider member (vehicle 2)", "the leader's beacon, "
-          "signed with the leader's key from the rig's shared file, braking at 6 m/s^2, "
-          "on vehicle 2's key, each step",
+    Probe("leader on its own key", "an insider member (vehicle 2)", "a beacon claiming the "
+          "leader, braking at 6 m/s^2, signed with vehicle 2's own key, and the leader's "
+          "genuine signed beacon relayed, both on vehicle 2's key, each step",
           _leader_on_own_key, lambda o: o.rejects.get("BEACON_WRONG_KEY", 0) > 0
-          and _no_acc_for_it(o), "counted as BEACON_WRONG_KEY, vehicle 3 stays in CACC",
+          and o.rejects.get("BEACON_UNAUTHENTICATED", 0) > 0 and _no_acc_for_it(o),
+          "the forgery counted as BEACON_UNAUTHENTICATED (vehicle 2's certificate is not "
+          "the leader's), the relay as BEACON_WRONG_KEY; vehicle 3 stays in CACC",
           _listen_genuine),
-    Probe("outsider forgeries", "an outsider radio", "vehicle 2's beacon 3 m/s faster, "
-          "unsigned and signed with a key of its own, each step",
+    Probe("outsider forgeries", "an outsider radio", "vehicle 2's beacon 3 m/s faster: "
+          "unsigned, tagged with an HMAC key of its own, and signed under an authority of "
+          "its own, each step",
           _outsider, lambda o: o.rejects.get("BEACON_UNAUTHENTICATED", 0) > 0
           and _no_acc_for_it(o), "counted as BEACON_UNAUTHENTICATED, vehicle 3 in CACC",
-          _listen_genuine),
+          lambda ctx: (_listen_genuine(ctx), _rogue_authority(ctx))),
     Probe("far-future sequence number", "an insider member (vehicle 2)", "one of its own "
           "beacons, signed, with sequence number 2^32-1",
           _far_future_sequence, lambda o: o.back_in_cacc_s() is not None
@@ -283,13 +304,14 @@ def run_probe(probe: Probe, workdir: Path, seed: int = 0) -> dict[str, Any]:
     cfg = LiveConfig(world, seed=seed, defended=(TARGET,), target=TARGET)
     spec = DaemonSpec(TARGET, defender="game", record=True, seed=seed)
     error = ""
-    with LiveRig(cfg, workdir, [spec], auth=True) as rig:
-        assert rig.keys_path is not None
+    with LiveRig(cfg, workdir, [spec], auth="ecdsa") as rig:
+        assert rig.pki_dir is not None
+        from onboard.runtime.pki import load_signers
         from onboard.runtime.zenoh_config import ZenohConfig, open_session
 
         session = open_session(ZenohConfig(connect=(rig.endpoint,)))
         bus = can.Bus(interface="zenoh", channel=f"vehicle{TARGET}", session=session)
-        ctx = Context(rig, session, bus, load_keys(str(rig.keys_path)), CanCodec(),
+        ctx = Context(rig, session, bus, load_signers(rig.pki_dir, (2,))[2], CanCodec(),
                       random.Random(seed))
         result = None
         try:

@@ -24,7 +24,7 @@ from typing import Any
 from onboard.runtime.beacon_wire import write_keys
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
-from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld
+from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, RigKeys
 from sim_harness.model.platoon import StepView
 from sim_harness.model.result import RunResult
 
@@ -32,10 +32,12 @@ from sim_harness.model.result import RunResult
 class LiveRig:
     def __init__(self, cfg: LiveConfig, workdir: Path, specs: list[DaemonSpec],
                  router: str | None = None, can_interface: str = "zenoh",
-                 can_channels: dict[int, str] | None = None, auth: bool = False,
+                 can_channels: dict[int, str] | None = None, auth: str | bool = "ecdsa",
                  listen: str | None = None) -> None:
-        """``auth``: fresh beacon keys for every vehicle (``keys_path``); the harness signs,
-        the daemons and simulated vehicles take only beacons that verify. ``listen``: the
+        """``auth``: ``ecdsa`` (the default: a fresh platoon, an authority and a key and
+        certificate per vehicle in ``pki_dir``), ``hmac`` (or True: fresh beacon keys,
+        ``keys_path``) or ``none`` (or False); the harness signs each vehicle's beacons, the
+        daemons and simulated vehicles take only beacons that verify. ``listen``: the
         harness's endpoint in peer mode (default: a free loopback port)."""
         import can
 
@@ -45,12 +47,31 @@ class LiveRig:
         self.workdir = workdir
         workdir.mkdir(parents=True, exist_ok=True)
         self.keys_path: Path | None = None
-        keys = None
-        if auth:
-            keys = {v: os.urandom(32) for v in range(1, cfg.world.n_vehicles + 1)}
+        self.pki_dir: Path | None = None
+        self.auth = {True: "hmac", False: "none"}.get(auth, auth)  # type: ignore[call-overload]
+        vehicles = range(1, cfg.world.n_vehicles + 1)
+        keys: RigKeys | dict[int, bytes] | None = None
+        if self.auth == "hmac":
+            keys = {v: os.urandom(32) for v in vehicles}
             self.keys_path = workdir / "beacon-keys.toml"
             write_keys(str(self.keys_path), keys)
             specs = [replace(s, beacon_keys=self.keys_path) for s in specs]
+        elif self.auth == "ecdsa":
+            from onboard.runtime.pki import (
+                AUTHORITY_FILE,
+                REVOCATION_FILE,
+                TrustStore,
+                load_signers,
+                make_platoon,
+            )
+
+            self.pki_dir = workdir / "pki"
+            make_platoon(self.pki_dir, vehicles)
+            keys = RigKeys(load_signers(self.pki_dir, vehicles), TrustStore.load(
+                self.pki_dir / AUTHORITY_FILE, [self.pki_dir], self.pki_dir / REVOCATION_FILE))
+            specs = [replace(s, pki=self.pki_dir) for s in specs]
+        elif self.auth != "none":
+            raise LiveError(f"auth {auth!r} is none of ecdsa, hmac and none")
         if router is None:
             self.endpoint = listen or f"tcp/127.0.0.1:{free_loopback_port()}"
             self.session = open_session(ZenohConfig(listen=(self.endpoint,)))

@@ -193,17 +193,18 @@ def test_three_daemons_through_a_router(tmp_path: Path) -> None:
 
 
 def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: Path) -> None:
-    """Authenticated beacons: an injector without the keys replaces vehicle 2's beacons to
-    vehicle 3 with forgeries the daemon refuses and counts (vehicle 3 loses its predecessor
-    and drives ACC for beacon loss); an insider that signs as vehicle 2 is accepted, and only
-    the detector and the game stand between it and the gap."""
+    """Signed beacons (the rig's default, ecdsa): an injector without vehicle 2's key
+    replaces its beacons to vehicle 3 with forgeries the daemon refuses and counts (vehicle
+    3 loses its predecessor and drives ACC for beacon loss); an insider that holds vehicle
+    2's key and certificate is accepted, and only the detector and the game stand between it
+    and the gap."""
     from onboard.core.messages import Reason
 
     cfg = short_world(300.0)
     procs: dict[str, subprocess.Popen[str]] = {}
     windows: dict[str, list[float]] = {}
-    with LiveRig(cfg, tmp_path, [DaemonSpec(3, defender="game")], auth=True) as rig:
-        assert rig.keys_path is not None
+    with LiveRig(cfg, tmp_path, [DaemonSpec(3, defender="game")]) as rig:
+        assert rig.pki_dir is not None and rig.auth == "ecdsa"
 
         def on_step(view: StepView) -> None:
             t = view.t_s
@@ -215,8 +216,8 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
                 procs["outsider"].terminate()
                 windows["outsider"].append(t)
             elif "insider" not in procs and t >= 10.0:
-                procs["insider"] = rig.start_injector(["--link", "2:3", "--keys",
-                                                       str(rig.keys_path), "offset",
+                procs["insider"] = rig.start_injector(["--link", "2:3", "--pki",
+                                                       str(rig.pki_dir), "offset",
                                                        "--speed-mps", "1.5"])
                 windows["insider"] = [t]
 

@@ -215,6 +215,8 @@ def test_every_key_is_settable(section: str, key: str, tp: Any, meta: dict[str, 
     if key in tls:  # the three go together
         for other in tls:
             raw["zenoh"].setdefault(other, "elsewhere")
+    if key == "beacon_keys":  # the hmac scheme's
+        raw["auth"]["scheme"] = "hmac"
     cfg = from_table(DaemonConfig, raw)
     got = _get(cfg, section, key)
     if isinstance(got, enum.Enum):
@@ -238,15 +240,33 @@ def test_the_defaults_are_written_once_and_round_trip() -> None:
         assert f"[{section}]" in text
 
 
+def _with_platoon(tmp: Path, shipped: Path) -> Path:
+    """A copy of a shipped config in ``tmp/configs`` with the platoon its [auth] names made
+    in ``tmp/pki`` as its comment says (onboard keys init and issue)."""
+    from onboard.runtime.cli import main
+
+    (tmp / "configs").mkdir()
+    text = shipped.read_text().replace('"../models/', f'"{ROOT}/models/')
+    copy = tmp / "configs" / shipped.name
+    copy.write_text(text)
+    assert main(["keys", "init", str(tmp / "pki"), "--platoon", "1"]) == 0
+    assert main(["keys", "issue", str(tmp / "pki"), "--vehicle", "1", "2", "3", "4"]) == 0
+    return copy
+
+
 def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[str],
-                                                daemon_toml: Any) -> None:
+                                                daemon_toml: Any, tmp_path: Path) -> None:
     from onboard.runtime.cli import main
 
     assert main(["config"]) == 0
     printed = capsys.readouterr().out
     assert parse(printed).cycle == CycleConfig()
-    assert main(["config", "--config", str(ROOT / "configs" / "vehicle3.toml")]) == 0
-    assert 'defender = "game"' in capsys.readouterr().out
+    shipped = ROOT / "configs" / "vehicle3.toml"  # as a user runs it: with its platoon
+    assert main(["config", "--config", str(shipped)]) == 2  # made beside the configs
+    assert 'onboard keys init' in capsys.readouterr().err
+    assert main(["config", "--config", str(_with_platoon(tmp_path, shipped))]) == 0
+    out = capsys.readouterr()
+    assert 'defender = "game"' in out.out and "ECDSA P-256" in out.err
     path = daemon_toml(realtime={"warm_us": 500.0}, can={"max_frames_per_cycle": 9})
     assert main(["config", "--config", str(path)]) == 0
     shown = parse(capsys.readouterr().out)
@@ -264,10 +284,10 @@ def test_onboard_config_checks_the_key_file(capsys: pytest.CaptureFixture[str],
     keys = tmp_path / "keys.toml"
     write_keys(str(keys), {1: bytes(16), 2: bytes(16)})
     path = tmp_path / "d.toml"
-    path.write_text('[auth]\nbeacon_keys = "keys.toml"\n')
+    path.write_text('[auth]\nscheme = "hmac"\nbeacon_keys = "keys.toml"\n')
     assert main(["config", "--config", str(path)]) == 0
     out = capsys.readouterr()
-    assert "2 senders, owner-only" in out.err and parse(out.out).auth.beacon_keys
+    assert "2 senders" in out.err and parse(out.out).auth.beacon_keys
     keys.chmod(0o644)
     assert main(["config", "--config", str(path)]) == 2
     assert "permissions 0644" in capsys.readouterr().err
@@ -324,8 +344,8 @@ def test_defaults_are_loopback_safe() -> None:
 def test_relative_paths_are_the_config_files(tmp_path: Path) -> None:
     (tmp_path / "keys.toml").write_text("")
     path = tmp_path / "d.toml"
-    path.write_text('[auth]\nbeacon_keys = "keys.toml"\n[recorder]\npath = "rec.jsonl"\n'
-                    '[zenoh]\nconfig_file = "z.json5"\n')
+    path.write_text('[auth]\nscheme = "hmac"\nbeacon_keys = "keys.toml"\n'
+                    '[recorder]\npath = "rec.jsonl"\n[zenoh]\nconfig_file = "z.json5"\n')
     cfg = load(path)
     assert cfg.auth.beacon_keys == str(tmp_path / "keys.toml")
     assert cfg.recorder.path == str(tmp_path / "rec.jsonl")

@@ -47,7 +47,8 @@ SAMPLES = {
     MODE: {"mode": 1, "reason": 5, "p_acc": 0.64, "score": 0.996, "p_attack": 0.52, "checks": 5,
            "checks_ext": 1},
     STATUS: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
-                "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450},
+                "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450,
+                "beacon_auth": 2},
 }
 
 

@@ -1,0 +1,111 @@
+"""``onboard keys``: the platoon's authority, its vehicles' keys and certificates, and the
+revocation list (onboard.runtime.pki).
+
+    onboard keys init pki --platoon 1          # authority.pem, authority.key, revoked.pem
+    onboard keys issue pki --vehicle 1 2 3 4   # vehicle-<v>.pem and vehicle-<v>.key each
+    onboard keys revoke pki --vehicle 2        # onto revoked.pem, signed again
+    onboard keys show pki                      # every file: whose, valid when, revoked?
+
+A vehicle gets its own ``vehicle-<v>.key`` and every ``.pem``; ``authority.key`` stays
+with the authority (whoever issues, off the vehicles).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from onboard.runtime.cliutil import positive_float
+
+
+def _vehicle_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a vehicle id") from None
+    if not 1 <= value <= 0xFFFF:
+        raise argparse.ArgumentTypeError(f"vehicle id {value} is not 1-65535")
+    return value
+
+
+def _platoon_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a platoon id") from None
+    if not 0 <= value <= 0xFFFF:
+        raise argparse.ArgumentTypeError(f"platoon id {value} is not 0-65535")
+    return value
+
+
+def add_parser(sub: Any) -> None:
+    k = sub.add_parser("keys", help="make and inspect the platoon's certificates (ECDSA "
+                       "P-256: an authority, a key and certificate per vehicle, a "
+                       "revocation list)", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ks = k.add_subparsers(dest="keys_command", required=True)
+    init = ks.add_parser("init", help="a new authority in DIR, with an empty revocation list")
+    init.add_argument("dir", type=Path)
+    init.add_argument("--platoon", type=_platoon_id, default=1, help="its platoon id")
+    init.add_argument("--days", type=positive_float, default=3650.0,
+                      help="how long the authority's certificate is valid")
+    init.add_argument("--force", action="store_true",
+                      help="replace an authority already there (its certificates stop "
+                      "verifying)")
+    init.set_defaults(func=_init)
+    issue = ks.add_parser("issue", help="a key and certificate for each vehicle named")
+    issue.add_argument("dir", type=Path)
+    issue.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True)
+    issue.add_argument("--days", type=positive_float, default=365.0,
+                       help="how long each certificate is valid (at most the authority's)")
+    issue.add_argument("--host", action="append", default=None, metavar="NAME",
+                       help="a DNS name or address it may serve TLS as (repeat; default "
+                       "localhost and 127.0.0.1)")
+    issue.set_defaults(func=_issue)
+    revoke = ks.add_parser("revoke", help="every certificate of a vehicle onto the "
+                           "revocation list")
+    revoke.add_argument("dir", type=Path)
+    revoke.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True)
+    revoke.set_defaults(func=_revoke)
+    show = ks.add_parser("show", help="what a certificate, key, revocation list or folder "
+                         "holds")
+    show.add_argument("path", type=Path)
+    show.set_defaults(func=_show)
+
+
+def _init(args: argparse.Namespace) -> int:
+    from onboard.runtime import pki
+
+    path = pki.init_authority(args.dir, args.platoon, args.days, args.force)
+    print(f"onboard keys: authority of platoon {args.platoon} in {path} (its key "
+          f"{args.dir / pki.AUTHORITY_KEY_FILE}, owner-only: keep it off the vehicles)")
+    return 0
+
+
+def _issue(args: argparse.Namespace) -> int:
+    from onboard.runtime import pki
+
+    hosts = args.host if args.host is not None else ("localhost", "127.0.0.1")
+    for vehicle in args.vehicle:
+        cert, key = pki.issue(args.dir, vehicle, args.days, hosts)
+        print(f"onboard keys: vehicle {vehicle}: {cert} and {key} (owner-only)")
+    return 0
+
+
+def _revoke(args: argparse.Namespace) -> int:
+    from onboard.runtime import pki
+
+    for vehicle in args.vehicle:
+        serials = pki.revoke(args.dir, vehicle)
+        print(f"onboard keys: vehicle {vehicle}: revoked "
+              f"{', '.join(f'{s:x}' for s in serials)} ({args.dir / pki.REVOCATION_FILE})")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from onboard.runtime import pki
+
+    for line in pki.describe(args.path):
+        print(line)
+    return 0
