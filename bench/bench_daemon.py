@@ -121,11 +121,19 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
                 out[key].append(json.loads(stats.read_text())["first_cycle_s"])
     out["no_peer"] = []
     with tempfile.TemporaryDirectory() as tmp:
+        # the shipped config as a user runs it: beside the platoon its [auth] names
+        from onboard.runtime.pki import make_platoon
+
+        root = Path(__file__).resolve().parents[1]
+        (Path(tmp) / "configs").mkdir()
+        shipped = Path(tmp) / "configs" / "vehicle3.toml"
+        shipped.write_text((root / "configs" / "vehicle3.toml").read_text().replace(
+            '"../models/', f'"{root}/models/'))
+        make_platoon(Path(tmp) / "pki", (1, 2, 3))
         for _ in range(starts):
             stats = Path(tmp) / "stats.json"
-            subprocess.run([sys.executable, "-m", "onboard", "run", "--config",
-                            str(Path(__file__).resolve().parents[1] / "configs" /
-                                "vehicle3.toml"), "--cycles", "5", "--stats-json", str(stats)],
+            subprocess.run([sys.executable, "-m", "onboard", "run", "--config", str(shipped),
+                            "--cycles", "5", "--stats-json", str(stats)],
                            check=True, capture_output=True)
             out["no_peer"].append(json.loads(stats.read_text())["first_cycle_s"])
     return out

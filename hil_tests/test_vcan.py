@@ -33,7 +33,8 @@ from onboard.runtime.can_codec import (
     CanCodec,
     FrameError,
 )
-from onboard.runtime.daemon_config import DaemonConfig
+from onboard.runtime.daemon_config import AuthConfig, AuthScheme, DaemonConfig
+from onboard.runtime.pki import auth_files, load_signers, make_platoon
 from onboard.runtime.resources import dbc_path
 from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
@@ -54,8 +55,12 @@ class VcanRig:
         self.bus = can.Bus(interface="socketcan", channel=channel)
         self.codec = CanCodec()
         self.db = cantools.database.load_file(str(dbc_path()), strict=True)
+        # signed beacons, as shipped: a throwaway platoon, vehicles 1 and 2 sign theirs
+        make_platoon(tmp / "pki", (1, 2, 3))
+        self.signers = load_signers(tmp / "pki", (1, 2))
         # the input time-outs stretched for the emulated guest (function, not timing)
         cfg = config_with(
+            auth=AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(tmp / "pki", 3)),
             zenoh={"connect": (f"tcp/127.0.0.1:{port}",)},
             can={"interface": "socketcan", "channel": channel},
             cycle=replace(DaemonConfig().cycle, validity=ValidityConfig(
@@ -87,7 +92,8 @@ class VcanRig:
             if self.beacons_on:
                 for sender in (1, 2):
                     self.publishers[sender].put(encode_beacon(Beacon(
-                        sender, k, now, 1000.0 + 0.2 * k + 6.0 * (2 - sender), SPEED, 0.0)))
+                        sender, k, now, 1000.0 + 0.2 * k + 6.0 * (2 - sender), SPEED, 0.0),
+                        self.signers[sender]))
             radar = self.codec.encode(RADAR, {"gap": 2.0 + rng.gauss(0, 0.1),
                                               "rel_speed": rng.gauss(0, 0.1), "status": 0}, k)
             ego = self.codec.encode(EGO, {"speed": SPEED, "accel": 0.0}, k)
@@ -172,6 +178,7 @@ def test_mode_frames_on_vcan0_reach_cacc(rig: VcanRig) -> None:
                  10 * SLOW)
     assert rig.bad_frames == 0
     assert rig.statuses and rig.statuses[-1]["model_loaded"] == 1
+    assert rig.statuses[-1]["beacon_auth"] == 2  # ECDSA: the beacons it took were signed
 
 
 def test_malformed_frame_rejected_and_counted(rig: VcanRig) -> None:

@@ -38,10 +38,10 @@ def load_credentials(auth: AuthConfig, platoon_id: int, vehicle_id: int,
     vehicle and platoon. KeyFileError (PkiError), one line, otherwise."""
     auth.check_complete()
     heard = sorted(set(heard))
-    if auth.scheme is AuthScheme.NONE:
+    if auth.scheme == AuthScheme.NONE:
         return Credentials(auth.scheme, None, None, None, None,
                            "beacons NOT authenticated ([auth] scheme = \"none\")")
-    if auth.scheme is AuthScheme.HMAC:
+    if auth.scheme == AuthScheme.HMAC:
         keys = load_keys(auth.beacon_keys)
         missing = [s for s in heard if s not in keys]
         if missing:

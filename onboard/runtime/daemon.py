@@ -163,7 +163,7 @@ class Daemon:
         watch = Monitor(time.time(), self.v2v.keys, self.cfg.can.channel)
         claim, every = self.claim, 10
 
-        unauthenticated = self.credentials.scheme is AuthScheme.NONE
+        unauthenticated = self.credentials.scheme == AuthScheme.NONE
         minute = round(60.0 / self.cycle_cfg.period_s)
 
         def monitor(state: CycleState, out: CycleOutputs, now_s: float) -> None:

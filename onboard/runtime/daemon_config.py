@@ -88,16 +88,16 @@ class AuthConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-        require(not self.beacon_keys or self.scheme is AuthScheme.HMAC,
+        require(not self.beacon_keys or self.scheme == AuthScheme.HMAC,
                 f'[auth] beacon_keys is the hmac scheme\'s: say scheme = "hmac" (scheme is '
                 f'"{self.scheme}")')
 
     def check_complete(self) -> None:
         """What a daemon needs of its scheme (a config file must say it; a dataclass built
         in code may leave it for later)."""
-        if self.scheme is AuthScheme.HMAC:
+        if self.scheme == AuthScheme.HMAC:
             require(bool(self.beacon_keys), '[auth] scheme = "hmac" needs beacon_keys')
-        elif self.scheme is AuthScheme.ECDSA:
+        elif self.scheme == AuthScheme.ECDSA:
             missing = [name for name in ("authority", "certificate", "private_key")
                        if not getattr(self, name)]
             require(not missing, f'[auth] scheme = "ecdsa" needs {", ".join(missing)}: make '

@@ -46,7 +46,7 @@ def add_parser(sub: Any) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     ks = k.add_subparsers(dest="keys_command", required=True)
     init = ks.add_parser("init", help="a new authority in DIR, with an empty revocation list")
-    init.add_argument("dir", type=Path)
+    init.add_argument("dir", type=Path, help="the platoon's folder (made if need be)")
     init.add_argument("--platoon", type=_platoon_id, default=1, help="its platoon id")
     init.add_argument("--days", type=positive_float, default=3650.0,
                       help="how long the authority's certificate is valid")
@@ -55,8 +55,9 @@ def add_parser(sub: Any) -> None:
                       "verifying)")
     init.set_defaults(func=_init)
     issue = ks.add_parser("issue", help="a key and certificate for each vehicle named")
-    issue.add_argument("dir", type=Path)
-    issue.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True)
+    issue.add_argument("dir", type=Path, help="the platoon's folder, with its authority")
+    issue.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True,
+                       help="the vehicle ids (1-65535)")
     issue.add_argument("--days", type=positive_float, default=365.0,
                        help="how long each certificate is valid (at most the authority's)")
     issue.add_argument("--host", action="append", default=None, metavar="NAME",
@@ -65,12 +66,13 @@ def add_parser(sub: Any) -> None:
     issue.set_defaults(func=_issue)
     revoke = ks.add_parser("revoke", help="every certificate of a vehicle onto the "
                            "revocation list")
-    revoke.add_argument("dir", type=Path)
-    revoke.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True)
+    revoke.add_argument("dir", type=Path, help="the platoon's folder, with its authority")
+    revoke.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True,
+                        help="the vehicle ids whose certificates are revoked")
     revoke.set_defaults(func=_revoke)
     show = ks.add_parser("show", help="what a certificate, key, revocation list or folder "
                          "holds")
-    show.add_argument("path", type=Path)
+    show.add_argument("path", type=Path, help="a .pem, .key or the platoon's folder")
     show.set_defaults(func=_show)
 
 

@@ -49,6 +49,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "injectors to connect to (default: a free port on 127.0.0.1, printed)")
     p.add_argument("--with-router", action="store_true",
                    help="start a router of our own on loopback and use it")
+    p.add_argument("--auth", choices=("ecdsa", "hmac", "none"), default="ecdsa",
+                   help="how the rig's beacons are authenticated: ecdsa (a throwaway platoon's "
+                   "certificates, as shipped), hmac (a shared key file) or none")
     p.add_argument("--can", choices=("auto", "zenoh", "vcan"), default="auto",
                    help="auto: vcan0 where present, else CAN frames over zenoh")
     p.add_argument("--timeouts", choices=("rig", "vehicle"), default="rig",
@@ -84,6 +87,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "127.0.0.1, printed)")
     lv.add_argument("--with-router", action="store_true",
                     help="start a router of our own on loopback; every session its client")
+    lv.add_argument("--auth", choices=("ecdsa", "hmac", "none"), default="ecdsa",
+                    help="how the rig's beacons are authenticated: ecdsa (a throwaway platoon's "
+                    "certificates, as shipped), hmac (a shared key file) or none")
     lv.add_argument("--router", metavar="ENDPOINT", help="every session a client of this "
                     "zenoh router")
     lv.add_argument("--can", choices=("auto", "zenoh", "vcan"), default="auto",
@@ -172,7 +178,7 @@ def demo_main(args: argparse.Namespace) -> int:
                          overrides=world_overrides(args), fallback=args.fallback,
                          can_log=_absolute(args.can_log),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
-                         router=router.endpoint if router else args.router)
+                         router=router.endpoint if router else args.router, auth=args.auth)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
             f"{onset:.0f} m driven; the run takes about a minute per defender")
         outs = run_demo(cfg, say, args.workdir)
@@ -248,7 +254,7 @@ def live_main(args: argparse.Namespace) -> int:
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
                             overrides=world_overrides(args), fallback=args.fallback,
-                            can_log=_absolute(args.can_log))
+                            can_log=_absolute(args.can_log), auth=args.auth)
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)
     except ZenohConfigError as err:

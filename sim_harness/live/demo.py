@@ -44,6 +44,7 @@ class DemoConfig:
     distance_m: float | None = None  # default: the scenario's
     model: Path = field(default_factory=model_path)
     router: str | None = None  # a zenoh router endpoint; None: peer-to-peer
+    auth: str = "ecdsa"  # the rig's beacons: ecdsa (a throwaway platoon), hmac or none
     can: str = "auto"  # auto (vcan if present), zenoh, vcan
     heartbeat_timeout_s: float = 0.3
     rig_timeouts: bool = True  # False: the daemon's vehicle time-outs (see RIG_VALIDITY)
@@ -121,13 +122,14 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
 
     def on_step(view: StepView) -> None:
         if attached["proc"] is None and view.distance_m[receiver - 1] >= cfg.attach_m:
+            insider = ", an insider: it signs with vehicle 2's key" if rig.auth != "none" else ""
             say(f"  t={view.t_s:5.1f} s: vehicle {receiver} at {view.distance_m[receiver - 1]:.0f}"
-                f" m driven, injector started (boiling frog from {onset_m:.0f} m)")
+                f" m driven, injector started (boiling frog from {onset_m:.0f} m{insider})")
             attached["proc"] = rig.start_injector(injector_args)
 
     rig = LiveRig(live_cfg, workdir / name, specs, router=cfg.router,
                   can_interface="zenoh" if channels is None else "socketcan",
-                  can_channels=channels, listen=cfg.listen)
+                  can_channels=channels, listen=cfg.listen, auth=cfg.auth)
     with rig:
         say(f"{name}: daemon{'s' if len(specs) > 1 else ''} of vehicle"
             f"{'s' if len(specs) > 1 else ''} {', '.join(map(str, cfg.defended))} started "

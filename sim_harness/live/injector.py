@@ -63,9 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keys", metavar="FILE",
                    help="beacon keys (an insider of an hmac platoon): tag what it sends as "
                    "the sender would; without, its beacons carry no valid tag")
-    p.add_argument("--pki", metavar="DIR",
+    p.add_argument("--certs", metavar="DIR",
                    help="the platoon's folder (an insider of an ecdsa platoon): sign what it "
-                   "sends with the sender's own key, vehicle-<sender>.key, and certificate")
+                   "sends with the sender's own key, vehicle-<sender>.key, and certificate; "
+                   "without, its beacons carry no valid signature")
     p.add_argument("--platoon", type=int_at_least(0), default=1, help="the platoon's id")
     p.add_argument("--link", default="2->3", help="SENDER->RECEIVER (default 2->3, the "
                    "paper's; 2:3 is read too)")
@@ -246,12 +247,12 @@ def main(argv: list[str] | None = None) -> int:
         keys: dict[int, Any] | None = None
         if args.keys is not None:
             keys = load_keys(args.keys)
-        elif args.pki is not None:
+        elif args.certs is not None:
             from pathlib import Path
 
             from onboard.runtime.pki import load_signers
 
-            keys = load_signers(Path(args.pki), (link[0],))
+            keys = load_signers(Path(args.certs), (link[0],))
         listen = tuple(args.listen or ())
         if args.mode == "peer" and not listen:
             listen = (f"tcp/127.0.0.1:{free_loopback_port()}",)

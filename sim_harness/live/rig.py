@@ -127,8 +127,23 @@ class LiveRig:
                               self.daemons.items())
             raise LiveError(f"{err}\n{tails}") from err
 
-    def start_injector(self, args: list[str], quiet: bool = True) -> subprocess.Popen[str]:
-        """``platoon-attack`` with these arguments (after --connect and --mode)."""
+    def insider_args(self) -> list[str]:
+        """What makes ``platoon-attack`` an insider of this rig's platoon: the platoon's
+        folder (it signs with the sender's own key) or the key file; none without auth."""
+        if self.pki_dir is not None:
+            return ["--certs", str(self.pki_dir)]
+        if self.keys_path is not None:
+            return ["--keys", str(self.keys_path)]
+        return []
+
+    def start_injector(self, args: list[str], quiet: bool = True, insider: bool = True
+                       ) -> subprocess.Popen[str]:
+        """``platoon-attack`` with these arguments (after --connect and --mode). ``insider``
+        (unless the arguments name credentials): it holds the sender's key, as the paper's
+        attacker must when beacons are signed; else it is an outsider, whose forgeries the
+        daemons refuse."""
+        if insider and not {"--certs", "--keys"} & set(args):
+            args = [*self.insider_args(), *args]
         cmd = [sys.executable, "-m", "sim_harness.live.injector", "--connect", self.endpoint,
                "--mode", self.transport_mode, *(["--quiet"] if quiet else []), *args]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -50,6 +50,7 @@ class SessionConfig:
     distance_m: float | None = None
     listen: str | None = None
     router: str | None = None
+    auth: str = "ecdsa"  # the rig's beacons: ecdsa (a throwaway platoon), hmac or none
     can: str = "auto"
     rig_timeouts: bool = True
     heartbeat_timeout_s: float = 0.3
@@ -301,7 +302,7 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
     rig = LiveRig(live_cfg, workdir, specs, router=cfg.router,
                   can_interface="zenoh" if channels is None else "socketcan",
-                  can_channels=channels, listen=cfg.listen)
+                  can_channels=channels, listen=cfg.listen, auth=cfg.auth)
     with rig:
         assert rig.world is not None
         world_ = rig.world
@@ -309,8 +310,10 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         say(f"platoon: {cfg.scenario}, zenoh at {rig.endpoint}"
             f"{' (a router: every session its client)' if client else ''}; daemons on "
             f"{', '.join(f'vehicle {v}' for v in cfg.defended)}")
+        insider = " ".join(rig.insider_args())  # vehicle 2's key: beacons are signed
         say(f"attack: platoon-attack --connect {rig.endpoint}"
-            f"{' --mode client' if client else ''} --link 2->3 boiling-frog")
+            f"{' --mode client' if client else ''}{' ' + insider if insider else ''} "
+            "--link 2->3 boiling-frog")
         for line in watch_lines(rig.endpoint, cfg.defended, channels, client):
             say(line)
 

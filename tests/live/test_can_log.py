@@ -43,7 +43,7 @@ def test_the_edge_logs_what_it_reads_and_sends_in_each_format(tmp_path: Path,
         edge.drain(float(k))
         edge.send_status({"state": 1, "deadline_miss": 0, "model_loaded": 1,
                           "beacons_fresh": 1, "radar_valid": 1, "deadline_misses": 0,
-                          "rejects": 0, "cycle_max": 100})
+                          "rejects": 0, "cycle_max": 100, "beacon_auth": 2})
     logger.stop()
     sensors.shutdown()
     daemon_side.shutdown()

@@ -252,7 +252,10 @@ def test_a_daemon_alone_says_what_it_does_and_what_it_misses(tmp_path: Path) -> 
                  f"V2V: zenoh peer, connect ['{nobody}']", "CAN: zenoh channel vehicle3",
                  "realtime: normal scheduler", "mode start -> FAULT (RADAR_INVALID)",
                  "no beacon (on platoon/1/v2v/1, platoon/1/v2v/2) for 1 s since start",
-                 "no radar frame (RADAR_TRACK on vehicle3) for 1 s since start"):
+                 "no radar frame (RADAR_TRACK on vehicle3) for 1 s since start",
+                 # unauthenticated, as its config says: said at start, and once a minute
+                 'auth: beacons NOT authenticated ([auth] scheme = "none")',
+                 'beacons are NOT authenticated ([auth] scheme = "none")'):
         assert line in said, (line, said)
 
 
@@ -290,6 +293,7 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
     # stale (see _mostly_cacc)
     assert set(out["rejects_by_reason"]) <= {"BEACON_STALE"}, out["rejects_by_reason"]
     assert isinstance(out["deadline_misses"], int)
+    assert out["auth"] == "ecdsa"  # as shipped: the feeder signs, every beacon verified
 
 
 PLACEMENT = """

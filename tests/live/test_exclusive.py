@@ -84,6 +84,7 @@ def test_with_keys_only_a_signed_token_is_believed(
     that is unsigned, badly signed or unparseable; one signed with the vehicle's key that
     started earlier still stops it."""
     from onboard.runtime.beacon_wire import write_keys
+    from onboard.runtime.daemon_config import AuthScheme
     from onboard.runtime.exclusive import Claim, claim_name, claim_tag
 
     keys = {v: bytes([v]) * 16 for v in (1, 2, 3)}
@@ -98,7 +99,7 @@ def test_with_keys_only_a_signed_token_is_believed(
         claim_name(older._replace(tag=claim_tag(keys[2], 1, 3, older))))]  # 2's key
     path = daemon_toml(zenoh={"connect": (endpoint,)},
                        can={"options": (("connect", loopback_endpoint()),)},
-                       auth={"beacon_keys": str(key_file)})
+                       auth={"scheme": AuthScheme.HMAC, "beacon_keys": str(key_file)})
     first = _start(path)
     try:
         time.sleep(2.5)

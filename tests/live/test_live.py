@@ -210,13 +210,13 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
             t = view.t_s
             if "outsider" not in procs and t >= 3.0:
                 procs["outsider"] = rig.start_injector(["--link", "2:3", "offset",
-                                                        "--speed-mps", "1.5"])
+                                                        "--speed-mps", "1.5"], insider=False)
                 windows["outsider"] = [t]
             elif "outsider" in procs and t >= 7.0 and len(windows["outsider"]) == 1:
                 procs["outsider"].terminate()
                 windows["outsider"].append(t)
             elif "insider" not in procs and t >= 10.0:
-                procs["insider"] = rig.start_injector(["--link", "2:3", "--pki",
+                procs["insider"] = rig.start_injector(["--link", "2:3", "--certs",
                                                        str(rig.pki_dir), "offset",
                                                        "--speed-mps", "1.5"])
                 windows["insider"] = [t]

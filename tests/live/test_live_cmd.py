@@ -36,8 +36,10 @@ def test_attach_by_hand_detach_and_ctrl_c(tmp_path: Path) -> None:
         assert proc.stderr is not None
         line = _read_until(proc.stderr, "attack: platoon-attack --connect ")
         endpoint = line.split("--connect ", 1)[1].split()[0]
+        certs = line.split("--certs ", 1)[1].split()[0]  # the line makes it an insider
         _read_until(proc.stderr, "t=")  # the platoon is driving
-        attack = subprocess.run([*ATTACK, "--connect", endpoint, "--link", "2:3",
+        attack = subprocess.run([*ATTACK, "--connect", endpoint, "--certs", certs,
+                                 "--link", "2:3",
                                  "--duration-s", "4", "--quiet", "offset", "--speed-mps",
                                  "2"], capture_output=True, text=True, timeout=60)
         assert attack.returncode == 0, attack.stdout + attack.stderr
