@@ -74,7 +74,9 @@ def run_main(args: argparse.Namespace) -> int:
     summary = {**profile.loop_summary(stats, daemon.state),
                "realtime": daemon.realtime.to_dict(),
                # other daemons' claim tokens not believed, by reason (onboard.runtime.exclusive)
-               "claims_ignored": dict(daemon.claim.ignored)}
+               "claims_ignored": dict(daemon.claim.ignored),
+               # misbehaviour reports published (onboard.runtime.misbehaviour)
+               "misbehaviour_reports": daemon.reporter.sent}
     if daemon.recorder is not None:
         summary["recorder"] = {"path": str(daemon.recorder.path),
                                "cycles": daemon.recorder.written,

@@ -24,6 +24,7 @@ from onboard.runtime.can_edge import CanEdge, open_bus, open_can_log
 from onboard.runtime.credentials import load_credentials
 from onboard.runtime.daemon_config import AuthScheme, DaemonConfig
 from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
+from onboard.runtime.misbehaviour import Reporter, report_key
 from onboard.runtime.monitor import Monitor
 from onboard.runtime.realtime import Realtime, apply_realtime
 from onboard.runtime.recorder import Recorder
@@ -116,6 +117,7 @@ class Daemon:
             self.v2v.close()
             raise
         self.can = CanEdge(self.bus, self.codec, cfg.can, self.can_log)
+        self.reporter = self._reporter()
         self.stop = threading.Event()
         t0 = time.time() + cfg.clock.offset_s  # on the cycle's clock (wall_clock)
         # the card's sha256 is the model's: OnnxScorer has checked them against each other
@@ -134,6 +136,18 @@ class Daemon:
         self.stall_s = 0.0
         self.cycle.inject = self._maybe_stall
         self.realtime = Realtime()
+
+    def _reporter(self) -> Reporter:
+        """Misbehaviour reports on the daemon's own key, signed as its vehicle."""
+        cyc, creds = self.cycle_cfg, self.credentials
+        self.v2v.keep_recent(cyc.predecessor_id)
+        session = self.v2v.source.session  # type: ignore[attr-defined]
+        publisher = session.declare_publisher(report_key(self.cfg.platoon_id, cyc.vehicle_id))
+        hmac_key = (creds.verifier.get(cyc.vehicle_id) if creds.scheme == AuthScheme.HMAC
+                    and isinstance(creds.verifier, dict) else None)
+        recent = self.v2v.recent[cyc.predecessor_id]
+        return Reporter(publisher, self.cfg.platoon_id, cyc.vehicle_id, cyc.predecessor_id,
+                        self.card.name, lambda: recent, creds.signer, hmac_key)
 
     @property
     def stats(self) -> LoopStats:
@@ -166,8 +180,11 @@ class Daemon:
         unauthenticated = self.credentials.scheme == AuthScheme.NONE
         minute = round(60.0 / self.cycle_cfg.period_s)
 
+        report = self.reporter.observe
+
         def monitor(state: CycleState, out: CycleOutputs, now_s: float) -> None:
             watch(state, out, now_s)
+            report(state, out, now_s)
             if state.cycle % every == 0:
                 claim.check()  # raises if an older daemon of this vehicle is out there
             if unauthenticated and state.cycle % minute == 1:

@@ -53,7 +53,8 @@ def beacon_key(platoon_id: int, sender_id: int, receiver_id: int = 0,
 
 def decode_payloads(payloads: list[bytes], keys: Verifier,
                     log: RateLimitedLog | None = None,
-                    senders: list[int | None] | None = None
+                    senders: list[int | None] | None = None,
+                    kept: dict[int, deque[bytes]] | None = None
                     ) -> tuple[list[Beacon], list[Reject]]:
     """Each payload becomes a beacon or exactly one reject (the edge's half of validity).
     ``senders``: per payload, the sender its key expression names (None: not known); a
@@ -72,6 +73,8 @@ def decode_payloads(payloads: list[bytes], keys: Verifier,
                                 "rejected", beacon.sender_id, want)
                 continue
             beacons.append(beacon)
+            if kept is not None and beacon.sender_id in kept:
+                kept[beacon.sender_id].append(payload)  # as it came: evidence for reports
         except BeaconAuthError as err:
             rejects.append(Reject.BEACON_UNAUTHENTICATED)
             if log is not None:
@@ -152,6 +155,12 @@ class V2VEdge:
         self._log = RateLimitedLog(log)
         self.last_payloads: list[bytes] = []
         self._last_senders: list[int | None] = []
+        # each sender's last decoded beacons as they came on the wire (misbehaviour
+        # reports carry them as evidence); senders are added by keep_recent
+        self.recent: dict[int, deque[bytes]] = {}
+
+    def keep_recent(self, sender: int, n: int = 5) -> None:
+        self.recent[sender] = deque(maxlen=n)
 
     @classmethod
     def over_zenoh(cls, cfg: ZenohConfig, platoon_id: int, senders: tuple[int, ...],
@@ -179,7 +188,8 @@ class V2VEdge:
             return (), []
         senders = [sender for sender, _ in taken]
         payloads = [payload for _, payload in taken]
-        beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log, senders)
+        beacons, rejects = decode_payloads(payloads, self.beacon_keys, self._log, senders,
+                                           self.recent or None)
         self.last_payloads, self._last_senders = payloads, senders
         return tuple(beacons), rejects
 

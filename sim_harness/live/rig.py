@@ -22,6 +22,7 @@ from types import TracebackType
 from typing import Any
 
 from onboard.runtime.beacon_wire import write_keys
+from onboard.runtime.misbehaviour import ReportError, report_key, verify_report
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from sim_harness.live.daemons import DaemonProcess, DaemonSpec, Transport
 from sim_harness.live.harness import LiveConfig, LiveError, LiveWorld, RigKeys
@@ -80,6 +81,12 @@ class LiveRig:
             self.endpoint = router
             self.session = open_session(ZenohConfig(mode="client", connect=(router,)))
             self.transport_mode = "client"
+        # the daemons' misbehaviour reports as they come, each verified as its reporter's
+        self.reports: list[dict[str, Any]] = []
+        self._verifier = None if keys is None else (keys.verifier if isinstance(keys, RigKeys)
+                                                    else keys)
+        self._report_sub = self.session.declare_subscriber(
+            report_key(cfg.platoon, "*"), self._on_report)
         self.daemons: dict[int, DaemonProcess] = {}
         self.retired: list[DaemonProcess] = []  # killed or replaced
         self.injectors: list[subprocess.Popen[str]] = []
@@ -135,6 +142,29 @@ class LiveRig:
         if self.keys_path is not None:
             return ["--keys", str(self.keys_path)]
         return []
+
+    def _on_report(self, sample: Any) -> None:
+        """On zenoh's thread: a report verified (or why not), appended whole."""
+        payload = sample.payload.to_bytes()
+        entry: dict[str, Any] = {"wall_s": time.time(), "key": str(sample.key_expr)}
+        try:
+            body = verify_report(payload, self._verifier)
+            obs = body.get("observation", {})
+            entry.update(verified=self._verifier is not None, reporter=body.get("reporter"),
+                         suspect=body.get("suspect"), generated_s=body.get("generated_s"),
+                         checks_failed=obs.get("checks_failed"),
+                         score=obs.get("detector", {}).get("score"),
+                         beacons=len(body.get("evidence", {}).get("beacons", [])))
+        except ReportError as err:
+            entry.update(verified=False, error=str(err))
+        self.reports.append(entry)
+
+    def write_reports(self, path: Path) -> Path:
+        """Every report so far, one JSON object a line."""
+        import json
+
+        path.write_text("".join(json.dumps(r) + "\n" for r in list(self.reports)))
+        return path
 
     def start_injector(self, args: list[str], quiet: bool = True, insider: bool = True
                        ) -> subprocess.Popen[str]:
@@ -196,5 +226,6 @@ class LiveRig:
             bus.shutdown()
         self.buses = {}
         if self.session is not None:
+            self._report_sub.undeclare()
             self.session.close()
             self.session = None

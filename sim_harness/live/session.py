@@ -326,12 +326,21 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
         view = View(world_, cfg.defended, view_out or sys.stdout, rich)
 
+        shown = {"reports": 0}
+
         def on_step(v: StepView) -> None:
             for vid, d in rig.daemons.items():
                 if not d.alive and not d.killed:
                     raise LiveError(f"the daemon of vehicle {vid} exited "
                                     f"(rc {d.proc.returncode}):\n{d.log_tail()}")
             view(v)
+            for r in rig.reports[shown["reports"]:]:  # each as it comes, once
+                shown["reports"] += 1
+                say(f"misbehaviour report at t={v.t_s:.1f} s: vehicle {r.get('reporter')} "
+                    f"suspects {r.get('suspect')} (checks failed: "
+                    f"{', '.join(r.get('checks_failed') or []) or 'none'}, detector score "
+                    f"{r.get('score') if r.get('score') is not None else '?'}), signature "
+                    f"{'verified' if r.get('verified') else r.get('error', 'not checked')}")
             if cfg.duration_s is not None and v.t_s >= cfg.duration_s:
                 why["stop"] = "duration"
                 world_.stop = True
@@ -345,7 +354,10 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         outcome = "collided" if result.collided else why["stop"]
         events = world_.medium.events
         stats = rig.stop_daemons()
+        reports = list(rig.reports)
+        rig.write_reports(workdir / "misbehaviour.jsonl")
     report = summary(result, stats, events, outcome)
+    report["misbehaviour_reports"] = reports  # also in the workdir's misbehaviour.jsonl
     if plot_dir is not None:
         from sim_harness.reporting.plots import _pyplot
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -208,6 +209,7 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
 
         def on_step(view: StepView) -> None:
             t = view.t_s
+            windows.setdefault("wall0", [time.time() - t])  # the run's t = 0 on the wall
             if "outsider" not in procs and t >= 3.0:
                 procs["outsider"] = rig.start_injector(["--link", "2:3", "offset",
                                                         "--speed-mps", "1.5"], insider=False)
@@ -223,6 +225,7 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
 
         result = rig.run(on_step)
         stats = rig.stop_daemons()[3]
+        reports = list(rig.reports)
     assert stats is not None
     assert stats["rejects_by_reason"].get("BEACON_UNAUTHENTICATED", 0) > 100, stats
     link = result.live.links[(2, 3)]
@@ -234,4 +237,10 @@ def test_outsider_without_keys_is_refused_insider_needs_the_detector(tmp_path: P
     ins = reason[t > windows["insider"][0] + 3.0]
     assert len(ins) > 100 and (ins & int(Reason.POLICY)).any()
     assert not (ins & int(Reason.BEACON_LOSS)).all()  # its beacons were taken
+    # vehicle 3 reported vehicle 2's misbehaviour, signed as itself, with vehicle 2's own
+    # signed beacons as the evidence; never while only an outsider was at work
+    assert reports and all(r["verified"] and r["reporter"] == 3 and r["suspect"] == 2
+                           for r in reports), reports
+    assert all(r["beacons"] >= 1 for r in reports) and stats["misbehaviour_reports"] >= 1
+    assert min(r["generated_s"] for r in reports) > windows["wall0"][0] + windows["insider"][0]
     assert not result.collided

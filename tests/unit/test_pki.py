@@ -236,3 +236,89 @@ def test_claims_are_signed_and_believed_as_the_vehicles_only(platoon: Path) -> N
     other = SignedClaims(signers[2], trust).tag(body)  # vehicle 2 speaking for 3
     assert not mine.verify(body, other)
     assert not mine.verify(body, "ab" * 72)
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def _detection() -> tuple:
+    """A cycle state and output as the core leaves them when the guard falls back for a
+    detection (the cycle core on hand-built inputs, a scorer that always reports)."""
+    from onboard.core.config import CycleConfig
+    from onboard.core.cycle import initial_state, step
+    from onboard.core.detector import DetectorOutput
+    from onboard.core.messages import CycleInputs, EgoSample, RadarSample
+
+    class Always:
+        def score(self, features: object, cycle: int) -> DetectorOutput:
+            return DetectorOutput(1.0, True)
+
+    cfg = CycleConfig()
+    state = initial_state(0.0)
+    out = None
+    for k in range(60):
+        t = k * 0.01
+        beacons = (Beacon(2, k + 1, t, 1000.0 + 25.0 * t, 25.0, 0.0),
+                   Beacon(1, k + 1, t, 1100.0 + 25.0 * t, 25.0, 0.0))
+        state, out = step(state, CycleInputs(t, beacons, RadarSample(2.0, 0.0, True, t),
+                                             EgoSample(25.0, 0.0, t)), cfg, Always())
+    return state, out
+
+
+def test_a_misbehaviour_report_is_signed_evidence(platoon: Path) -> None:
+    import json
+
+    from onboard.runtime.misbehaviour import (
+        Reporter,
+        ReportError,
+        is_detection,
+        sign_report,
+        verify_report,
+    )
+
+    signers = pki.load_signers(platoon, (2, 3))
+    evidence = [encode_beacon(_beacon(seq=s), signers[2]) for s in range(1, 9)]
+    sent: list[bytes] = []
+
+    class Publisher:
+        def put(self, payload: bytes) -> None:
+            sent.append(payload)
+
+    state, out = _detection()
+    assert is_detection(out)
+    reporter = Reporter(Publisher(), 1, 3, 2, "residual_cusum", lambda: evidence, signers[3])
+    assert reporter.observe(state, out, 100.0) is not None
+    assert reporter.observe(state, out, 100.5) is None  # one a second at most
+    assert reporter.observe(state, out, 101.0) is not None and reporter.sent == 2
+    trust = _trust(platoon)
+    body = verify_report(sent[0], trust)
+    assert body["reporter"] == 3 and body["suspect"] == 2 and body["platoon"] == 1
+    assert body["observation"]["detector"]["report"] is True
+    assert body["observation"]["mode"] != "CACC" and "POLICY" in body["observation"]["reasons"]
+    # the evidence: the suspect's last five beacons, still verifiable as vehicle 2's
+    assert len(body["evidence"]["beacons"]) == 5
+    for wire in body["evidence"]["beacons"]:
+        assert decode_beacon(bytes.fromhex(wire), trust).sender_id == 2
+    # any change to the body, or a signer that is not the reporter, is refused
+    envelope = json.loads(sent[0])
+    envelope["report"]["suspect"] = 1
+    with pytest.raises(ReportError, match="does not verify"):
+        verify_report(json.dumps(envelope).encode(), trust)
+    forged = json.loads(sign_report(body, signers[2]))  # vehicle 2 speaking as 3
+    with pytest.raises(ReportError, match="another vehicle's certificate"):
+        verify_report(json.dumps(forged).encode(), trust)
+    with pytest.raises(ReportError, match="not signed"):
+        verify_report(sign_report(body), trust)
+    for junk in (b"", b"{}", b"\xff" * 10, json.dumps({"report": 1}).encode()):
+        with pytest.raises(ReportError):
+            verify_report(junk, trust)
+
+
+def test_no_report_without_a_detection() -> None:
+    from onboard.runtime.misbehaviour import is_detection
+
+    _, out = _detection()
+    assert not is_detection(out._replace(mode=Mode.CACC))
+    calm = out._replace(detection=out.detection._replace(report=False),
+                        command=out.command._replace(checks=0))
+    assert not is_detection(calm)  # out of CACC with nothing to show: no one's fault
