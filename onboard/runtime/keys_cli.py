@@ -3,6 +3,7 @@ revocation list (onboard.runtime.pki).
 
     onboard keys init pki --platoon 1          # authority.pem, authority.key, revoked.pem
     onboard keys issue pki --vehicle 1 2 3 4   # vehicle-<v>.pem and vehicle-<v>.key each
+    onboard keys issue pki --node router       # router.pem, router.key: TLS only
     onboard keys revoke pki --vehicle 2        # onto revoked.pem, signed again
     onboard keys show pki                      # every file: whose, valid when, revoked?
 
@@ -56,8 +57,13 @@ def add_parser(sub: Any) -> None:
     init.set_defaults(func=_init)
     issue = ks.add_parser("issue", help="a key and certificate for each vehicle named")
     issue.add_argument("dir", type=Path, help="the platoon's folder, with its authority")
-    issue.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True,
-                       help="the vehicle ids (1-65535)")
+    who = issue.add_mutually_exclusive_group(required=True)
+    who.add_argument("--vehicle", type=_vehicle_id, nargs="+",
+                     help="the vehicle ids (1-65535): each signs its beacons and opens its "
+                     "zenoh sessions with its certificate")
+    who.add_argument("--node", nargs="+", metavar="NAME",
+                     help="nodes that are no vehicle (a router, a harness): TLS only, their "
+                     "name the common name a router's ACL matches")
     issue.add_argument("--days", type=positive_float, default=365.0,
                        help="how long each certificate is valid (at most the authority's)")
     issue.add_argument("--host", action="append", default=None, metavar="NAME",
@@ -89,9 +95,12 @@ def _issue(args: argparse.Namespace) -> int:
     from onboard.runtime import pki
 
     hosts = args.host if args.host is not None else ("localhost", "127.0.0.1")
-    for vehicle in args.vehicle:
+    for vehicle in args.vehicle or ():
         cert, key = pki.issue(args.dir, vehicle, args.days, hosts)
         print(f"onboard keys: vehicle {vehicle}: {cert} and {key} (owner-only)")
+    for node in args.node or ():
+        cert, key = pki.issue_node(args.dir, node, args.days, hosts)
+        print(f"onboard keys: node {node} (TLS only): {cert} and {key} (owner-only)")
     return 0
 
 

@@ -227,22 +227,46 @@ def _authority(folder: Path) -> tuple[Any, Any, int]:
     return cert, key, platoon
 
 
+_NODE = re.compile(r"[a-z][a-z0-9-]{0,62}")
+
+
 def issue(folder: Path, vehicle_id: int, days: float = 365.0,
           hosts: Iterable[str] = ("localhost", "127.0.0.1")) -> tuple[Path, Path]:
     """A new key pair for ``vehicle_id`` and its certificate, signed by the authority in
     ``folder``. ``hosts``: the DNS names and addresses it may serve TLS as (zenoh's
     listeners check them)."""
+    if not 1 <= vehicle_id <= MAX_SENDER_ID:
+        raise PkiError(f"vehicle id {vehicle_id} is not one of the wire's senders "
+                       f"(1-{MAX_SENDER_ID})")
+    return _issue(folder, vehicle_id, common_name(vehicle_id), days, hosts)
+
+
+def issue_node(folder: Path, name: str, days: float = 365.0,
+               hosts: Iterable[str] = ("localhost", "127.0.0.1")) -> tuple[Path, Path]:
+    """A TLS certificate for a node of the network that is no vehicle (a router, a
+    harness, a viewer): ``name`` is its common name and its files' name. It may open and
+    serve zenoh sessions, and signs no beacon (no beacon-signing usage, no vehicle URN)."""
+    if not _NODE.fullmatch(name) or name.startswith("vehicle-") or name in (
+            "authority", "revoked"):
+        raise PkiError(f"node name {name!r}: lower-case letters, digits and '-', not "
+                       "vehicle-N, authority or revoked")
+    return _issue(folder, None, name, days, hosts)
+
+
+def _issue(folder: Path, vehicle_id: int | None, name: str, days: float,
+           hosts: Iterable[str]) -> tuple[Path, Path]:
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
     x509 = _x509()
-    if not 1 <= vehicle_id <= MAX_SENDER_ID:
-        raise PkiError(f"vehicle id {vehicle_id} is not one of the wire's senders "
-                       f"(1-{MAX_SENDER_ID})")
     ca, ca_key, platoon = _authority(folder)
     key = ec.generate_private_key(ec.SECP256R1())
-    names: list[Any] = [x509.UniformResourceIdentifier(vehicle_urn(platoon, vehicle_id))]
+    names: list[Any] = ([] if vehicle_id is None else
+                        [x509.UniformResourceIdentifier(vehicle_urn(platoon, vehicle_id))])
+    usages = [ExtendedKeyUsageOID.CLIENT_AUTH, ExtendedKeyUsageOID.SERVER_AUTH]
+    if vehicle_id is not None:
+        usages.insert(0, x509.ObjectIdentifier(BEACON_SIGNING_OID))
     for host in hosts:
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(host)))
@@ -251,8 +275,7 @@ def issue(folder: Path, vehicle_id: int, days: float = 365.0,
     now = _now()
     not_after = min(now + datetime.timedelta(days=days), ca.not_valid_after_utc)
     cert = (x509.CertificateBuilder()
-            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME,
-                                                        common_name(vehicle_id)),
+            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name),
                                      x509.NameAttribute(NameOID.ORGANIZATION_NAME,
                                                         f"platoon-{platoon}")]))
             .issuer_name(ca.subject).public_key(key.public_key())
@@ -264,14 +287,12 @@ def issue(folder: Path, vehicle_id: int, days: float = 365.0,
                                          key_agreement=True, key_cert_sign=False,
                                          crl_sign=False, encipher_only=False,
                                          decipher_only=False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([
-                x509.ObjectIdentifier(BEACON_SIGNING_OID), ExtendedKeyUsageOID.CLIENT_AUTH,
-                ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
+            .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
             .add_extension(x509.SubjectAlternativeName(names), critical=False)
             .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(
                 ca.public_key()), critical=False)
             .sign(ca_key, hashes.SHA256()))
-    cert_path, key_path = folder / certificate_file(vehicle_id), folder / key_file(vehicle_id)
+    cert_path, key_path = folder / f"{name}.pem", folder / f"{name}.key"
     write_private(key_path, key.private_bytes(serialization.Encoding.PEM,
                                               serialization.PrivateFormat.PKCS8,
                                               serialization.NoEncryption()))
@@ -402,6 +423,13 @@ def _check_issued(cert: Any, authority: Any, path: Path) -> tuple[int, int]:
     return platoon, vehicle
 
 
+def _is_vehicles(cert: Any) -> bool:
+    try:
+        return _identity(cert)[1] is not None
+    except ValueError:
+        return False
+
+
 class TrustStore:
     """What a receiver believes: the authority, and the members' certificates it issued
     that are neither revoked nor expired."""
@@ -439,20 +467,24 @@ class TrustStore:
                            f"{platoon_id}'s")
         revoked = set() if not revocation else load_revocation(revocation, ca)
         now = time.time() if now_s is None else now_s
-        files: dict[Path, Path] = {}  # each file once, however it was named
-        for where in map(Path, certificates):
-            found = ([p for p in sorted(where.glob("*.pem"))
-                      if p.name not in (AUTHORITY_FILE, REVOCATION_FILE)]
-                     if where.is_dir() else [where])
-            for p in found:
-                files.setdefault(p.resolve(), p)
+        files: dict[Path, tuple[Path, bool]] = {}  # each file once, however named; and
+        for where in map(Path, certificates):       # whether a folder held it
+            if where.is_dir():
+                for p in sorted(where.glob("*.pem")):
+                    if p.name not in (AUTHORITY_FILE, REVOCATION_FILE):
+                        files.setdefault(p.resolve(), (p, True))
+            else:
+                files[where.resolve()] = (where, False)
         members: dict[int, list[Member]] = {}
         skipped: list[str] = []
         from cryptography.hazmat.primitives.serialization import Encoding
 
         not_believed: dict[tuple[int, bytes], str] = {}
-        for path in files.values():
+        for path, in_folder in files.values():
             cert = load_certificate(path)
+            if in_folder and not _is_vehicles(cert):
+                skipped.append(f"{path}: not a vehicle's (a node's TLS certificate)")
+                continue
             cert_platoon, vehicle_id = _check_issued(cert, ca, path)
             if cert_platoon != platoon:
                 raise PkiError(f"certificate {path}: platoon {cert_platoon}'s, the authority "
@@ -606,7 +638,7 @@ def describe(path: Path | str, revocation: Path | str | None = None) -> list[str
         who = (f"platoon {platoon} authority" if vehicle is None
                else f"vehicle {vehicle} of platoon {platoon}")
     except ValueError:
-        who = "not a platoon certificate"
+        who = "a node's TLS certificate (no vehicle: it signs no beacon)"
     status = ""
     if revocation is not None and vehicle is not None:
         try:

@@ -22,6 +22,8 @@ from onboard.runtime.zenoh_config import (
 )
 from tests.support.tls import make_pki
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def _tls(pki: dict[str, tuple[Path, Path]], node: str, ca: str = "ca", **kw: object
          ) -> ZenohConfig:
@@ -38,16 +40,18 @@ def _drain(edge: V2VEdge, want: int, timeout_s: float = 4.0) -> list[Beacon]:
     return got
 
 
-def test_beacons_pass_between_certified_nodes_only(tmp_path: Path) -> None:
+@pytest.mark.parametrize("protocol", ["tls", "quic"])
+def test_beacons_pass_between_certified_nodes_only(tmp_path: Path, protocol: str) -> None:
+    """On tls/ and quic/ endpoints alike (QUIC takes the same certificates)."""
     pki = make_pki(tmp_path / "pki", ("vehicle2", "vehicle3"))
     stranger = make_pki(tmp_path / "other", ("vehicle2",), authority="someone else")
-    endpoint = f"tls/localhost:{free_loopback_port()}"
+    endpoint = f"{protocol}/localhost:{free_loopback_port()}"
     edge = V2VEdge.over_zenoh(_tls(pki, "vehicle3", listen=(endpoint,)), 1, (1, 2),
                               receiver_id=3)
     try:
         genuine = open_session(_tls(pki, "vehicle2", connect=(endpoint,)))
         outsider = open_session(_tls(stranger, "vehicle2", connect=(endpoint,)))
-        plain = open_session(ZenohConfig(connect=(endpoint.replace("tls/", "tcp/"),)))
+        plain = open_session(ZenohConfig(connect=(endpoint.replace(f"{protocol}/", "tcp/"),)))
         pubs = [open_publisher(s, 1, 2) for s in (genuine, outsider, plain)]
         time.sleep(1.0)
         for k in range(1, 6):
@@ -94,3 +98,73 @@ def test_tls_files_are_checked_before_a_session_opens(tmp_path: Path) -> None:
         open_session(ZenohConfig(tls_root_ca=str(tmp_path / "missing.pem"),
                                  tls_certificate=str(pki["vehicle3"][0]),
                                  tls_private_key=str(pki["vehicle3"][1])))
+
+
+def test_the_routers_acl_goes_by_certificate_name(tmp_path: Path) -> None:
+    """configs/zenoh/router-tls-acl.json5 through the Python bindings' router, with the
+    platoon's own certificates (onboard keys): every member in by mutual TLS, vehicle N may
+    put only its own beacons and declare only its own daemon's token; a node of another
+    authority opens no session."""
+    import json
+
+    import zenoh
+
+    from onboard.runtime.pki import (
+        AUTHORITY_FILE,
+        TrustStore,
+        issue_node,
+        load_signers,
+        make_platoon,
+    )
+
+    folder = tmp_path / "pki"
+    make_platoon(folder, (1, 2, 3, 4))
+    issue_node(folder, "router")
+    make_platoon(tmp_path / "rogue", (2,))
+    endpoint = f"tls/localhost:{free_loopback_port()}"
+    conf = zenoh.Config.from_file(str(ROOT / "configs" / "zenoh" / "router-tls-acl.json5"))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    for key, name in (("root_ca_certificate", AUTHORITY_FILE), ("listen_certificate",
+                      "router.pem"), ("listen_private_key", "router.key")):
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(str(folder / name)))
+    router = zenoh.open(conf)
+
+    def member(v: int, where: Path = folder) -> ZenohConfig:
+        return ZenohConfig(mode="client", connect=(endpoint,),
+                           tls_root_ca=str(folder / AUTHORITY_FILE),
+                           tls_certificate=str(where / f"vehicle-{v}.pem"),
+                           tls_private_key=str(where / f"vehicle-{v}.key"))
+
+    trust = TrustStore.load(folder / AUTHORITY_FILE, [folder])
+    signers = load_signers(folder, (2, 4))
+    edge = V2VEdge.over_zenoh(member(3), 1, (1, 2), receiver_id=3, beacon_keys=trust)
+    watcher = open_session(member(3))
+    tokens: list[str] = []
+    watch = watcher.liveliness().declare_subscriber(
+        "platoon/1/daemon/3/*", lambda s: tokens.append(str(s.key_expr)))
+    two, four = open_session(member(2)), open_session(member(4))
+    pubs = [open_publisher(two, 1, 2), open_publisher(four, 1, 2)]
+    decls = []
+    try:
+        time.sleep(1.0)
+        for k in range(1, 6):
+            pubs[0].put(encode_beacon(Beacon(2, k, time.time(), 50.0, 25.0, 0.0), signers[2]))
+            pubs[1].put(encode_beacon(Beacon(2, 100 + k, time.time(), 50.0, 25.0, 0.0),
+                                      signers[4]))  # vehicle 4 on vehicle 2's key
+        decls.append(four.liveliness().declare_token("platoon/1/daemon/3/0-x-1"))
+        time.sleep(1.0)
+        got, rejects = edge.drain()
+        with pytest.raises(ZenohConfigError):  # another authority's vehicle 2
+            open_session(member(2, tmp_path / "rogue"))
+    finally:
+        for d in decls:
+            d.undeclare()
+        watch.undeclare()
+        for p in pubs:
+            p.undeclare()
+        for s in (two, four, watcher):
+            s.close()
+        edge.close()
+        router.close()
+    assert [b.seq for b in got] == [1, 2, 3, 4, 5] and rejects == []  # 4's never came
+    assert tokens == []  # vehicle 4 may not declare vehicle 3's daemon's token
