@@ -112,6 +112,11 @@ class Reject(IntEnum):
     CAN_NOT_DATA_FRAME = 21
     BEACON_WRONG_KEY = 22  # a beacon claiming a sender other than its key expression's
     BEACON_SEQ_JUMP = 23  # a sequence number further ahead of the link's than it can count
+    # SecOC-style authenticated frames ([can] secoc_keys): a secured frame whose MAC is
+    # missing or does not verify, or a MAC frame without its frame
+    CAN_UNAUTHENTICATED = 24
+    CAN_REPLAYED = 25  # its freshness value not newer than the stream's last
+    CAN_STALE = 26  # its freshness value older than the allowed age, or ahead of the skew
 
 
 N_REJECT_REASONS = len(Reject)
