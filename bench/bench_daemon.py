@@ -130,6 +130,9 @@ def startup(fifo: int, starts: int = 5) -> dict[str, list[float]]:
         shipped.write_text((root / "configs" / "vehicle3.toml").read_text().replace(
             '"../models/', f'"{root}/models/'))
         make_platoon(Path(tmp) / "pki", (1, 2, 3))
+        from onboard.runtime.secoc import write_secoc_keys
+
+        write_secoc_keys(str(Path(tmp) / "pki" / "can-keys.toml"))
         for _ in range(starts):
             stats = Path(tmp) / "stats.json"
             subprocess.run([sys.executable, "-m", "onboard", "run", "--config", str(shipped),

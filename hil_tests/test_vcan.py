@@ -36,6 +36,7 @@ from onboard.runtime.can_codec import (
 from onboard.runtime.daemon_config import AuthConfig, AuthScheme, DaemonConfig
 from onboard.runtime.pki import auth_files, load_signers, make_platoon
 from onboard.runtime.resources import dbc_path
+from onboard.runtime.secoc import SecOc, write_secoc_keys
 from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from tests.support.configs import config_with, write_config
@@ -58,11 +59,16 @@ class VcanRig:
         # signed beacons, as shipped: a throwaway platoon, vehicles 1 and 2 sign theirs
         make_platoon(tmp / "pki", (1, 2, 3))
         self.signers = load_signers(tmp / "pki", (1, 2))
+        # and authenticated CAN frames: each sensor frame and mode command with its MAC frame
+        can_keys = write_secoc_keys(str(tmp / "can-keys.toml"))
+        self.secoc = SecOc(can_keys, self.codec, max_age_s=min(0.05 * SLOW, 2.0))
         # the input time-outs stretched for the emulated guest (function, not timing)
         cfg = config_with(
             auth=AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(tmp / "pki", 3)),
             zenoh={"connect": (f"tcp/127.0.0.1:{port}",)},
-            can={"interface": "socketcan", "channel": channel},
+            can={"interface": "socketcan", "channel": channel,
+                 "secoc_keys": str(tmp / "can-keys.toml"),
+                 "secoc_max_age_s": min(0.05 * SLOW, 2.0)},
             cycle=replace(DaemonConfig().cycle, validity=ValidityConfig(
                 beacon_timeout_intervals=min(10.0 * SLOW, 200.0),
                 radar_timeout_s=min(0.05 * SLOW, 2.0),
@@ -100,17 +106,31 @@ class VcanRig:
             # the predecessor's front at 1000 + 0.2 k, 4 m long, 2 m ahead of us
             here = self.codec.encode(POSITION, {"position": 1000.0 + 0.2 * k - 6.0}, k)
             ids = self.codec.ids
-            self.bus.send(can.Message(arbitration_id=ids.radar, data=radar, is_extended_id=False))
-            self.bus.send(can.Message(arbitration_id=ids.position, data=here,
-                                      is_extended_id=False))
-            self.bus.send(can.Message(arbitration_id=ids.ego, data=ego, is_extended_id=False))
+            for frame_id, data in ((ids.radar, radar), (ids.position, here), (ids.ego, ego)):
+                auth_id, auth = self.secoc.protect(frame_id, data)
+                self.bus.send(can.Message(arbitration_id=frame_id, data=data,
+                                          is_extended_id=False))
+                self.bus.send(can.Message(arbitration_id=auth_id, data=auth,
+                                          is_extended_id=False))
             time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
 
     def _read(self) -> None:
         while not self.stop.is_set():
             msg = self.bus.recv(timeout=0.1)
-            if msg is None or msg.arbitration_id not in (self.codec.ids.mode,
-                                                         self.codec.ids.status):
+            if msg is None:
+                continue
+            if msg.arbitration_id in self.secoc.data_of:  # a mode command's MAC frame
+                taken = self.secoc.check(msg.arbitration_id, bytes(msg.data))
+                if not isinstance(taken, tuple):
+                    with self.lock:
+                        self.bad_frames += 1
+                    continue
+                msg = can.Message(arbitration_id=taken[0], data=taken[1],
+                                  is_extended_id=False)
+            elif msg.arbitration_id == self.codec.ids.mode:
+                self.secoc.hold(msg.arbitration_id, bytes(msg.data))  # obeyed with its MAC
+                continue
+            elif msg.arbitration_id != self.codec.ids.status:
                 continue
             try:
                 decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
@@ -179,6 +199,7 @@ def test_mode_frames_on_vcan0_reach_cacc(rig: VcanRig) -> None:
     assert rig.bad_frames == 0
     assert rig.statuses and rig.statuses[-1]["model_loaded"] == 1
     assert rig.statuses[-1]["beacon_auth"] == 2  # ECDSA: the beacons it took were signed
+    assert rig.statuses[-1]["can_auth"] == 1  # and its CAN frames authenticated (SecOC)
 
 
 def test_malformed_frame_rejected_and_counted(rig: VcanRig) -> None:

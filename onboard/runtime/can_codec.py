@@ -150,6 +150,9 @@ class CanCodec:
         self.ids = FrameIds(*(names[n].frame_id for n in (RADAR, EGO, MODE, STATUS)),
                             names[POSITION].frame_id if POSITION in names else NO_FRAME)
         self._by_name = {n: m.frame_id for n, m in names.items()}
+        # SecOC-style MAC frames (<NAME>_AUTH): no counter or checksum of their own
+        self._authenticators = frozenset(m.frame_id for m in self.db.messages
+                                         if m.name.endswith("_AUTH"))
         try:
             self._compiled = {i: CompiledMessage(m) for i, m in self._messages.items()}
         except ValueError as err:
@@ -213,6 +216,9 @@ class CanCodec:
         if len(data) != message.length:
             raise FrameError(Reject.CAN_BAD_LENGTH, f"{message.name}: {len(data)} bytes, "
                              f"expected {message.length}")
+        if frame_id in self._authenticators:  # no counter, no CRC: read by onboard.runtime
+            raise FrameError(Reject.CAN_UNAUTHENTICATED,  # .secoc with the frame before it
+                             f"{message.name}: an authenticator, not a data frame")
         if data[7] != frame_checksum(frame_id, data):
             raise FrameError(Reject.CAN_BAD_CHECKSUM, f"{message.name}: bad checksum")
         compiled = self._compiled[frame_id]

@@ -20,6 +20,7 @@ from onboard.runtime.can_codec import (
     stream_update,
 )
 from onboard.runtime.ratelog import RateLimitedLog
+from onboard.runtime.secoc import SecOc
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +44,14 @@ class CanConfig:
     bitrate: int = spec(500_000, ge=1, le=10_000_000, doc="bit/s, for interfaces that take one")
     dbc: str = spec("", doc="a DBC file; empty: the shipped dbc/platoon_vehicle.dbc")
     max_frames_per_cycle: int = spec(64, ge=1, le=100_000, doc="frames drained a cycle at most")
+    secoc_keys: str = spec("", doc="a TOML file of [keys] RADAR/EGO/GUARD = hex AES-128 key "
+                           "(0600): RADAR_TRACK, EGO_STATE, EGO_POSITION and GUARD_MODE each "
+                           "followed by its _AUTH frame, verified (onboard.runtime.secoc); "
+                           "empty: CRC and counter only, said on GUARD_STATUS")
+    secoc_max_age_s: float = spec(0.1, gt=0, le=10, doc="an authenticated frame's freshness "
+                                  "value may be this old when it is read")
+    secoc_skew_s: float = spec(0.05, ge=0, le=10, doc="and this far ahead of the reader's "
+                               "clock (the vehicle's time base)")
     options: Table = spec((), doc="keyword arguments of the interface, e.g. "
                           '{ connect = ["tcp/127.0.0.1:7448"] }')
 
@@ -104,15 +113,23 @@ def mode_values(command: ModeCommand) -> dict[str, float]:
 class CanEdge:
     """Decodes the radar and ego frames; builds and sends the daemon's frames."""
 
-    def __init__(self, bus: Any, codec: CanCodec, cfg: CanConfig, logger: Any = None) -> None:
+    def __init__(self, bus: Any, codec: CanCodec, cfg: CanConfig, logger: Any = None,
+                 secoc: SecOc | None = None) -> None:
         """``logger``: a python-can listener (``can.Logger``) that gets every frame read
-        (rx) and every frame sent (tx, ``is_rx`` False), or None."""
+        (rx) and every frame sent (tx, ``is_rx`` False), or None. ``secoc``: the secured
+        frames' keys (the inputs are taken only with a MAC frame that verifies, the mode
+        frame is sent with one), or None: counter-only."""
         self.bus = bus
         self.logger = logger
         self.codec = codec
         self.cfg = cfg
         self.ids = codec.ids
-        self._own = (codec.ids.mode, codec.ids.status)
+        self.secoc = secoc
+        auth_ids = {m.frame_id for m in codec.db.messages if m.name.endswith("_AUTH")}
+        self._auth_ids = frozenset(auth_ids)
+        self._secured = frozenset(() if secoc is None else secoc.auth_of)
+        own_auth = set() if secoc is None else {secoc.auth_of[codec.ids.mode]}
+        self._own = frozenset((codec.ids.mode, codec.ids.status, *own_auth))
         self._radar_ok = codec.radar_ok
         self.radar_stream: StreamState = NEW_STREAM
         self.ego_stream: StreamState = NEW_STREAM
@@ -147,8 +164,10 @@ class CanEdge:
         remote or error frame a CAN_NOT_DATA_FRAME one, whatever its id."""
         radar: RadarSample | None = None
         ego: EgoSample | None = None
-        rejects: list[Reject] = []
+        secoc = self.secoc
+        rejects: list[Reject] = [] if secoc is None else secoc.expire()
         radar_id, ego_id, position_id = self.ids.radar, self.ids.ego, self.ids.position
+        auth_ids, secured = self._auth_ids, self._secured
         for _ in range(self.cfg.max_frames_per_cycle):
             try:
                 msg = self.bus.recv(timeout=0.0)
@@ -174,9 +193,26 @@ class CanEdge:
                 self._log.warning("own-id", "CAN frame 0x%X with this daemon's own id from "
                                   "another node", msg.arbitration_id)
                 continue
-            data = bytes(msg.data)
+            frame_id, data = msg.arbitration_id, bytes(msg.data)
+            if frame_id in auth_ids:
+                if secoc is None:
+                    continue  # a secured sender's authenticators: counter-only reads past
+                taken = secoc.check(frame_id, data)
+                if isinstance(taken, Reject):
+                    rejects.append(taken)
+                    self._log.warning(taken.name, "CAN frame 0x%X refused: %s (SecOC)",
+                                      secoc.data_of[frame_id], taken.name)
+                    continue
+                frame_id, data = taken  # the secured frame it authenticates, verified
+            elif frame_id in secured:
+                held = secoc.hold(frame_id, data)  # type: ignore[union-attr]
+                if held is not None:
+                    rejects.append(held)
+                    self._log.warning(held.name, "CAN frame 0x%X without its MAC frame",
+                                      frame_id)
+                continue
             try:
-                decoded = self.codec.decode(msg.arbitration_id, data)
+                decoded = self.codec.decode(frame_id, data)
             except FrameError as err:
                 rejects.append(err.reason)
                 self._log.warning(err.reason.name, "CAN frame rejected: %s", err)
@@ -225,17 +261,22 @@ class CanEdge:
         return self._position[0]
 
     def send_mode(self, command: ModeCommand) -> None:
-        self._send(self.ids.mode, mode_values(command), self._mode_counter)
+        data = self._send(self.ids.mode, self.codec.encode(self.ids.mode, mode_values(command),
+                                                           self._mode_counter))
         self._mode_counter = (self._mode_counter + 1) % COUNTER_MODULO
+        if self.secoc is not None and data is not None:
+            self._send(*self.secoc.protect(self.ids.mode, data))
 
     def send_status(self, values: dict[str, float]) -> None:
-        self._send(self.ids.status, values, self._status_counter)
+        values = {**values, "can_auth": 0 if self.secoc is None else 1}
+        self._send(self.ids.status, self.codec.encode(self.ids.status, values,
+                                                      self._status_counter))
         self._status_counter = (self._status_counter + 1) % COUNTER_MODULO
 
-    def _send(self, frame_id: int, values: dict[str, float], counter: int) -> None:
+    def _send(self, frame_id: int, data: bytes) -> bytes | None:
+        """The frame on the bus (and the log); None where the bus refused it."""
         import can
 
-        data = self.codec.encode(frame_id, values, counter)
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
         try:
             self.bus.send(msg)
@@ -245,3 +286,5 @@ class CanEdge:
                 self.logger(msg)
         except can.CanError as err:
             self._log.warning(f"send{frame_id}", "CAN send 0x%X failed: %s", frame_id, err)
+            return None
+        return data

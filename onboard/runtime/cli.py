@@ -103,6 +103,16 @@ def config_main(args: argparse.Namespace) -> int:
 
         creds = load_credentials(cfg.auth, cfg.platoon_id, cfg.cycle.vehicle_id,
                                  (cfg.cycle.predecessor_id, cfg.cycle.leader_id))
+        if cfg.can.secoc_keys:
+            from onboard.runtime.can_codec import CanCodec
+            from onboard.runtime.secoc import SecOc, load_secoc_keys
+
+            SecOc(load_secoc_keys(cfg.can.secoc_keys), CanCodec(cfg.can.dbc or None))
+            print(f"onboard: CAN: authenticated frames, keys {cfg.can.secoc_keys} (owner-only, "
+                  "RADAR, EGO and GUARD)", file=sys.stderr)
+        else:
+            print("onboard: CAN: frames NOT authenticated (CRC and counter only)",
+                  file=sys.stderr)
         print(f"onboard: auth: {creds.summary}; every sender heard has "
               f"{'a key' if creds.scheme == 'hmac' else 'a certificate'}"
               if creds.scheme != "none" else f"onboard: auth: {creds.summary}",

@@ -30,6 +30,7 @@ from onboard.runtime.realtime import Realtime, apply_realtime
 from onboard.runtime.recorder import Recorder
 from onboard.runtime.scheduler import Clock, MonotonicClock, RateKeeper
 from onboard.runtime.scorers import open_scorer
+from onboard.runtime.secoc import SecOc, load_secoc_keys
 from onboard.runtime.tick import BusEdges, Cycle, LoopStats
 from onboard.runtime.v2v_edge import V2VEdge
 
@@ -116,7 +117,10 @@ class Daemon:
             self.bus.shutdown()
             self.v2v.close()
             raise
-        self.can = CanEdge(self.bus, self.codec, cfg.can, self.can_log)
+        secoc = (SecOc(load_secoc_keys(cfg.can.secoc_keys), self.codec,
+                       cfg.can.secoc_max_age_s, cfg.can.secoc_skew_s)
+                 if cfg.can.secoc_keys else None)
+        self.can = CanEdge(self.bus, self.codec, cfg.can, self.can_log, secoc)
         self.reporter = self._reporter()
         self.stop = threading.Event()
         t0 = time.time() + cfg.clock.offset_s  # on the cycle's clock (wall_clock)
@@ -226,9 +230,12 @@ class Daemon:
                  list(z.connect) or "nothing", list(z.listen) or "nothing",
                  f", config {z.config_file}" if z.config_file else "", ", ".join(self.v2v.keys))
         log.info("auth: %s", self.credentials.summary)
-        log.info("CAN: %s channel %s%s, DBC %s", cfg.can.interface, cfg.can.channel,
+        log.info("CAN: %s channel %s%s, DBC %s; %s", cfg.can.interface, cfg.can.channel,
                  f" {dict(cfg.can.options)}" if cfg.can.options else "",
-                 cfg.can.dbc or "shipped")
+                 cfg.can.dbc or "shipped",
+                 f"frames authenticated (SecOC-style CMAC, keys {cfg.can.secoc_keys})"
+                 if cfg.can.secoc_keys else "frames NOT authenticated (CRC and counter only: "
+                 "[can] secoc_keys is empty)")
         log.info("realtime: %s, %s, memory %s%s", "SCHED_FIFO" if rt.sched_fifo else
                  "normal scheduler", f"loop on CPU {rt.loop_cpu}" if rt.loop_cpu is not None
                  else "not pinned", "locked" if rt.memory_locked else "not locked",

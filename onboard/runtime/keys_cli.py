@@ -6,6 +6,7 @@ revocation list (onboard.runtime.pki).
     onboard keys issue pki --node router       # router.pem, router.key: TLS only
     onboard keys revoke pki --vehicle 2        # onto revoked.pem, signed again
     onboard keys show pki                      # every file: whose, valid when, revoked?
+    onboard keys can pki/can-keys.toml         # the CAN bus's keys ([can] secoc_keys)
 
 A vehicle gets its own ``vehicle-<v>.key`` and every ``.pem``; ``authority.key`` stays
 with the authority (whoever issues, off the vehicles).
@@ -76,6 +77,10 @@ def add_parser(sub: Any) -> None:
     revoke.add_argument("--vehicle", type=_vehicle_id, nargs="+", required=True,
                         help="the vehicle ids whose certificates are revoked")
     revoke.set_defaults(func=_revoke)
+    cankeys = ks.add_parser("can", help="fresh AES-128 keys for the CAN bus's authenticated "
+                            "frames (RADAR, EGO, GUARD; [can] secoc_keys), owner-only")
+    cankeys.add_argument("file", type=Path, help="the key file to write (refused if it exists)")
+    cankeys.set_defaults(func=_can)
     show = ks.add_parser("show", help="what a certificate, key, revocation list or folder "
                          "holds")
     show.add_argument("path", type=Path, help="a .pem, .key or the platoon's folder")
@@ -111,6 +116,20 @@ def _revoke(args: argparse.Namespace) -> int:
         serials = pki.revoke(args.dir, vehicle)
         print(f"onboard keys: vehicle {vehicle}: revoked "
               f"{', '.join(f'{s:x}' for s in serials)} ({args.dir / pki.REVOCATION_FILE})")
+    return 0
+
+
+def _can(args: argparse.Namespace) -> int:
+    from onboard.runtime.pki import PkiError
+    from onboard.runtime.secoc import write_secoc_keys
+
+    if args.file.exists():
+        raise PkiError(f"{args.file} exists: every node of the bus holds these keys; remove it "
+                       "first to make new ones")
+    args.file.parent.mkdir(parents=True, exist_ok=True)
+    write_secoc_keys(str(args.file))
+    print(f"onboard keys: CAN keys for RADAR, EGO and GUARD in {args.file} (owner-only; every "
+          "node of the vehicle's bus gets a copy)")
     return 0
 
 

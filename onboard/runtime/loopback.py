@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
                         "platoon folder (onboard keys; ecdsa)")
     parser.add_argument("--keys", help="tag each sender's beacons with its key from this "
                         "key file (hmac)")
+    parser.add_argument("--can-keys", help="send each sensor frame with its MAC frame, under "
+                        "the keys of this file (SecOC-style)")
     args = parser.parse_args(argv)
     stop = stop_on_signals()
     rng = random.Random(args.seed)
@@ -55,6 +57,17 @@ def main(argv: list[str] | None = None) -> int:
         signers.update({s: keys[s] for s in senders})
     bus = can.Bus(interface="zenoh", channel=args.channel, connect=[args.can_connect])
     codec = CanCodec()
+    secoc = None
+    if args.can_keys:
+        from onboard.runtime.secoc import SecOc, load_secoc_keys
+
+        secoc = SecOc(load_secoc_keys(args.can_keys), codec)
+
+    def send(frame_id: int, data: bytes) -> None:
+        bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        if secoc is not None:
+            auth_id, auth = secoc.protect(frame_id, data)
+            bus.send(can.Message(arbitration_id=auth_id, data=auth, is_extended_id=False))
     period_ns = 10_000_000
     start = time.monotonic_ns()
     k = 0
@@ -74,10 +87,9 @@ def main(argv: list[str] | None = None) -> int:
             # behind the predecessor (4 m long, front at +6 m) by the radar's gap
             here = codec.encode(POSITION, {"position": 1000.0 + SPEED_MPS * k * 0.01
                                            + 6.0 - 4.0 - GAP_M}, k)
-            bus.send(can.Message(arbitration_id=codec.ids.radar, data=radar, is_extended_id=False))
-            bus.send(can.Message(arbitration_id=codec.ids.position, data=here,
-                                 is_extended_id=False))
-            bus.send(can.Message(arbitration_id=codec.ids.ego, data=ego, is_extended_id=False))
+            send(codec.ids.radar, radar)
+            send(codec.ids.position, here)
+            send(codec.ids.ego, ego)
             k += 1
     finally:
         bus.shutdown()

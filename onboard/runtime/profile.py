@@ -42,7 +42,8 @@ def add_parser(sub: Any) -> None:
                    f"(default {DEFAULT_MODEL_NAME})")
     p.add_argument("--auth", choices=("ecdsa", "hmac", "none"), default="ecdsa",
                    help="how the loopback feeder's beacons are authenticated (a throwaway "
-                   "platoon's certificates, or key file), as the daemon verifies them")
+                   "platoon's certificates, or key file), as the daemon verifies them; "
+                   "unless none, its CAN frames too (SecOC-style MAC frames)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
     p.set_defaults(func=profile_main)
@@ -74,37 +75,45 @@ def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
 
 
 def loopback_config(model: str, v2v_port: int, can_port: int, realtime: Any,
-                    auth: Any = None) -> Any:
+                    auth: Any = None, secoc_keys: str = "") -> Any:
     """Vehicle 3's daemon listening on two loopback ports, for the feeder to connect to.
-    ``auth``: its [auth] (default: none, said)."""
+    ``auth``: its [auth] (default: none, said); ``secoc_keys``: its CAN keys (default:
+    counter-only)."""
     from onboard.runtime.can_edge import CanConfig
     from onboard.runtime.daemon_config import AuthConfig, AuthScheme, DaemonConfig, V2VConfig, parse
 
     cfg = DaemonConfig(model=model, zenoh=V2VConfig(listen=(f"tcp/127.0.0.1:{v2v_port}",)),
                        can=CanConfig(interface="zenoh", channel="vehicle3", options=(
-                           ("listen", (f"tcp/127.0.0.1:{can_port}",)),)),
+                           ("listen", (f"tcp/127.0.0.1:{can_port}",)),),
+                           secoc_keys=secoc_keys),
                        realtime=realtime, auth=auth or AuthConfig(scheme=AuthScheme.NONE))
     return parse(to_toml(cfg))  # as a user's file would be: resolved, checked, kept
 
 
-def throwaway_auth(scheme: str, folder: Path) -> tuple[Any, list[str]]:
-    """A throwaway platoon's credentials in ``folder`` for vehicle 3's daemon and the
-    feeder's flags that sign (or tag) vehicles 1 and 2's beacons alike."""
+def throwaway_auth(scheme: str, folder: Path) -> tuple[Any, str, list[str]]:
+    """A throwaway platoon's credentials in ``folder`` for vehicle 3's daemon (its [auth],
+    its CAN keys: authenticated frames unless ``none``) and the feeder's flags that sign (or
+    tag) vehicles 1 and 2's beacons and authenticate the sensor frames alike."""
     from onboard.runtime.daemon_config import AuthConfig, AuthScheme
 
+    if scheme == "none":
+        return AuthConfig(scheme=AuthScheme.NONE), "", []
+    from onboard.runtime.secoc import write_secoc_keys
+
+    can_keys = folder / "can-keys.toml"
+    write_secoc_keys(str(can_keys))
     if scheme == "ecdsa":
         from onboard.runtime.pki import auth_files, make_platoon
 
         make_platoon(folder, (1, 2, 3))
-        return (AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(folder, 3)),
-                ["--pki", str(folder)])
-    if scheme == "hmac":
-        from onboard.runtime.beacon_wire import write_keys
+        return (AuthConfig(scheme=AuthScheme.ECDSA, **auth_files(folder, 3)), str(can_keys),
+                ["--pki", str(folder), "--can-keys", str(can_keys)])
+    from onboard.runtime.beacon_wire import write_keys
 
-        keys = folder / "beacon-keys.toml"
-        write_keys(str(keys), {v: os.urandom(32) for v in (1, 2, 3)})
-        return AuthConfig(scheme=AuthScheme.HMAC, beacon_keys=str(keys)), ["--keys", str(keys)]
-    return AuthConfig(scheme=AuthScheme.NONE), []
+    keys = folder / "beacon-keys.toml"
+    write_keys(str(keys), {v: os.urandom(32) for v in (1, 2, 3)})
+    return (AuthConfig(scheme=AuthScheme.HMAC, beacon_keys=str(keys)), str(can_keys),
+            ["--keys", str(keys), "--can-keys", str(can_keys)])
 
 
 def profile_main(args: argparse.Namespace) -> int:
@@ -130,8 +139,8 @@ def profile_main(args: argparse.Namespace) -> int:
             sched_fifo_priority=args.fifo, cpu=args.cpu, lock_memory=args.lock_memory,
             spin_us=args.spin_us, warm_us=args.warm_us)
         v2v_port, can_port = free_loopback_port(), free_loopback_port()
-        auth, signing = throwaway_auth(args.auth, Path(scratch.name))
-        cfg = loopback_config(args.model, v2v_port, can_port, realtime, auth)
+        auth, can_keys, signing = throwaway_auth(args.auth, Path(scratch.name))
+        cfg = loopback_config(args.model, v2v_port, can_port, realtime, auth, can_keys)
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.runtime.loopback", "--v2v-connect",
              f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}",
@@ -154,6 +163,7 @@ def profile_main(args: argparse.Namespace) -> int:
             feeder.wait(timeout=5)
         scratch.cleanup()
     out = {**loop_summary(stats, daemon.state), "auth": str(cfg.auth.scheme),
+           "can_auth": "secoc" if cfg.can.secoc_keys else "counter-only",
            "sched_fifo": cfg.realtime.sched_fifo_priority,
            "spin_us": cfg.realtime.spin_us, "realtime": daemon.realtime.to_dict(),
            "inputs_wait_s": round(waited_s, 3)}

@@ -113,6 +113,7 @@ class DaemonSpec:
     validity: tuple[tuple[str, float], ...] = RIG_VALIDITY  # () for the vehicle defaults
     beacon_keys: Path | None = None  # HMAC-tagged beacons only, keys from this file
     pki: Path | None = None  # signed beacons only, the platoon's folder (onboard keys)
+    secoc_keys: Path | None = None  # authenticated CAN frames, keys from this file
     fault_stall_ms: float = 0.0  # > 0: SIGUSR1 makes one cycle this much slower
     fallback: str = "acc"  # acc or dcacc (onboard.core.config.Fallback)
     can_log: Path | None = None  # the daemon logs its bus here (can.Logger, by extension)
@@ -187,7 +188,11 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
         zenoh=V2VConfig(mode=transport.mode, connect=tuple(transport.connect), listen=listen,
                         beacon_key=RX_TEMPLATE),
         can=CanConfig(interface=transport.can_interface, channel=transport.channel(vid),
-                      options=options),
+                      options=options,
+                      secoc_keys="" if spec.secoc_keys is None else str(spec.secoc_keys),
+                      # as old as the rig's sensor time-out lets a frame be
+                      secoc_max_age_s=max(0.1, dict(spec.validity).get("radar_timeout_s",
+                                                                       0.1))),
         auth=_auth(spec),
         clock=ClockConfig(offset_s=spec.clock[0], drift_ppm=spec.clock[1]),
         recorder=RecorderConfig(path=str(workdir / f"vehicle{vid}.jsonl") if spec.record

@@ -32,6 +32,8 @@ from onboard.runtime.beacon_wire import (
     encode_beacon,
 )
 from onboard.runtime.can_codec import EGO, POSITION, RADAR, CanCodec, FrameError
+from onboard.runtime.ratelog import RateLimitedLog
+from onboard.runtime.secoc import SecOc
 from sim_harness.live.radio import RadioMedium, link_name, listens_to, rx_key
 from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.model.platoon import (
@@ -287,16 +289,25 @@ class VehicleLink:
     cycle_max_us: float = 0.0  # the longest cycle of the status frame's last 100 ms
     # (scenario time lost, scenario time back or None)
     heartbeat_gaps: list[list[float | None]] = field(default_factory=list)
+    secoc: Any = None  # its bus's authenticated frames (onboard.runtime.secoc), or None
+
+
+# how old an authenticated frame may be when the rig reads it: the rig's input time-out
+RIG_SECOC_MAX_AGE_S = 0.3
 
 
 class DaemonModes:
     """Each defended follower's mode from its daemon: radar and ego frames out onto its bus
     every step, its GUARD_MODE frames read back; undefended followers drive CACC."""
 
-    def __init__(self, buses: dict[int, Any], n_vehicles: int, heartbeat_timeout_s: float
-                 ) -> None:
-        self.vehicles = {v: VehicleLink(v, bus) for v, bus in sorted(buses.items())}
+    def __init__(self, buses: dict[int, Any], n_vehicles: int, heartbeat_timeout_s: float,
+                 secoc_keys: dict[str, bytes] | None = None) -> None:
+        """``secoc_keys``: the vehicle's CAN keys: its sensors' frames go out with their MAC
+        frames, and it obeys only mode frames whose MAC frame verifies."""
         self.codec = CanCodec()
+        self._log = RateLimitedLog(log)
+        self.vehicles = {v: VehicleLink(v, bus, secoc=None if secoc_keys is None else SecOc(
+            secoc_keys, self.codec, RIG_SECOC_MAX_AGE_S)) for v, bus in sorted(buses.items())}
         self.ids = self.codec.ids
         self._stopping = self.codec.states["STOPPING"]
         self._radar_ok = self.codec.radar_ok
@@ -352,11 +363,32 @@ class DaemonModes:
     def drain(self, t_s: float, now_mono: float) -> None:
         timeout = self.heartbeat_timeout_s
         for veh in self.vehicles.values():
+            secoc = veh.secoc
+            if secoc is not None:
+                veh.rejected += len(secoc.expire())  # mode frames whose MAC never came
             while (msg := veh.bus.recv(timeout=0.0)) is not None:
-                if msg.arbitration_id not in (self.ids.mode, self.ids.status):
+                frame_id, data = msg.arbitration_id, bytes(msg.data)
+                if secoc is not None and frame_id in secoc.data_of:  # a MAC frame
+                    if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+                        continue
+                    taken = secoc.check(frame_id, data)
+                    if isinstance(taken, tuple):
+                        frame_id, data = taken
+                    else:
+                        if secoc.data_of[frame_id] == self.ids.mode:
+                            veh.rejected += 1
+                            self._log.warning(f"secoc{veh.vehicle_id}", "vehicle %d: mode "
+                                              "frame refused: %s", veh.vehicle_id, taken.name)
+                        continue
+                elif (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
+                      or frame_id not in (self.ids.mode, self.ids.status)):
                     continue  # our own radar and ego frames, where the bus loops them back
+                elif secoc is not None and frame_id == self.ids.mode:
+                    if secoc.hold(frame_id, data) is not None:
+                        veh.rejected += 1  # the one before came without its MAC frame
+                    continue  # obeyed once its MAC frame verifies
                 try:
-                    decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+                    decoded = self.codec.decode(frame_id, data)
                 except FrameError as err:
                     veh.rejected += 1
                     log.warning("vehicle %d: frame 0x%X rejected: %s", veh.vehicle_id,
@@ -412,13 +444,18 @@ class DaemonModes:
                                                   "rel_speed": rel, "status": status},
                                           veh.radar_counter)
                 veh.radar_counter = (veh.radar_counter + 1) % 16
-                veh.bus.send(can.Message(arbitration_id=self.ids.radar, data=radar,
-                                         is_extended_id=False))
+                self._send(veh, self.ids.radar, radar)
             veh.counter = (veh.counter + 1) % 16
-            veh.bus.send(can.Message(arbitration_id=self.ids.position, data=position,
-                                     is_extended_id=False))
-            veh.bus.send(can.Message(arbitration_id=self.ids.ego, data=ego,
-                                     is_extended_id=False))
+            self._send(veh, self.ids.position, position)
+            self._send(veh, self.ids.ego, ego)
+
+    @staticmethod
+    def _send(veh: VehicleLink, frame_id: int, data: bytes) -> None:
+        """A sensor frame, and its MAC frame right after it where the bus is secured."""
+        veh.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        if veh.secoc is not None:
+            auth_id, auth = veh.secoc.protect(frame_id, data)
+            veh.bus.send(can.Message(arbitration_id=auth_id, data=auth, is_extended_id=False))
 
 
 # ------------------------------------------------------------------------ the clock
@@ -483,7 +520,7 @@ class LiveWorld:
 
     def __init__(self, cfg: LiveConfig, session: Any = None, buses: dict[int, Any] | None = None,
                  beacon_keys: RigKeys | dict[int, bytes] | None = None,
-                 link: Link | None = None,
+                 link: Link | None = None, secoc_keys: dict[str, bytes] | None = None,
                  modes: ModeSource | None = None, clock: StepClock | None = None) -> None:
         self.cfg = cfg
         n = cfg.world.n_vehicles
@@ -491,7 +528,7 @@ class LiveWorld:
             missing = set(cfg.defended) - set(buses or {})
             if missing:
                 raise LiveError(f"no CAN bus for defended vehicles {sorted(missing)}")
-            modes = DaemonModes(buses or {}, n, cfg.heartbeat_timeout_s)
+            modes = DaemonModes(buses or {}, n, cfg.heartbeat_timeout_s, secoc_keys)
         self.link = link if link is not None else RadioLink(
             session, cfg.platoon, n, cfg.target, beacon_keys, cfg.world.channel, cfg.seed,
             cfg.world.dt_s)

@@ -38,7 +38,9 @@ class LiveRig:
         """``auth``: ``ecdsa`` (the default: a fresh platoon, an authority and a key and
         certificate per vehicle in ``pki_dir``), ``hmac`` (or True: fresh beacon keys,
         ``keys_path``) or ``none`` (or False); the harness signs each vehicle's beacons, the
-        daemons and simulated vehicles take only beacons that verify. ``listen``: the
+        daemons and simulated vehicles take only beacons that verify. Unless ``none``, the
+        CAN frames are authenticated too (fresh SecOC keys in ``secoc_path``): the sensors'
+        frames and the mode commands each with their MAC frame. ``listen``: the
         harness's endpoint in peer mode (default: a free loopback port)."""
         import can
 
@@ -73,6 +75,16 @@ class LiveRig:
             specs = [replace(s, pki=self.pki_dir) for s in specs]
         elif self.auth != "none":
             raise LiveError(f"auth {auth!r} is none of ecdsa, hmac and none")
+        # the vehicles' CAN buses: authenticated frames wherever beacons are (SecOC-style,
+        # fresh keys per run), counter-only under "none"
+        self.secoc_path: Path | None = None
+        secoc_keys = None
+        if self.auth != "none":
+            from onboard.runtime.secoc import write_secoc_keys
+
+            self.secoc_path = workdir / "can-keys.toml"
+            secoc_keys = write_secoc_keys(str(self.secoc_path))
+            specs = [replace(s, secoc_keys=self.secoc_path) for s in specs]
         if router is None:
             self.endpoint = listen or f"tcp/127.0.0.1:{free_loopback_port()}"
             self.session = open_session(ZenohConfig(listen=(self.endpoint,)))
@@ -100,7 +112,7 @@ class LiveRig:
                                               session=self.session)
                 else:
                     self.buses[vid] = can.Bus(interface=can_interface, channel=channels[vid])
-            self.world = LiveWorld(cfg, self.session, self.buses, keys)
+            self.world = LiveWorld(cfg, self.session, self.buses, keys, secoc_keys=secoc_keys)
             transport = Transport(self.transport_mode, (self.endpoint,), can_interface,
                                   tuple(sorted(channels.items())))
             for spec in specs:

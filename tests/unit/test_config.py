@@ -251,6 +251,7 @@ def _with_platoon(tmp: Path, shipped: Path) -> Path:
     copy.write_text(text)
     assert main(["keys", "init", str(tmp / "pki"), "--platoon", "1"]) == 0
     assert main(["keys", "issue", str(tmp / "pki"), "--vehicle", "1", "2", "3", "4"]) == 0
+    assert main(["keys", "can", str(tmp / "pki" / "can-keys.toml")]) == 0
     return copy
 
 
@@ -267,6 +268,7 @@ def test_onboard_config_prints_what_parses_back(capsys: pytest.CaptureFixture[st
     assert main(["config", "--config", str(_with_platoon(tmp_path, shipped))]) == 0
     out = capsys.readouterr()
     assert 'defender = "game"' in out.out and "ECDSA P-256" in out.err
+    assert "CAN: authenticated frames" in out.err
     path = daemon_toml(realtime={"warm_us": 500.0}, can={"max_frames_per_cycle": 9})
     assert main(["config", "--config", str(path)]) == 0
     shown = parse(capsys.readouterr().out)

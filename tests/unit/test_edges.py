@@ -48,7 +48,7 @@ SAMPLES = {
            "checks_ext": 1},
     STATUS: {"state": 1, "deadline_miss": 0, "model_loaded": 1, "beacons_fresh": 1,
                 "radar_valid": 1, "deadline_misses": 3, "rejects": 70, "cycle_max": 450,
-                "beacon_auth": 2},
+                "beacon_auth": 2, "can_auth": 1},
 }
 
 
