@@ -30,7 +30,7 @@ import can
 from onboard.core.config import CycleConfig, DetectorRates
 from onboard.core.cycle import CycleState, step
 from onboard.core.messages import Beacon, CycleInputs, Reject
-from onboard.runtime.beacon_wire import BEACON_SIZE, BEACON_VERSION, encode_beacon
+from onboard.runtime.beacon_wire import BEACON_SIZE, BEACON_VERSION, FLAGS_RESERVED, encode_beacon
 from onboard.runtime.can_codec import CanCodec, frame_checksum
 from onboard.runtime.can_edge import CanConfig, CanEdge
 from onboard.runtime.resources import model_path
@@ -65,9 +65,10 @@ VALUE_CLASSES = ("radar_out_of_range", "radar_fault", "ego_out_of_range")
 
 
 def classify_payload(data: bytes) -> Payload:
-    """Random bytes as a beacon: malformed unless 56 bytes of version 1; then, with keys,
-    unauthenticated (a tag that verifies by chance has odds of 2^-128)."""
-    if len(data) != BEACON_SIZE or data[0] != 1:
+    """Random bytes as a beacon: malformed unless 72 bytes of version 2 with no reserved
+    flag set; then, with keys, unauthenticated (a tag that verifies by chance has odds of
+    2^-128). (Version 3 is 128 bytes, a length random payloads here do not take.)"""
+    if len(data) != BEACON_SIZE or data[0] != BEACON_VERSION or data[1] & FLAGS_RESERVED:
         return Payload(data, Reject.BEACON_MALFORMED)
     return Payload(data, Reject.BEACON_UNAUTHENTICATED)
 
@@ -108,6 +109,9 @@ class FuzzRig:
         self._rx = can.Bus(interface="virtual", channel=channel)
         self.codec = CanCodec()
         self.ids = self.codec.ids
+        # the SecOC MAC frames: a counter-only daemon reads past them (no reject of theirs)
+        self._auth_ids = frozenset(m.frame_id for m in self.codec.db.messages
+                                   if m.name.endswith("_AUTH"))
         self.edge = CanEdge(self._rx, self.codec, CanConfig(interface="virtual"))
         self.keys = keys or {v: bytes([v]) * 32 for v in (1, 2, 3, 4)}
         self.payloads = QueuedPayloads()
@@ -145,8 +149,8 @@ class FuzzRig:
         fid = rng.choice((ids.radar, ids.ego))
         good = codec.encode(fid, self._radar_values() if fid == ids.radar
                             else {"speed": SPEED, "accel": 0.0}, counter)
-        if kind == "random":
-            fid = rng.randrange(0x800)
+        if kind == "random":  # any id but the authenticators' (tests/unit/test_secoc.py):
+            fid = rng.choice([i for i in range(0x800) if i not in self._auth_ids])
             data = bytes(rng.randrange(256) for _ in range(rng.randrange(9)))
             return [self.classify(fid, data)]
         if kind == "wrong_length":
@@ -154,7 +158,8 @@ class FuzzRig:
             return [Frame(fid, good[:n], Reject.CAN_BAD_LENGTH)]
         if kind == "unknown_id":
             other = rng.choice([i for i in range(0x100, 0x140)
-                                if i not in (ids.radar, ids.ego, ids.position)])
+                                if i not in (ids.radar, ids.ego, ids.position)
+                                and i not in self._auth_ids])
             return [Frame(other, good, Reject.CAN_UNKNOWN_ID)]
         if kind == "own_id":
             return [Frame(rng.choice((ids.mode, ids.status)), good, Reject.CAN_FOREIGN_OWN_ID)]
