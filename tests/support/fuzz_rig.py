@@ -178,6 +178,8 @@ class FuzzRig:
         """Random bytes on a random id: which reject they must get (a checksum that happens
         to be right is made wrong: valid frames are the structured classes' business)."""
         ids = self.ids
+        if fid in self._auth_ids:  # a SecOC MAC frame: counter-only, the daemon reads past
+            return Frame(fid, data, None)
         if fid in (ids.mode, ids.status):
             return Frame(fid, data, Reject.CAN_FOREIGN_OWN_ID)
         if fid not in (ids.radar, ids.ego, ids.position):
