@@ -24,7 +24,8 @@ SCHEMES = ("none", "hmac", "ecdsa")
 
 
 def per_beacon(n: int = 4000, repeats: int = 5) -> dict[str, dict[str, float]]:
-    """Median over ``repeats`` of the mean us per call, for each scheme."""
+    """Median over ``repeats`` of the mean us per call, for each scheme, and for one
+    SecOC-style CAN frame (its MAC frame made; held, paired and verified)."""
     import os
 
     from onboard.core.messages import Beacon
@@ -57,6 +58,24 @@ def per_beacon(n: int = 4000, repeats: int = 5) -> dict[str, dict[str, float]]:
         out[scheme] = {"bytes": len(wire),
                        "encode_us": mean_us(lambda k=key: encode_beacon(beacon, k)),
                        "decode_us": mean_us(lambda w=wire, v=verifier: decode_beacon(w, v))}
+    # a CAN frame's MAC frame: made by its sender, paired and verified by its receiver
+    from onboard.runtime.can_codec import RADAR, CanCodec
+    from onboard.runtime.secoc import SecOc
+
+    codec = CanCodec()
+    can_keys = {n: os.urandom(16) for n in ("RADAR", "EGO", "GUARD")}
+    tx, rx = SecOc(can_keys, codec), SecOc(can_keys, codec)
+    rid = codec.ids.radar
+    data = codec.encode(RADAR, {"gap": 2.0, "rel_speed": 0.0, "status": 0}, 0)
+
+    def verify_one() -> None:
+        auth = tx.protect(rid, data)
+        rx.hold(rid, data)
+        rx.check(*auth)
+
+    t_protect = mean_us(lambda: tx.protect(rid, data))
+    out["secoc_frame"] = {"bytes": 8, "encode_us": t_protect,
+                          "decode_us": round(mean_us(verify_one) - t_protect, 2)}
     return out
 
 
@@ -102,9 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print("per beacon       bytes  encode us  decode us")
+    print("per beacon (secoc_frame: per CAN frame, its MAC frame)   bytes  encode us  decode us")
     for scheme, row in beacon.items():
-        print(f"  {scheme:6s}        {row['bytes']:5d}  {row['encode_us']:9.1f}  "
+        print(f"  {scheme:12s}  {row['bytes']:5d}  {row['encode_us']:9.1f}  "
               f"{row['decode_us']:9.1f}")
     print("daemon cycle (median of rounds)   total p50  total p99  drain_v2v p50  p99  misses")
     for scheme, row in cycle.items():

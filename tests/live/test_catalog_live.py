@@ -56,10 +56,11 @@ def test_catalog_attacks_against_a_daemon_that_runs_the_checks(tmp_path: Path) -
     for name in ("AccelOffset", "FeignedBraking", "DoS"):
         assert window(name).any(), f"{name}: the checks never made the daemon leave CACC"
     assert not window("GridSybil").any()
-    # the Sybil's pseudonyms come on vehicle 2's key: refused at the edge for claiming
-    # another sender than the key's (in the virtual world, with no keys, the core refuses
-    # them as unknown senders)
-    assert stats["rejects_by_reason"].get("BEACON_WRONG_KEY", 0) > 100, stats
+    # the Sybil's pseudonyms hold no certificate: refused at the edge as unauthenticated
+    # (without signatures they would be refused there for claiming another sender than
+    # vehicle 2's key; in the virtual world, with no keys, the core refuses them as unknown
+    # senders)
+    assert stats["rejects_by_reason"].get("BEACON_UNAUTHENTICATED", 0) > 100, stats
     assert not policy[t < PLAN[0][2]].any()  # nothing before the first attack
     assert result.live.links[(2, 3)].falsified > 100
     assert not result.collided

@@ -289,9 +289,12 @@ def test_profile_brings_up_its_own_loopback_inputs() -> None:
     assert out["realtime"] == {"sched_fifo": False, "loop_cpu": None, "helper_cpus": [],
                                "memory_locked": False, "notes": []}
     assert 0 < out["cpu_percent"] < 200
-    # honest, well-formed loopback inputs: nothing refused but beacons a machine stall made
-    # stale (see _mostly_cacc)
-    assert set(out["rejects_by_reason"]) <= {"BEACON_STALE"}, out["rejects_by_reason"]
+    # honest, well-formed loopback inputs: nothing refused but what a machine stall made
+    # stale (see _mostly_cacc): beacons, and authenticated frames older than their 0.1 s
+    # (the frame after one refused then jumps its counter)
+    assert set(out["rejects_by_reason"]) <= {"BEACON_STALE", "CAN_STALE",
+                                             "CAN_COUNTER_JUMP"}, out["rejects_by_reason"]
+    assert out["can_auth"] == "secoc"
     assert isinstance(out["deadline_misses"], int)
     assert out["auth"] == "ecdsa"  # as shipped: the feeder signs, every beacon verified
 
