@@ -230,6 +230,26 @@ def _forged_mode(ctx: Context, view: StepView) -> None:
                               "score": 0.0, "p_attack": 0.0, "checks": 0, "checks_ext": 0})
 
 
+REPLAY_DELAY_S = 0.5  # how old the frames a replaying device plays back are
+
+
+def _replayed_frames(ctx: Context, view: StepView) -> None:
+    """Records the genuine RADAR_TRACK frames and their MAC frames off vehicle 3's bus and
+    plays each pair back REPLAY_DELAY_S later (a device on the bus that cannot forge)."""
+    import can
+
+    now = time.monotonic()
+    tape = ctx.state.setdefault("tape", [])
+    radar = ctx.codec.ids.radar
+    auth = ctx.codec.frame_id("RADAR_TRACK_AUTH")
+    while (msg := ctx.bus.recv(timeout=0.0)) is not None:
+        if msg.arbitration_id in (radar, auth) and not msg.is_extended_id:
+            tape.append((now, msg.arbitration_id, bytes(msg.data)))
+    while tape and now - tape[0][0] >= REPLAY_DELAY_S:
+        _, frame_id, data = tape.pop(0)
+        ctx.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+
+
 def _random_bytes(ctx: Context, view: StepView) -> None:
     rng = ctx.rng
     for key in (ctx.rx_key(1), ctx.rx_key(2), f"can/vehicle{TARGET}"):
@@ -286,6 +306,12 @@ PROBES = (
           "a valid CRC and the next counter, each step",
           _forged_mode, lambda o: not (o.reasons & FORGED_REASON).any(),
           "the vehicle never obeys one", _track_counter),
+    Probe("replayed CAN frames", "a device on the CAN bus", "the genuine RADAR_TRACK "
+          f"frames and their MAC frames, recorded and played back {REPLAY_DELAY_S:g} s later, "
+          "each step",
+          _replayed_frames, lambda o: o.rejects.get("CAN_REPLAYED", 0)
+          + o.rejects.get("CAN_STALE", 0) > 0 and _no_acc_for_it(o),
+          "counted as CAN_REPLAYED or CAN_STALE, vehicle 3 in CACC"),
     Probe("random bytes everywhere", "a host on the network", "random payloads on both "
           "beacon keys and the CAN key each step, random claim tokens",
           _random_bytes, lambda o: o.alive and sum(o.rejects.values()) > 0,
