@@ -38,14 +38,12 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import os
 import struct
-import tomllib
 from collections.abc import Mapping
-from pathlib import Path
 from typing import TYPE_CHECKING, Union
 
 from onboard.core.messages import Beacon, Mode
+from onboard.runtime.secrets import KeyFileError, read_key_table, write_owner_only
 
 if TYPE_CHECKING:
     from onboard.runtime.pki import Signer, TrustStore
@@ -175,10 +173,6 @@ def _decode_signed(payload: bytes, trust: Verifier) -> Beacon:
                   bool(flags & FLAG_DETACHED))
 
 
-class KeyFileError(ValueError):
-    pass
-
-
 MAX_SENDER_ID = 0xFFFF  # the wire's u16
 
 
@@ -188,25 +182,7 @@ def load_keys(path: str) -> dict[int, bytes]:
     naming the file and what is wrong: unreadable, not UTF-8 TOML, group- or world-readable,
     no ``[keys]`` table, an id that is not one of the wire's senders (1-65535), the same id
     twice (``2`` and ``"02"``), a key that is not hex or is too short."""
-    where = Path(path)
-    try:
-        mode = where.stat().st_mode
-        text = where.read_bytes().decode("utf-8")
-    except OSError as err:
-        raise KeyFileError(f"beacon keys {path}: {err.strerror or err}") from None
-    except UnicodeDecodeError as err:
-        raise KeyFileError(f"beacon keys {path}: not UTF-8 text (byte {err.start})") from None
-    if mode & 0o077:
-        raise KeyFileError(f"beacon keys {path}: permissions {mode & 0o777:04o} let others "
-                           f"read these secrets; chmod 600 {path}")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise KeyFileError(f"beacon keys {path}: {err}") from None
-    table = raw.get("keys")
-    if not isinstance(table, dict) or not table or set(raw) != {"keys"}:
-        raise KeyFileError(f"beacon keys {path}: needs one [keys] table of sender id = hex "
-                           "key, and nothing else")
+    table = read_key_table(path, "beacon keys", "sender id = hex key")
     keys: dict[int, bytes] = {}
     for name, value in table.items():
         if not (name.isascii() and name.isdigit()) or not isinstance(value, str):
@@ -236,16 +212,5 @@ def write_keys(path: str, keys: Mapping[int, bytes]) -> None:
         if not 1 <= sender <= MAX_SENDER_ID or len(key) < MIN_KEY_BYTES:
             raise KeyFileError(f"beacon keys {path}: sender {sender} or its key of "
                                f"{len(key)} bytes cannot be written")
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n'
-                                          for s, k in sorted(keys.items())))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_owner_only(path, ("[keys]\n" + "".join(f'{s} = "{k.hex()}"\n'
+                                                 for s, k in sorted(keys.items()))).encode())

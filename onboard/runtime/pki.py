@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.runtime.beacon_wire import MAX_SENDER_ID, KeyFileError
+from onboard.runtime.beacon_wire import MAX_SENDER_ID
+from onboard.runtime.secrets import KeyFileError, read_owner_only, write_owner_only
 
 # the platoon beacon service, an extended key usage under the UUID arc (ITU-T X.667: any
 # UUID is an OID of its own, 2.25.<uuid as an integer>, no registration needed)
@@ -86,19 +87,8 @@ def _x509() -> Any:
 
 
 def write_private(path: Path, data: bytes) -> None:
-    """Owner-only, written beside the target and moved over it (never a part, never
-    another's permissions)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Owner-only, atomically (onboard.runtime.secrets)."""
+    write_owner_only(path, data)
 
 
 def write_public(path: Path, data: bytes) -> None:
@@ -127,11 +117,10 @@ def load_private_key(path: Path | str) -> Any:
     from cryptography.hazmat.primitives.asymmetric import ec
 
     path = Path(path)
-    data = _read(path, "private key")
-    mode = path.stat().st_mode
-    if mode & 0o077:
-        raise PkiError(f"private key {path}: permissions {mode & 0o777:04o} let others read "
-                       f"it; chmod 600 {path}")
+    try:
+        data = read_owner_only(path, "private key")
+    except KeyFileError as err:
+        raise PkiError(str(err)) from None
     try:
         key = serialization.load_pem_private_key(data, password=None)
     except (ValueError, TypeError) as err:

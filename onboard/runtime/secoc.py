@@ -30,13 +30,11 @@ from __future__ import annotations
 import os
 import struct
 import time
-import tomllib
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 from onboard.core.messages import Reject
-from onboard.runtime.beacon_wire import KeyFileError
+from onboard.runtime.secrets import KeyFileError, read_key_table, write_owner_only
 
 SECURED = ("RADAR_TRACK", "EGO_STATE", "EGO_POSITION", "GUARD_MODE")
 AUTH_SUFFIX = "_AUTH"
@@ -53,25 +51,7 @@ def load_secoc_keys(path: str, nodes: tuple[str, ...] = ("RADAR", "EGO", "GUARD"
                     ) -> dict[str, bytes]:
     """``[keys]`` node = hex key (16 bytes) for each of ``nodes``; owner-only. KeyFileError,
     one line naming the file and what is wrong."""
-    where = Path(path)
-    try:
-        mode = where.stat().st_mode
-        text = where.read_bytes().decode("utf-8")
-    except OSError as err:
-        raise KeyFileError(f"CAN keys {path}: {err.strerror or err}") from None
-    except UnicodeDecodeError as err:
-        raise KeyFileError(f"CAN keys {path}: not UTF-8 text (byte {err.start})") from None
-    if mode & 0o077:
-        raise KeyFileError(f"CAN keys {path}: permissions {mode & 0o777:04o} let others read "
-                           f"these secrets; chmod 600 {path}")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise KeyFileError(f"CAN keys {path}: {err}") from None
-    table = raw.get("keys")
-    if not isinstance(table, dict) or set(raw) != {"keys"}:
-        raise KeyFileError(f"CAN keys {path}: needs one [keys] table of node = hex key, "
-                           "and nothing else")
+    table = read_key_table(path, "CAN keys", "node = hex key")
     keys: dict[str, bytes] = {}
     for name, value in table.items():
         if name not in nodes or not isinstance(value, str):
@@ -93,11 +73,9 @@ def load_secoc_keys(path: str, nodes: tuple[str, ...] = ("RADAR", "EGO", "GUARD"
 
 def write_secoc_keys(path: str, keys: Mapping[str, bytes] | None = None) -> dict[str, bytes]:
     """Fresh keys (or ``keys``) for RADAR, EGO and GUARD, owner-only, written atomically."""
-    from onboard.runtime.pki import write_private
-
     keys = dict(keys) if keys is not None else {n: os.urandom(KEY_BYTES)
                                                 for n in ("RADAR", "EGO", "GUARD")}
-    write_private(Path(path), ("[keys]\n" + "".join(
+    write_owner_only(path, ("[keys]\n" + "".join(
         f'{n} = "{k.hex()}"\n' for n, k in sorted(keys.items()))).encode())
     return keys
 
