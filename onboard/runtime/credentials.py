@@ -3,7 +3,9 @@ certificates (``ecdsa``), a shared key file (``hmac``) or nothing (``none``)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import logging
+import threading
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,6 +14,8 @@ from onboard.runtime.beacon_wire import KeyFileError, Verifier, load_keys
 from onboard.runtime.daemon_config import AuthConfig, AuthScheme
 from onboard.runtime.exclusive import ClaimAuth, HmacClaims, SignedClaims
 from onboard.runtime.pki import REVOCATION_FILE, PkiError, Signer, TrustStore
+
+log = logging.getLogger(__name__)
 
 # GUARD_STATUS's beacon_auth, as the DBC's value table names them
 STATUS_VALUES = {AuthScheme.NONE: 0, AuthScheme.HMAC: 1, AuthScheme.ECDSA: 2}
@@ -25,6 +29,9 @@ class Credentials:
     signer: Signer | None  # this vehicle's own key (ecdsa)
     trust: TrustStore | None
     summary: str  # one line for the log and ``onboard config``
+    # ecdsa: the trust store built again from the same files (a revocation list changed)
+    reload: Callable[[], TrustStore] | None = None
+    revocation: str = ""  # the revocation list it reads, where there is one
 
     @property
     def status_value(self) -> int:
@@ -78,9 +85,60 @@ def load_credentials(auth: AuthConfig, platoon_id: int, vehicle_id: int,
         raise PkiError(f"no certificate believed for senders {missing}, whom vehicle "
                        f"{vehicle_id} hears ({why})")
     n = sum(len(m) for m in trust.members.values())
+
+    def reload() -> TrustStore:
+        return TrustStore.load(authority, paths, revocation or None, platoon_id)
+
     return Credentials(auth.scheme, trust, SignedClaims(signer, trust), signer, trust,
                        f"beacons signed (ECDSA P-256) under the authority {authority}, "
                        f"{n} certificates of {len(trust.members)} vehicles believed"
                        + (f", {len(trust.skipped)} not" if trust.skipped else "")
-                       + (f", revocation list {revocation}" if revocation else ""))
+                       + (f", revocation list {revocation}" if revocation else ""),
+                       reload, revocation)
+
+
+class RevocationWatch:
+    """Reads the revocation list again when it changes (a thread, once a second): the trust
+    store is rebuilt off the loop and handed to ``apply`` whole (one reference swapped), so
+    a member revoked while the daemon runs is refused from its next beacon on. A list that
+    cannot be read keeps the store it had, said in the log."""
+
+    def __init__(self, path: str, reload: Callable[[], TrustStore],
+                 apply: Callable[[TrustStore], None], interval_s: float = 1.0) -> None:
+        self.path, self._reload, self._apply = Path(path), reload, apply
+        self.interval_s = interval_s
+        self.reloads = 0
+        self._stop = threading.Event()
+        self._mtime = self._stat()
+        self._thread = threading.Thread(target=self._run, name="revocation-watch",
+                                        daemon=True)
+        self._thread.start()
+
+    def _stat(self) -> tuple[float, int] | None:
+        try:
+            st = self.path.stat()
+        except OSError:
+            return None
+        return st.st_mtime, st.st_size
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            now = self._stat()
+            if now == self._mtime:
+                continue
+            self._mtime = now
+            try:
+                trust = self._reload()
+            except KeyFileError as err:
+                log.warning("revocation list %s changed but cannot be used (%s); the "
+                            "certificates believed so far stay", self.path, err)
+                continue
+            self._apply(trust)
+            self.reloads += 1
+            log.warning("revocation list %s read again: %d serials revoked; believed now: "
+                        "vehicles %s", self.path, len(trust.revoked), sorted(trust.members))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
 

@@ -21,11 +21,12 @@ from onboard.core.config import DetectorRates
 from onboard.core.cycle import CycleOutputs, CycleState
 from onboard.runtime.can_codec import CanCodec
 from onboard.runtime.can_edge import CanEdge, open_bus, open_can_log
-from onboard.runtime.credentials import load_credentials
+from onboard.runtime.credentials import RevocationWatch, load_credentials
 from onboard.runtime.daemon_config import AuthScheme, DaemonConfig
-from onboard.runtime.exclusive import NetworkClaim, claim_on_this_machine
+from onboard.runtime.exclusive import NetworkClaim, SignedClaims, claim_on_this_machine
 from onboard.runtime.misbehaviour import Reporter, report_key
 from onboard.runtime.monitor import Monitor
+from onboard.runtime.pki import TrustStore
 from onboard.runtime.realtime import Realtime, apply_realtime
 from onboard.runtime.recorder import Recorder
 from onboard.runtime.scheduler import Clock, MonotonicClock, RateKeeper
@@ -121,6 +122,10 @@ class Daemon:
                        cfg.can.secoc_max_age_s, cfg.can.secoc_skew_s)
                  if cfg.can.secoc_keys else None)
         self.can = CanEdge(self.bus, self.codec, cfg.can, self.can_log, secoc)
+        creds = self.credentials
+        self.revocation_watch = (RevocationWatch(creds.revocation, creds.reload,
+                                                 self._trust_changed)
+                                 if creds.reload is not None and creds.revocation else None)
         self.reporter = self._reporter()
         self.stop = threading.Event()
         t0 = time.time() + cfg.clock.offset_s  # on the cycle's clock (wall_clock)
@@ -140,6 +145,12 @@ class Daemon:
         self.stall_s = 0.0
         self.cycle.inject = self._maybe_stall
         self.realtime = Realtime()
+
+    def _trust_changed(self, trust: TrustStore) -> None:
+        """From the revocation watch's thread: one reference each, swapped whole."""
+        self.v2v.beacon_keys = trust
+        if isinstance(self.credentials.claims, SignedClaims):
+            self.credentials.claims.trust = trust
 
     def _reporter(self) -> Reporter:
         """Misbehaviour reports on the daemon's own key, signed as its vehicle."""
@@ -254,6 +265,8 @@ class Daemon:
         if self._closed:
             return
         self._closed = True
+        if self.revocation_watch is not None:
+            self.revocation_watch.close()
         try:
             self.can.send_status(self.cycle.stopping_values())
         except Exception as err:  # closing goes on whatever the bus says

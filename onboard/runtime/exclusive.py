@@ -144,7 +144,8 @@ class SignedClaims:
     """Signed with the vehicle's key, believed under the vehicle's certificates."""
 
     def __init__(self, signer: Signer, trust: TrustStore) -> None:
-        self._signer, self._trust = signer, trust
+        self._signer = signer
+        self.trust = trust  # swapped whole when the revocation list changes
 
     def tag(self, body: bytes) -> str:
         return (self._signer.hashed_id + self._signer.sign(body)).hex()
@@ -155,7 +156,7 @@ class SignedClaims:
         raw = bytes.fromhex(tag)
         import time as _time
 
-        return self._trust.verify(self._signer.vehicle_id, raw[:8], body, raw[8:],
+        return self.trust.verify(self._signer.vehicle_id, raw[:8], body, raw[8:],
                                   _time.time()) is None
 
 

@@ -322,3 +322,31 @@ def test_no_report_without_a_detection() -> None:
     calm = out._replace(detection=out.detection._replace(report=False),
                         command=out.command._replace(checks=0))
     assert not is_detection(calm)  # out of CACC with nothing to show: no one's fault
+
+
+def test_a_revocation_while_running_is_honoured(tmp_path: Path) -> None:
+    """The daemon's watch reads the revocation list again when it changes and hands the
+    rebuilt store over whole: vehicle 2, revoked while it runs, is refused from then on."""
+    from onboard.runtime.credentials import RevocationWatch, load_credentials
+    from onboard.runtime.daemon_config import AuthConfig, AuthScheme
+
+    pki.make_platoon(tmp_path, (1, 2, 3))
+    creds = load_credentials(AuthConfig(scheme=AuthScheme.ECDSA, **pki.auth_files(tmp_path, 3)),
+                             1, 3, (1, 2))
+    assert creds.reload is not None and creds.revocation.endswith(pki.REVOCATION_FILE)
+    wire = encode_beacon(_beacon(), pki.load_signers(tmp_path, (2,))[2])
+    assert decode_beacon(wire, creds.verifier)
+    stores: list[pki.TrustStore] = []
+    watch = RevocationWatch(creds.revocation, creds.reload, stores.append, interval_s=0.05)
+    try:
+        time.sleep(0.2)
+        assert stores == []  # nothing changed, nothing read again
+        pki.revoke(tmp_path, 2)
+        deadline = time.monotonic() + 5.0
+        while not stores and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        watch.close()
+    assert stores and 2 not in stores[-1].members and 1 in stores[-1].members
+    with pytest.raises(BeaconAuthError, match="revoked"):
+        decode_beacon(wire, stores[-1])
