@@ -310,6 +310,11 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
         say(f"platoon: {cfg.scenario}, zenoh at {rig.endpoint}"
             f"{' (a router: every session its client)' if client else ''}; daemons on "
             f"{', '.join(f'vehicle {v}' for v in cfg.defended)}")
+        beacons = (f"signed (ECDSA; the throwaway platoon's certificates in {rig.pki_dir})"
+                   if rig.auth == "ecdsa" else "HMAC-tagged" if rig.auth == "hmac"
+                   else "NOT authenticated")
+        frames = "authenticated (SecOC-style)" if rig.secoc_path else "counter-only"
+        say(f"auth: beacons {beacons}, CAN frames {frames}")
         insider = " ".join(rig.insider_args())  # vehicle 2's key: beacons are signed
         say(f"attack: platoon-attack --connect {rig.endpoint}"
             f"{' --mode client' if client else ''}{' ' + insider if insider else ''} "
