@@ -110,6 +110,10 @@ def main(argv: list[str] | None = None) -> int:
                 x["stages"]["drain_v2v"]["p50_us"] for x in runs), 1),
             "drain_v2v_p99_us": round(statistics.median(
                 x["stages"]["drain_v2v"]["p99_us"] for x in runs), 1),
+            "drain_can_p50_us": round(statistics.median(
+                x["stages"]["drain_can"]["p50_us"] for x in runs), 1),
+            "encode_send_p50_us": round(statistics.median(
+                x["stages"]["encode_send"]["p50_us"] for x in runs), 1),
             "deadline_misses": sum(x["deadline_misses"] for x in runs),
             "rejects": sum(x["rejects"] for x in runs),
             "cpu_percent": round(statistics.median(x["cpu_percent"] for x in runs), 1)}
@@ -125,11 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     for scheme, row in beacon.items():
         print(f"  {scheme:12s}  {row['bytes']:5d}  {row['encode_us']:9.1f}  "
               f"{row['decode_us']:9.1f}")
-    print("daemon cycle (median of rounds)   total p50  total p99  drain_v2v p50  p99  misses")
+    print("daemon cycle (median of rounds; none: counter-only CAN, else SecOC-style frames)")
+    print("  scheme  total p50  total p99  drain_v2v p50  p99  drain_can p50  send p50  misses")
     for scheme, row in cycle.items():
-        print(f"  {scheme:6s}                          {row['total_p50_us']:8.1f}  "
-              f"{row['total_p99_us']:9.1f}  {row['drain_v2v_p50_us']:13.1f}  "
-              f"{row['drain_v2v_p99_us']:5.1f}  {row['deadline_misses']:6d}")
+        print(f"  {scheme:6s}  {row['total_p50_us']:9.1f}  {row['total_p99_us']:9.1f}  "
+              f"{row['drain_v2v_p50_us']:13.1f}  {row['drain_v2v_p99_us']:5.1f}  "
+              f"{row['drain_can_p50_us']:13.1f}  {row['encode_send_p50_us']:8.1f}  "
+              f"{row['deadline_misses']:6d}")
     return 0
 
 
