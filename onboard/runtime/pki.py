@@ -35,6 +35,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives.asymmetric.utils import (
+    decode_dss_signature,
+    encode_dss_signature,
+)
+
 from onboard.runtime.beacon_wire import MAX_SENDER_ID
 from onboard.runtime.secrets import KeyFileError, read_owner_only, write_owner_only
 
@@ -539,9 +545,6 @@ def _ecdsa() -> Any:
 
 
 def _verify(public_key: Any, data: bytes, signature: bytes) -> bool:
-    from cryptography.exceptions import InvalidSignature
-    from cryptography.hazmat.primitives.asymmetric.utils import encode_dss_signature
-
     if len(signature) != SIGNATURE_BYTES:
         return False
     r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
@@ -591,8 +594,6 @@ class Signer:
 
     def sign(self, data: bytes) -> bytes:
         """ECDSA P-256 over SHA-256, as r || s (32 bytes each, big endian: 1609.2's)."""
-        from cryptography.hazmat.primitives.asymmetric.utils import decode_dss_signature
-
         r, s = decode_dss_signature(self._key.sign(data, _ecdsa()))
         return r.to_bytes(32, "big") + s.to_bytes(32, "big")
 

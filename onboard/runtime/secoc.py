@@ -27,11 +27,14 @@ keep their CRC and counter only (counter-only mode, for benches), and GUARD_STAT
 
 from __future__ import annotations
 
+import hmac
 import os
 import struct
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
+
+from cryptography.hazmat.primitives.cmac import CMAC
 
 from onboard.core.messages import Reject
 from onboard.runtime.secrets import KeyFileError, read_key_table, write_owner_only
@@ -112,8 +115,6 @@ class SecOc:
         self._pending: dict[int, list[tuple[bytes, float]]] = {}
 
     def mac(self, frame_id: int, data: bytes, fv: int) -> bytes:
-        from cryptography.hazmat.primitives.cmac import CMAC
-
         c = CMAC(self._cipher[frame_id])
         c.update(DOMAIN + _HEAD.pack(frame_id) + bytes(data) + _FV.pack(fv))
         return c.finalize()[:4]
@@ -158,8 +159,6 @@ class SecOc:
             fv += 1 << FV_BITS
         if fv - now_ms > (1 << (FV_BITS - 1)):
             fv -= 1 << FV_BITS
-        import hmac
-
         for k in range(len(held) - 1, -1, -1):  # the newest first: the frame just before
             data = held[k][0]
             if hmac.compare_digest(auth[3:7], self.mac(frame_id, data, fv)):
