@@ -10,7 +10,7 @@ every follower's controller obeys its mode; the engines lag; a collision ends th
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 from onboard.core.config import CycleConfig, DetectorRates, Fallback
 from onboard.core.cycle import CycleOutputs, CycleState, initial_state, step
@@ -26,8 +26,11 @@ from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.model.platoon import (
     LEADER_ID,
     Disturbances,
+    Link,
+    ModeSource,
     Platoon,
     SimulationError,
+    StepRecord,
     VirtualClock,
     WorldConfig,
     disturbances,
@@ -38,7 +41,7 @@ from sim_harness.model.platoon import (
 from sim_harness.model.result import RunResult, result_of, step_recorder
 
 __all__ = ["LEADER_ID", "CoreModes", "DefenceConfig", "Disturbances", "InProcessLink",
-           "SimulationError", "WorldConfig", "disturbances",
+           "RunObserver", "SimulationError", "WorldConfig", "disturbances",
            "initial_positions", "run"]
 
 
@@ -333,6 +336,7 @@ class CoreModes:
             self.scorers[vid], self.configs[vid] = scorer, cfg
         self.states: dict[int, CycleState] = {vid: initial_state(0.0) for vid in self.configs}
         self.outputs: dict[int, CycleOutputs] = {}
+        self.inputs: dict[int, CycleInputs] = {}  # what each core was given this step
         self._modes = [Mode.CACC] * n_vehicles
         # (vehicle id, config, scorer, whether it needs the ground truth), once per run
         self._cores = [(vid, cfg, self.scorers[vid],
@@ -342,7 +346,7 @@ class CoreModes:
 
     def modes(self, platoon: Platoon, link: InProcessLink) -> list[Mode]:
         t = platoon.t_s
-        modes, states, outputs = self._modes, self.states, self.outputs
+        modes, states, outputs, given = self._modes, self.states, self.outputs, self.inputs
         sensing = platoon.sensing  # what each vehicle measures, not the truth
         v, a, x = sensing.speed_mps, sensing.accel_mps2, sensing.position_m
         fresh, exact_clock = sensing.radar_fresh, sensing.exact["clock"]
@@ -366,6 +370,7 @@ class CoreModes:
                 scorer.set_truth(link.truth_offset_mps(vid))  # type: ignore[attr-defined]
             states[vid], out = step(states[vid], inputs, cfg, scorer)
             outputs[vid] = out
+            given[vid] = inputs
             modes[i] = out.mode
             if vid == self.target and out.features is not None and truth is not None:
                 report = out.detection.report
@@ -394,10 +399,22 @@ class CoreModes:
         return self.outputs.get(vehicle_id)
 
 
+class RunObserver(Protocol):
+    """Sees a run as it goes (a recording, :mod:`sim_harness.viz`): ``start`` once the parts
+    are made, before the first step (where it may ask the link for every beacon's fate or
+    hand it a log), ``step`` after each step's decisions, before the vehicles move."""
+
+    def start(self, platoon: Platoon, link: InProcessLink, modes: CoreModes) -> None: ...
+
+    def step(self, platoon: Platoon, link: InProcessLink, modes: CoreModes) -> None: ...
+
+
 def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: int,
-        record: bool = True, log: Any = None) -> RunResult:
+        record: bool = True, log: Any = None, observer: RunObserver | None = None
+        ) -> RunResult:
     """One run; ``seed`` fixes radar noise, traffic, detector and decision draws; ``log``
-    (a :class:`sim_harness.experiments.veremi.BeaconLog`) takes every message and reception."""
+    (a :class:`sim_harness.experiments.veremi.BeaconLog`) takes every message and reception;
+    ``observer`` sees every step (it changes nothing of the run)."""
     target = attack.receiver_id
     link = InProcessLink(attack, seed, world.n_vehicles, world.channel, world.dt_s)
     if log is not None:
@@ -410,9 +427,24 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     platoon.estimate_pred_accel = platoon.estimate_pred_accel or any(
         cfg.policy.fallback is Fallback.DCACC for cfg in modes.configs.values())
     recorder, record_step = step_recorder(world.n_vehicles, target) if record else (None, None)
+    if observer is not None:
+        observer.start(platoon, link, modes)
+        record_step = _then(record_step, observer.step)  # type: ignore[arg-type]
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]
     if outcome == "timeout":
         raise SimulationError(f"run did not reach {world.distance_m} m in {world.max_time_s} s")
     onset = link.onset_s()
     trace = recorder.finish(onset) if recorder is not None else None
     return result_of(platoon, outcome, trace, onset, modes.detection_counts(), modes.rejects())
+
+
+def _then(first: StepRecord | None, second: StepRecord) -> StepRecord:
+    """Both step hooks, in order."""
+    if first is None:
+        return second
+
+    def both(platoon: Platoon, link: Link, modes: ModeSource) -> None:
+        first(platoon, link, modes)
+        second(platoon, link, modes)
+
+    return both
