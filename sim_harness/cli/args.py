@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 from collections.abc import Mapping
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from onboard.core.checks import CHECK_DETECTORS
@@ -64,6 +66,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     add_controller_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--mcap", metavar="PATH", help="record every topic of each run to MCAP "
+                   "(Foxglove, PlotJuggler): a .mcap file for one run, else a directory with "
+                   "one file a run (the viz extra)")
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -204,6 +209,26 @@ def cli_job(scenario_name: str, defender: str, seed: int, overrides: dict[str, A
         return Job(plan(scenario_name, defender, coerced, seed, CLI_NAMES), record)
     except PlanError as err:
         raise UsageError(str(err)) from None
+
+
+def with_mcap(jobs: list[Job], path: str | None) -> list[Job]:
+    """Each job with its MCAP file: ``path`` itself for one run (a name ending .mcap), else
+    one file a run in the directory ``path``, named by scenario, defender and seed."""
+    if path is None:
+        return jobs
+    from onboard.viz.sink import require_sdk
+
+    require_sdk()  # before any run: the error, not a run's worth of work lost
+    target = Path(path)
+    if target.suffix == ".mcap":
+        if len(jobs) > 1:
+            raise UsageError(f"--mcap {path}: {len(jobs)} runs need a directory, one file a "
+                             f"run")
+        return [replace(jobs[0], mcap=str(target))]
+    if target.exists() and not target.is_dir():
+        raise UsageError(f"--mcap {path}: not a directory (one run's file ends in .mcap)")
+    return [replace(job, mcap=str(target / f"{job.plan.scenario.name}_{job.plan.defender}"
+                                            f"_seed{job.plan.seed}.mcap")) for job in jobs]
 
 
 def attack_link(text: str) -> tuple[int, int]:

@@ -43,11 +43,12 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.runtime.model_card import ModelCardError
     from onboard.runtime.plotting import PlotUnavailable
     from onboard.runtime.resources import ResourceError
+    from onboard.viz.sink import VizError
     from sim_harness.plan.params import PlanError
     from sim_harness.plan.scenarios import ScenarioError
 
     return (UsageError, ConfigError, GameError, ModelCardError, PlotUnavailable,
-            ResourceError, ScenarioError, PlanError)
+            ResourceError, ScenarioError, PlanError, VizError)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,6 +27,7 @@ from sim_harness.cli.args import (
     overrides_from_args,
     sensor_overrides,
     vehicle_overrides,
+    with_mcap,
 )
 from sim_harness.experiments.pool import Job, run_jobs, seeds
 from sim_harness.model.channel import PROFILES, stationary_loss
@@ -86,6 +87,7 @@ def _jobs(args: argparse.Namespace, baselines: tuple[str, ...]) -> tuple[list[Jo
     overrides = overrides_from_args(args)
     jobs = [cli_job(args.scenario, baseline, seed, overrides, record=bool(args.plot))
             for baseline in baselines for seed in seeds(args.seed, args.seeds)]
+    jobs = with_mcap(jobs, args.mcap)
     return jobs, [j.plan.defender for j in jobs]
 
 
@@ -152,9 +154,16 @@ def _maybe_plot(args: argparse.Namespace, runs: dict[str, RunResult], title: str
             print(f"wrote {path}")
 
 
+def _said_mcap(args: argparse.Namespace, jobs: list[Job]) -> None:
+    if args.mcap and not args.json:
+        for job in jobs:
+            print(f"wrote {job.mcap}")
+
+
 def run_main(args: argparse.Namespace) -> int:
     jobs, _ = _jobs(args, (args.defender,))
     results = run_jobs(jobs)
+    _said_mcap(args, jobs)
     summary = seeds_summary(results, args.seed)
     if args.json:
         print(json.dumps({args.defender: summary}, indent=2))
@@ -170,6 +179,7 @@ def run_main(args: argparse.Namespace) -> int:
 def compare_main(args: argparse.Namespace) -> int:
     jobs, names = _jobs(args, tuple(BASELINES))
     results = run_jobs(jobs)
+    _said_mcap(args, jobs)
     grouped = _grouped(names, results)
     summaries = {name: seeds_summary(rs, args.seed) for name, rs in grouped.items()}
     if args.json:

@@ -16,11 +16,12 @@ from sim_harness.virtual.world import run
 
 @dataclass(frozen=True, slots=True)
 class Job:
-    """One run to make: its plan (:func:`sim_harness.plan.params.plan`) and whether to keep
-    its step record."""
+    """One run to make: its plan (:func:`sim_harness.plan.params.plan`), whether to keep
+    its step record, and an MCAP file to record every topic to (None: none)."""
 
     plan: RunPlan
     record: bool = True
+    mcap: str | None = None
 
     @property
     def name(self) -> str:
@@ -37,6 +38,10 @@ def job(scenario: str, defender: str, seed: int, overrides: dict[str, Any] | Non
 
 def run_job(job: Job) -> RunResult:
     p = job.plan
+    if job.mcap is not None:
+        from sim_harness.viz.virtual import recorded_run
+
+        return recorded_run(p, job.mcap, job.record)
     return run(p.scenario.world, p.scenario.attack, p.defence, p.seed, record=job.record)
 
 

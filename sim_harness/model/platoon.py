@@ -845,6 +845,18 @@ class StepView:
 StepRecord = Callable[[Platoon, Link, ModeSource], None]  # what drive() calls each step
 
 
+def both_records(first: StepRecord | None, second: StepRecord) -> StepRecord:
+    """Two step hooks as one, in order (``first`` may be None)."""
+    if first is None:
+        return second
+
+    def both(platoon: Platoon, link: Link, modes: ModeSource) -> None:
+        first(platoon, link, modes)
+        second(platoon, link, modes)
+
+    return both
+
+
 def drive(platoon: Platoon, link: Link, modes: ModeSource, clock: StepClock,
           record: StepRecord | None = None, on_step: Callable[[StepView], None] | None = None,
           stopped: Callable[[], bool] | None = None) -> str:

@@ -26,13 +26,11 @@ from sim_harness.model.channel import Air, ChannelConfig, Fate, InFlight
 from sim_harness.model.platoon import (
     LEADER_ID,
     Disturbances,
-    Link,
-    ModeSource,
     Platoon,
     SimulationError,
-    StepRecord,
     VirtualClock,
     WorldConfig,
+    both_records,
     disturbances,
     drive,
     initial_positions,
@@ -429,7 +427,7 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     recorder, record_step = step_recorder(world.n_vehicles, target) if record else (None, None)
     if observer is not None:
         observer.start(platoon, link, modes)
-        record_step = _then(record_step, observer.step)  # type: ignore[arg-type]
+        record_step = both_records(record_step, observer.step)  # type: ignore[arg-type]
     outcome = drive(platoon, link, modes, VirtualClock(), record_step)  # type: ignore[arg-type]
     if outcome == "timeout":
         raise SimulationError(f"run did not reach {world.distance_m} m in {world.max_time_s} s")
@@ -437,14 +435,3 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     trace = recorder.finish(onset) if recorder is not None else None
     return result_of(platoon, outcome, trace, onset, modes.detection_counts(), modes.rejects())
 
-
-def _then(first: StepRecord | None, second: StepRecord) -> StepRecord:
-    """Both step hooks, in order."""
-    if first is None:
-        return second
-
-    def both(platoon: Platoon, link: Link, modes: ModeSource) -> None:
-        first(platoon, link, modes)
-        second(platoon, link, modes)
-
-    return both
