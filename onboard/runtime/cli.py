@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.core.schema import ConfigError
-from onboard.runtime import keys_cli, profile, replay
+from onboard.runtime import export, keys_cli, profile, replay
 from onboard.runtime.cliutil import ArgumentParser, non_negative_float, positive_int
 from onboard.runtime.signals import stop_on_signals
 
@@ -27,9 +27,10 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.runtime.plotting import PlotUnavailable
     from onboard.runtime.recorder import RecordingError
     from onboard.runtime.resources import ResourceError
+    from onboard.viz.sink import VizError
 
     return (ConfigError, CanCodecError, CanEdgeError, ModelCardError, RecordingError,
-            KeyFileError, PlotUnavailable, ResourceError, AlreadyRunning)
+            KeyFileError, PlotUnavailable, ResourceError, AlreadyRunning, VizError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=config_main)
     profile.add_parser(sub)
     replay.add_parser(sub)
+    export.add_parser(sub)
     keys_cli.add_parser(sub)
     return parser
 
@@ -81,6 +83,10 @@ def run_main(args: argparse.Namespace) -> int:
         summary["recorder"] = {"path": str(daemon.recorder.path),
                                "cycles": daemon.recorder.written,
                                "dropped": daemon.recorder.dropped}
+    if daemon.mcap_recorder is not None:
+        summary["mcap"] = {"path": str(daemon.mcap_recorder.path),
+                           "cycles": daemon.mcap_recorder.written,
+                           "dropped": daemon.mcap_recorder.dropped}
     if args.stats_json is not None:
         tmp = args.stats_json.with_suffix(args.stats_json.suffix + ".tmp")
         tmp.write_text(json.dumps(summary, indent=2))

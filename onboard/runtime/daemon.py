@@ -34,6 +34,7 @@ from onboard.runtime.scorers import open_scorer
 from onboard.runtime.secoc import SecOc, load_secoc_keys
 from onboard.runtime.tick import BusEdges, Cycle, LoopStats
 from onboard.runtime.v2v_edge import V2VEdge
+from onboard.viz.recording import McapRecorder, Recorders
 
 log = logging.getLogger(__name__)
 
@@ -135,8 +136,12 @@ class Daemon:
                   "model_sha256": card.model_sha256, "t0": t0}
         self.recorder = (Recorder(Path(cfg.recorder.path), header, cfg.recorder.max_cycles)
                          if cfg.recorder.path else None)
+        self.mcap_recorder = self._mcap_recorder(header)
+        recording = (Recorders(self.recorder, self.mcap_recorder)
+                     if self.recorder is not None and self.mcap_recorder is not None
+                     else self.recorder or self.mcap_recorder)
         self.cycle = Cycle(self.cycle_cfg, self.scorer, BusEdges(self.v2v, self.can), t0,
-                           cfg.status_every, self.recorder, self.codec.states,
+                           cfg.status_every, recording, self.codec.states,
                            keep_last=cfg.realtime.warm_us > 0,
                            beacon_auth=self.credentials.status_value)
         self._closed = False
@@ -151,6 +156,14 @@ class Daemon:
         self.v2v.beacon_keys = trust
         if isinstance(self.credentials.claims, SignedClaims):
             self.credentials.claims.trust = trust
+
+    def _mcap_recorder(self, header: dict[str, object]) -> McapRecorder | None:
+        """``[recorder] mcap``: the cycles' topics as MCAP (the viz extra), or None."""
+        cfg = self.cfg.recorder
+        if not cfg.mcap:
+            return None
+        return McapRecorder(Path(cfg.mcap), self.cycle_cfg, cfg.max_cycles,
+                            {k: v for k, v in header.items() if k != "config"})
 
     def _reporter(self) -> Reporter:
         """Misbehaviour reports on the daemon's own key, signed as its vehicle."""
@@ -257,6 +270,9 @@ class Daemon:
         if self.recorder is not None:
             log.info("recording the first %d cycles to %s", cfg.recorder.max_cycles,
                      cfg.recorder.path)
+        if self.mcap_recorder is not None:
+            log.info("recording the first %d cycles' topics to %s (MCAP)",
+                     cfg.recorder.max_cycles, cfg.recorder.mcap)
         if self.can_log is not None:
             log.info("logging the CAN bus to %s (can.Logger)", cfg.recorder.can_log)
 
@@ -274,6 +290,8 @@ class Daemon:
         try:
             if self.recorder is not None:
                 self.recorder.flush()
+            if self.mcap_recorder is not None:
+                self.mcap_recorder.flush()
             if self.can_log is not None:
                 self.can_log.stop()  # flushes and closes the file
         finally:

@@ -14,7 +14,7 @@ its default and meaning). The layout:
     [can]                     # interface, channel, bitrate, dbc, options
     [auth]                    # scheme ecdsa (certificates), hmac (beacon_keys) or none
     [realtime]                # SCHED_FIFO, pinning, mlockall, warm pass
-    [recorder]                # inputs and outputs of the first max_cycles, for replay
+    [recorder]                # inputs and outputs of the first max_cycles, for replay (and MCAP)
 
 A value of the wrong type or out of range, an unknown key or a rule across keys that does
 not hold is a :class:`ConfigError` that names the key; the daemon does not start.
@@ -128,6 +128,9 @@ class RecorderConfig:
     can_log: str = spec("", doc="every CAN frame the daemon reads and writes, through "
                         "python-can's can.Logger; the format by extension: .log (candump), "
                         ".asc, .blf, .csv, .trc; empty: off")
+    mcap: str = spec("", doc="the same cycles as MCAP for Foxglove and PlotJuggler (what "
+                     "it measured, each beacon and its verdict, the guard's outputs, the "
+                     "mode frame through the DBC); needs the viz extra; empty: off")
 
     def __post_init__(self) -> None:
         validate(self)
@@ -212,7 +215,8 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
                      certificate=_relative(cfg.auth.certificate, base_dir),
                      private_key=_relative(cfg.auth.private_key, base_dir)),
         recorder=replace(cfg.recorder, path=_relative(cfg.recorder.path, base_dir),
-                         can_log=_relative(cfg.recorder.can_log, base_dir)))
+                         can_log=_relative(cfg.recorder.can_log, base_dir),
+                         mcap=_relative(cfg.recorder.mcap, base_dir)))
 
 
 def _check_chance_rates(model: str, choice: str) -> None:
