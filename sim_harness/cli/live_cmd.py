@@ -65,6 +65,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--can-log", type=Path, metavar="DIR",
                    help="each daemon logs its CAN bus into DIR (DEFENDER-vehicleN.log, "
                    "candump format through python-can's can.Logger)")
+    p.add_argument("--mcap", type=Path, metavar="DIR", help="record every topic of each "
+                   "run, live and virtual, to DIR/demo-DEFENDER-{live,virtual}.mcap (the viz "
+                   "extra)")
+    p.add_argument("--foxglove", type=int_at_least(0), nargs="?", const=8765, metavar="PORT",
+                   help="serve the live runs' topics over Foxglove's WebSocket protocol on "
+                   "127.0.0.1 (default port 8765; 0: any free port, printed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", default="out/demo",
                    help="write demo.png here (default out/demo; '' for none)")
@@ -110,6 +116,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     lv.add_argument("--can-log", type=Path, metavar="DIR",
                     help="each daemon logs its CAN bus into DIR (vehicleN.log, candump "
                     "format through python-can's can.Logger)")
+    add_viz_arguments(lv)
     lv.add_argument("--json", action="store_true",
                     help="the summary as one JSON object on stdout (the view on stderr)")
     lv.add_argument("--plot", metavar="DIR", default="out/live",
@@ -165,8 +172,19 @@ def demo_main(args: argparse.Namespace) -> int:
         raise UsageError(f"demo: the attack could never start: its onset ({onset:g} m driven) "
                          f"is not before the end of the run ({distance:g} m)")
     say = (lambda line: print(line, file=sys.stderr, flush=True)) if args.json else print
+    _check_viz(args)
+    if args.mcap is not None and args.mcap.suffix == ".mcap":
+        raise UsageError(f"demo: --mcap {args.mcap}: a directory (the demo makes one file "
+                         "a run)")
     router = None
+    server = None
     try:
+        if args.foxglove is not None:
+            from onboard.viz.sink import Sink
+
+            server = Sink(port=args.foxglove)
+            say(f"foxglove: open ws://127.0.0.1:{server.port} in Foxglove or Lichtblick "
+                "(Open connection, Foxglove WebSocket); layout docs/foxglove/platoon.json")
         if args.with_router:
             router = Router()
             say(f"zenoh router on {router.endpoint}")
@@ -178,7 +196,8 @@ def demo_main(args: argparse.Namespace) -> int:
                          overrides=world_overrides(args), fallback=args.fallback,
                          can_log=_absolute(args.can_log),
                          heartbeat_timeout_s=args.heartbeat_timeout_s, listen=args.listen,
-                         router=router.endpoint if router else args.router, auth=args.auth)
+                         router=router.endpoint if router else args.router, auth=args.auth,
+                         mcap_dir=_absolute(args.mcap), server=server)
         say(f"live {cfg.scenario}, seed {cfg.seed}: boiling frog on 2->3 from "
             f"{onset:.0f} m driven; the run takes about a minute per defender")
         outs = run_demo(cfg, say, args.workdir)
@@ -191,6 +210,8 @@ def demo_main(args: argparse.Namespace) -> int:
     finally:
         if router is not None:
             router.close()
+        if server is not None:
+            server.close()
     table = {name: summary(out) for name, out in outs.items()}
     if args.plot:
         try:
@@ -232,6 +253,7 @@ def live_main(args: argparse.Namespace) -> int:
     from sim_harness.plan.scenarios import scenario
 
     sc = scenario(args.scenario)  # an unknown one: one line, exit 2
+    _check_viz(args)
     if args.distance_m is not None and args.distance_m <= sc.world.initial_gap_m:
         raise UsageError(f"live: --distance-m {args.distance_m:g} is no route")
     model = detector_model_from_args(args)
@@ -254,7 +276,8 @@ def live_main(args: argparse.Namespace) -> int:
                             router=router.endpoint if router else args.router, can=args.can,
                             rig_timeouts=args.timeouts == "rig", model=Path(model),
                             overrides=world_overrides(args), fallback=args.fallback,
-                            can_log=_absolute(args.can_log), auth=args.auth)
+                            can_log=_absolute(args.can_log), auth=args.auth,
+                            mcap=_absolute(args.mcap), foxglove_port=args.foxglove)
         report = run_session(cfg, workdir, say, stream, rich=stream.isatty(),
                              plot_dir=Path(args.plot) if args.plot else None)
     except ZenohConfigError as err:
@@ -304,6 +327,22 @@ def router_main(args: argparse.Namespace) -> int:
     finally:
         session.close()
     return 0
+
+
+def add_viz_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mcap", type=Path, metavar="FILE",
+                   help="record every topic to this MCAP file (Foxglove, PlotJuggler; the viz "
+                   "extra)")
+    p.add_argument("--foxglove", type=int_at_least(0), nargs="?", const=8765, metavar="PORT",
+                   help="serve the same topics live over Foxglove's WebSocket protocol on "
+                   "127.0.0.1 (default port 8765; 0: any free port, printed)")
+
+
+def _check_viz(args: argparse.Namespace) -> None:
+    if args.mcap is not None or args.foxglove is not None:
+        from onboard.viz.sink import require_sdk
+
+        require_sdk()
 
 
 def _absolute(path: Path | None) -> Path | None:

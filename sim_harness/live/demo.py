@@ -28,6 +28,8 @@ from sim_harness.live.rig import LiveRig
 from sim_harness.model.result import RunResult
 from sim_harness.plan.baselines import LIVE_DEFENDERS, baseline
 from sim_harness.virtual.world import initial_positions, run
+from sim_harness.viz.live import LiveRecording
+from sim_harness.viz.virtual import recorded_run, result_metadata
 
 DEFENDERS = LIVE_DEFENDERS
 
@@ -54,6 +56,8 @@ class DemoConfig:
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     listen: str | None = None  # the harness's zenoh endpoint (default: a free loopback port)
+    mcap_dir: Path | None = None  # every topic of each run: demo-NAME-live/virtual.mcap
+    server: Any = None  # a Foxglove WebSocket sink (onboard.viz.sink.Sink) the live runs go to
 
 
 def vcan_channels(defended: tuple[int, ...]) -> dict[int, str] | None:
@@ -112,7 +116,8 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
                         clock=clocks[v],
-                        guard=guard_settings(planned.defence.cycle, world))
+                        guard=guard_settings(planned.defence.cycle, world),
+                        record=cfg.mcap_dir is not None or cfg.server is not None)
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=receiver,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
@@ -138,19 +143,53 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
             f"{rig.endpoint}")
         for line in watch_lines(rig.endpoint, cfg.defended, channels, cfg.router is not None):
             say(f"  {line}")
-        result = rig.run(on_step)
-        stats = rig.stop_daemons()
-        events = rig.world.medium.events if rig.world is not None else None
+        file, sink, recording = _live_recording(cfg, name, rig, planned)
+        try:
+            result = rig.run(on_step, recording)
+            stats = rig.stop_daemons()
+            events = rig.world.medium.events if rig.world is not None else None
+            if recording is not None:
+                recording.finish()
+                sink.metadata("result", result_metadata(result, sink))
+        finally:
+            if file is not None:
+                file.close()
     # the injector's attach and detach, in scenario time (the medium's events are wall times)
     injector = {"attached": [], "detached": []} if events is None else {
         kind: [round(wall - result.live.start_wall_s, 3) for wall, link in getattr(events, kind)
                if link == (sender, receiver)] for kind in ("attached", "detached")}
-    virtual = run(world, attack, planned.defence, cfg.seed, record=True)
+    if cfg.mcap_dir is None:
+        virtual = run(world, attack, planned.defence, cfg.seed, record=True)
+    else:
+        path = cfg.mcap_dir / f"demo-{name}-virtual.mcap"
+        virtual = recorded_run(planned, path)
+        say(f"  recorded {cfg.mcap_dir / f'demo-{name}-live.mcap'} and {path}")
     daemon = stats.get(receiver) or next((s for s in stats.values() if s), None)
     say(f"  {'collided' if result.collided else 'no collision'}, min gap "
         f"{result.min_gap_m:.2f} m (virtual time {virtual.min_gap_m:.2f} m)")
     return {"result": result, "virtual": virtual, "daemon": daemon, "stats": stats,
             "injector": injector}
+
+
+def _live_recording(cfg: DemoConfig, name: str, rig: LiveRig, planned: Any
+                    ) -> tuple[Any, Any, Any]:
+    """The live run's file (or None), its sinks as one (the file and the demo's server)
+    and the observer feeding them; Nones where neither was asked for."""
+    if cfg.mcap_dir is None and cfg.server is None:
+        return None, None, None
+    from onboard.viz.sink import Fanout, Sink
+    from sim_harness.study.version import code_version
+
+    assert rig.world is not None
+    sc = planned.scenario
+    file = None if cfg.mcap_dir is None else Sink(
+        mcap=cfg.mcap_dir / f"demo-{name}-live.mcap", metadata={"run": {
+            "scenario": sc.name, "defender": name, "seed": cfg.seed, "world": "live",
+            "attack": sc.attack.threat, "defended": list(cfg.defended),
+            "code_version": code_version()}})
+    sink = Fanout(file, cfg.server)
+    recordings = {v: d.recording for v, d in rig.daemons.items() if d.recording is not None}
+    return file, sink, LiveRecording(sink, recordings, rig.world.clock)  # type: ignore[arg-type]
 
 
 def summary(out: dict[str, Any]) -> dict[str, Any]:

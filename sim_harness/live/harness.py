@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +44,7 @@ from sim_harness.model.platoon import (
     StepClock,
     StepView,
     WorldConfig,
+    both_records,
     drive,
     v2v_links,
 )
@@ -163,6 +164,10 @@ class RadioLink:
         self._new: dict[int, list[Beacon]] = {r: [] for r in followers}
         self.counting = True  # False while the platoon stands still before the clock starts
         self._t_s = 0.0
+        # (link, the beacon received, the genuine one of its number or None) for each
+        # reception that is not what its sender sent, while counting (a recording's)
+        self.on_falsified: Callable[[tuple[int, int], Beacon, Beacon | None], None] | None \
+            = None
 
     def transmit(self, beacons: list[Beacon], platoon: Platoon) -> None:
         keys, medium, air, k = self.beacon_keys, self.medium, self.air, platoon.k
@@ -233,6 +238,10 @@ class RadioLink:
                     stats.falsified += 1
                     if stats.first_falsified_s is None:
                         stats.first_falsified_s = t_s
+                    if self.on_falsified is not None and beacon is not None:
+                        sent = self._genuine[link[0]].get(beacon.seq)
+                        self.on_falsified(link, beacon,
+                                          None if sent is None else decode_beacon(sent))
                 stats.deliveries.append((t_s, genuine))
 
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
@@ -318,6 +327,8 @@ class DaemonModes:
         # time until which its sensor frames are not sent; vehicle id -> junk frames a step
         self.can_silent_until: dict[int, float] = {}
         self.can_flood_per_step: dict[int, int] = {}
+        # (vehicle id, the GUARD_MODE frame's bytes) for each mode frame taken (a recording's)
+        self.on_mode_frame: Callable[[int, bytes], None] | None = None
 
     def modes(self, platoon: Platoon, link: Link) -> list[Mode]:
         self.drain(platoon.t_s, time.monotonic())
@@ -401,6 +412,8 @@ class DaemonModes:
                     veh.cycle_max_us = float(decoded.values["cycle_max"])
                     continue
                 veh.frames += 1
+                if self.on_mode_frame is not None:
+                    self.on_mode_frame(veh.vehicle_id, data)
                 veh.stopping = False
                 veh.mode = Mode(int(decoded.values["mode"]))
                 veh.reason = int(decoded.values["reason"])
@@ -593,11 +606,16 @@ class LiveWorld:
             link.counting = True
         return time.monotonic() - t_begin
 
-    def run(self, on_step: Any = None) -> RunResult:
+    def run(self, on_step: Any = None, observer: Any = None) -> RunResult:
         """The run, from the platoon standing still until every daemon is in CACC to the
-        route's end, a collision or ``stop``; the result with its live part."""
+        route's end, a collision or ``stop``; the result with its live part. ``observer``
+        (a :class:`sim_harness.virtual.world.RunObserver`, here of this world's link and
+        modes: a recording) sees every step."""
         startup_s = self._stand_still()
         recorder, record = step_recorder(self.platoon.n, self.cfg.target)
+        if observer is not None:
+            observer.start(self.platoon, self.link, self.modes)
+            record = both_records(record, observer.step)
         outcome = drive(self.platoon, self.link, self.modes, self.clock, record, on_step,
                         stopped=lambda: self.stop)
         onset = self.link.onset_s()

@@ -128,7 +128,9 @@ class LiveRig:
                  tb: TracebackType | None) -> None:
         self.close()
 
-    def run(self, on_step: Any = None) -> RunResult:
+    def run(self, on_step: Any = None, observer: Any = None) -> RunResult:
+        """The world's run (:meth:`LiveWorld.run`), stopped with the daemons' log tails
+        where one exits."""
         assert self.world is not None
 
         def hook(view: StepView) -> None:
@@ -140,7 +142,7 @@ class LiveRig:
                 on_step(view)
 
         try:
-            return self.world.run(hook)
+            return self.world.run(hook, observer)
         except LiveError as err:
             tails = "\n".join(f"--- vehicle {v}:\n{d.log_tail()}" for v, d in
                               self.daemons.items())

@@ -60,6 +60,8 @@ class SessionConfig:
     fallback: str = "acc"  # what the daemons' followers drive out of CACC: acc or dcacc
     can_log: Path | None = None  # a directory: each daemon logs its bus there (candump .log)
     model: Path = field(default_factory=model_path)
+    mcap: Path | None = None  # record every topic here (the viz extra)
+    foxglove_port: int | None = None  # serve them over Foxglove's WebSocket protocol
 
 
 def _fmt(value: float | None, spec: str, none: str = "-") -> str:
@@ -267,6 +269,29 @@ def live_figure(result: RunResult, events: Any, defended: tuple[int, ...]) -> An
     return fig
 
 
+def _viz(cfg: SessionConfig, rig: LiveRig, planned: Any, say: Any) -> tuple[Any, Any]:
+    """The session's MCAP file and/or Foxglove server, and the observer that feeds them;
+    (None, None) where neither was asked for."""
+    if cfg.mcap is None and cfg.foxglove_port is None:
+        return None, None
+    from onboard.viz.sink import Sink
+    from sim_harness.study.version import code_version
+    from sim_harness.viz.live import LiveRecording
+
+    assert rig.world is not None
+    sc = planned.scenario
+    sink = Sink(mcap=cfg.mcap, port=cfg.foxglove_port, metadata={"run": {
+        "scenario": sc.name, "defender": cfg.defender, "seed": cfg.seed,
+        "defended": list(cfg.defended), "world": "live", "code_version": code_version()}})
+    if sink.port is not None:
+        say(f"foxglove: open ws://127.0.0.1:{sink.port} in Foxglove or Lichtblick (Open "
+            f"connection, Foxglove WebSocket); layout docs/foxglove/platoon.json")
+    if cfg.mcap is not None:
+        say(f"recording: {cfg.mcap} (MCAP)")
+    recordings = {v: d.recording for v, d in rig.daemons.items() if d.recording is not None}
+    return sink, LiveRecording(sink, recordings, rig.world.clock)
+
+
 def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: Any = None,
                 rich: bool = False, plot_dir: Path | None = None) -> dict[str, Any]:
     """The session; its summary (the --json object)."""
@@ -296,7 +321,8 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                                                  .beacon_timeout_intervals),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
-                        clock=clocks[v], guard=guard)
+                        clock=clocks[v], guard=guard,
+                        record=cfg.mcap is not None or cfg.foxglove_port is not None)
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=target,
                           heartbeat_timeout_s=cfg.heartbeat_timeout_s)
@@ -350,15 +376,25 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                 why["stop"] = "duration"
                 world_.stop = True
 
+        sink, recording = _viz(cfg, rig, planned, say)
         try:
-            result = world_.run(on_step)
+            try:
+                result = world_.run(on_step, observer=recording)
+            finally:
+                view.close()
+                for s, handler in previous.items():
+                    signal.signal(s, handler)
+            outcome = "collided" if result.collided else why["stop"]
+            events = world_.medium.events
+            stats = rig.stop_daemons()
+            if sink is not None and recording is not None:
+                from sim_harness.viz.virtual import result_metadata
+
+                recording.finish()
+                sink.metadata("result", result_metadata(result, sink))
         finally:
-            view.close()
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-        outcome = "collided" if result.collided else why["stop"]
-        events = world_.medium.events
-        stats = rig.stop_daemons()
+            if sink is not None:
+                sink.close()  # a run cut short still leaves a file every reader opens
         reports = list(rig.reports)
         rig.write_reports(workdir / "misbehaviour.jsonl")
     report = summary(result, stats, events, outcome)

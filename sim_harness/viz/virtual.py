@@ -141,8 +141,11 @@ def recorded_run(p: RunPlan, path: Path | str, record: bool = True) -> RunResult
 
 def result_metadata(result: RunResult, sink: Sink) -> dict[str, Any]:
     """What a viewer's metadata panel shows of the run, and the counts a reader checks."""
-    return {"collided": result.collided, "collision_time_s": result.collision_time_s,
-            "onset_time_s": result.onset_time_s, "end_time_s": result.end_time_s,
-            "min_gap_m": result.min_gap_m, "mode_switches": result.mode_switches,
-            "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
-            "messages": dict(sorted(sink.counts.items()))}
+    out = {"collided": result.collided, "collision_time_s": result.collision_time_s,
+           "onset_time_s": result.onset_time_s, "end_time_s": result.end_time_s,
+           "min_gap_m": result.min_gap_m, "mode_switches": result.mode_switches,
+           "mode_switches_by_vehicle": result.mode_switches_by_vehicle,
+           "messages": dict(sorted(sink.counts.items()))}
+    if result.live is not None:  # scenario time 0 on the wall clock (the daemons' clocks)
+        out["start_wall_s"] = result.live.start_wall_s
+    return out
