@@ -44,6 +44,10 @@ def add_parser(sub: Any) -> None:
                    help="how the loopback feeder's beacons are authenticated (a throwaway "
                    "platoon's certificates, or key file), as the daemon verifies them; "
                    "unless none, its CAN frames too (SecOC-style MAC frames)")
+    p.add_argument("--record", type=Path, metavar="FILE",
+                   help="record the cycles as the daemon does ([recorder] path, JSON lines)")
+    p.add_argument("--mcap", type=Path, metavar="FILE",
+                   help="record the cycles' topics as MCAP ([recorder] mcap; the viz extra)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a latency histogram PNG")
     p.set_defaults(func=profile_main)
@@ -66,6 +70,9 @@ def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
     return {"stages": {k: {q: v[q] for q in QUANTILES} for k, v in report["stages"].items()},
             "total": {q: report["total"][q] for q in QUANTILES},
             "wake_lateness": {q: report["wake_lateness"][q] for q in QUANTILES},
+            # what recording ([recorder] path, mcap) took a cycle, after the frames went out
+            "record": ({q: report["record"][q] for q in QUANTILES}
+                       if stats.record.count else None),
             "cycles": report["cycles"], "deadline_misses": report["deadline_misses"],
             "skipped_deadlines": report["skipped_deadlines"], "rss_mb": round(rss_mb(), 1),
             "first_cycle_s": report["first_cycle_s"],
@@ -75,18 +82,26 @@ def loop_summary(stats: Any, state: Any) -> dict[str, Any]:
 
 
 def loopback_config(model: str, v2v_port: int, can_port: int, realtime: Any,
-                    auth: Any = None, secoc_keys: str = "") -> Any:
+                    auth: Any = None, secoc_keys: str = "", recorder: Any = None) -> Any:
     """Vehicle 3's daemon listening on two loopback ports, for the feeder to connect to.
     ``auth``: its [auth] (default: none, said); ``secoc_keys``: its CAN keys (default:
-    counter-only)."""
+    counter-only); ``recorder``: its [recorder] (default: none)."""
     from onboard.runtime.can_edge import CanConfig
-    from onboard.runtime.daemon_config import AuthConfig, AuthScheme, DaemonConfig, V2VConfig, parse
+    from onboard.runtime.daemon_config import (
+        AuthConfig,
+        AuthScheme,
+        DaemonConfig,
+        RecorderConfig,
+        V2VConfig,
+        parse,
+    )
 
     cfg = DaemonConfig(model=model, zenoh=V2VConfig(listen=(f"tcp/127.0.0.1:{v2v_port}",)),
                        can=CanConfig(interface="zenoh", channel="vehicle3", options=(
                            ("listen", (f"tcp/127.0.0.1:{can_port}",)),),
                            secoc_keys=secoc_keys),
-                       realtime=realtime, auth=auth or AuthConfig(scheme=AuthScheme.NONE))
+                       realtime=realtime, auth=auth or AuthConfig(scheme=AuthScheme.NONE),
+                       recorder=recorder or RecorderConfig())
     return parse(to_toml(cfg))  # as a user's file would be: resolved, checked, kept
 
 
@@ -140,7 +155,11 @@ def profile_main(args: argparse.Namespace) -> int:
             spin_us=args.spin_us, warm_us=args.warm_us)
         v2v_port, can_port = free_loopback_port(), free_loopback_port()
         auth, can_keys, signing = throwaway_auth(args.auth, Path(scratch.name))
-        cfg = loopback_config(args.model, v2v_port, can_port, realtime, auth, can_keys)
+        recorder = daemon_config.RecorderConfig(
+            path="" if args.record is None else str(args.record.resolve()),
+            mcap="" if args.mcap is None else str(args.mcap.resolve()))
+        cfg = loopback_config(args.model, v2v_port, can_port, realtime, auth, can_keys,
+                              recorder)
         feeder = subprocess.Popen(
             [sys.executable, "-m", "onboard.runtime.loopback", "--v2v-connect",
              f"tcp/127.0.0.1:{v2v_port}", "--can-connect", f"tcp/127.0.0.1:{can_port}",

@@ -125,6 +125,8 @@ class LoopStats:
         default_factory=lambda: {name: LatencyHistogram() for name in STAGES})
     total: LatencyHistogram = field(default_factory=LatencyHistogram)
     lateness: LatencyHistogram = field(default_factory=LatencyHistogram)
+    # the recorders' time a cycle, after its frames are sent (empty: none recording)
+    record: LatencyHistogram = field(default_factory=LatencyHistogram)
     cycles: int = 0
     deadline_misses: int = 0
     skipped_deadlines: int = 0
@@ -135,6 +137,7 @@ class LoopStats:
     def report(self) -> dict[str, Any]:
         return {"stages": {k: h.summary() for k, h in self.stages.items()},
                 "total": self.total.summary(), "wake_lateness": self.lateness.summary(),
+                "record": self.record.summary(),
                 "cycles": self.cycles, "deadline_misses": self.deadline_misses,
                 "skipped_deadlines": self.skipped_deadlines,
                 "first_cycle_s": self.first_cycle_s,
@@ -207,6 +210,7 @@ class Cycle:
             self._longest_ns = t4 - t0
         if self.recorder is not None:
             self.recorder.add(stats.cycles, inputs, out)
+            stats.record.record(clock() - t4)
         stats.cycles += 1
         if self.keep_last:
             self.last = (before, inputs)

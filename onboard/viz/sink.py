@@ -3,8 +3,10 @@
 Through foxglove-sdk (MIT, Foxglove's own; the ``viz`` extra): one context per sink, so a
 ``platoon-sim compare`` writes one file a run and a live rig can record and serve the same
 channels at once. Each JSON topic is a channel with its schema (:mod:`onboard.viz.schemas`)
-made at its first message; messages are serialised here (``allow_nan=False``: a NaN that
-slipped through is a bug, not a value).
+made at its first message; messages are serialised here, by orjson (a third of the time of
+the standard library's encoder: it is most of a recording's cost). The builders give null
+for what is not finite; a NaN that slipped through would be written null too, which the
+schemas refuse wherever a number is required (the tests validate every message).
 """
 
 from __future__ import annotations
@@ -57,6 +59,11 @@ class Sink:
         ``metadata``: MCAP metadata records, name -> string pairs."""
         foxglove = _sdk()
         self._sdk = foxglove
+        try:
+            import orjson
+        except ImportError as err:
+            raise VizError(f"recording MCAP needs orjson: {INSTALL_HINT}") from err
+        self._dumps = orjson.dumps
         self.context = foxglove.Context()
         self.path = None if mcap is None else Path(mcap)
         self.counts: Counter[str] = Counter()
@@ -97,9 +104,7 @@ class Sink:
         return channel
 
     def log(self, t_s: float, topic: str, message: dict[str, Any]) -> None:
-        self._channel(topic).log(json.dumps(message, allow_nan=False,
-                                            separators=(",", ":")).encode(),
-                                 log_time=log_time_ns(t_s))
+        self._channel(topic).log(self._dumps(message), log_time=log_time_ns(t_s))
         self.counts[topic] += 1
 
     def log_all(self, messages: list[tuple[float, str, dict[str, Any]]]) -> None:

@@ -15,6 +15,7 @@ from sim_harness.cli import (
     study_cmd,
     threat_cmd,
     validate_cmd,
+    viz_cmd,
 )
 
 
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate_cmd.add_parser(sub)
     threat_cmd.add_parsers(sub)
     dataset_cmd.add_parsers(sub)
+    viz_cmd.add_parsers(sub)
     return parser
 
 
@@ -46,9 +48,10 @@ def _errors() -> tuple[type[Exception], ...]:
     from onboard.viz.sink import VizError
     from sim_harness.plan.params import PlanError
     from sim_harness.plan.scenarios import ScenarioError
+    from sim_harness.viz.look import LookError
 
     return (UsageError, ConfigError, GameError, ModelCardError, PlotUnavailable,
-            ResourceError, ScenarioError, PlanError, VizError)
+            ResourceError, ScenarioError, PlanError, VizError, LookError)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -135,3 +135,43 @@ def test_the_cli_records_one_file_a_run(tmp_path: Path, capsys: pytest.CaptureFi
     assert "S1_game_am30_seed0.mcap" in files and "S1_none_seed0.mcap" in files
     assert main(["compare", "S1", "--mcap", str(tmp_path / "x.mcap")]) == 2
     assert "need a directory" in capsys.readouterr().err
+
+
+def test_the_shipped_layout_reads_only_what_a_recording_has(s1: tuple) -> None:
+    """docs/foxglove/platoon.json is what ``platoon-sim layout`` writes, and every message
+    path in it names a topic (and a field) of a recording."""
+    import json
+
+    from sim_harness.viz.layout import message_paths, platoon_layout
+
+    root = Path(__file__).resolve().parents[2]
+    shipped = json.loads((root / "docs/foxglove/platoon.json").read_text())
+    assert shipped == platoon_layout()
+    path, _, _ = s1
+    rec = read(path, keep=("/vehicle/", "/attacker"))
+    paths = message_paths(shipped)
+    assert len(paths) > 15
+    for p in paths:
+        topic, _, field = p.partition(".")
+        assert topic in rec.topics, p
+        if field and rec.messages.get(topic):
+            assert field in rec.messages[topic][0], p
+
+
+def test_view_says_what_the_file_holds_and_draws_it(s1: tuple, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    path, result, _ = s1
+    png = tmp_path / "look.png"
+    assert main(["view", str(path), "--plot", str(png)]) == 0
+    said = capsys.readouterr().out
+    assert "/vehicle/3/guard" in said and "platoon_guard.Guard" in said
+    assert png.stat().st_size > 20_000
+    assert main(["view", str(path), "--json"]) == 0
+    info = __import__("json").loads(capsys.readouterr().out)
+    assert info["topics"]["/vehicle/3/guard"]["messages"] == len(result.trace.t_s)
+    assert info["metadata"]["result"]["min_gap_m"] == pytest.approx(result.min_gap_m)
+    not_mcap = tmp_path / "x.mcap"
+    not_mcap.write_bytes(b"not an mcap file at all")
+    assert main(["view", str(not_mcap)]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
