@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -50,3 +52,30 @@ def test_the_quick_run_leaves_out_every_live_test() -> None:
                           cwd=ROOT)
     assert done.returncode == 5, done.stdout[-2000:]  # pytest: no tests collected
     assert "deselected" in done.stdout
+
+
+def _block_after(heading: str) -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    section = text.split(f"## {heading}\n", 1)[1]
+    block = re.search(r"```(?:sh|bash|shell|console)?\n(.*?)```", section, re.S)
+    assert block, f"README.md's {heading!r} has no shell block"
+    return [line for line in block.group(1).splitlines() if line.strip()]
+
+
+@pytest.mark.slow
+def test_look_at_a_run_runs_as_written(tmp_path: Path) -> None:
+    """The section's commands (but the install) make the file and the picture it shows."""
+    pytest.importorskip("foxglove")
+    pytest.importorskip("matplotlib")
+    import subprocess
+
+    commands = [c for c in _block_after("Look at a run") if "pip install" not in c]
+    assert any("--mcap out/look/s1.mcap" in c for c in commands)
+    for command in commands:
+        done = subprocess.run(["bash", "-c", command], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, (command, done.stderr[-2000:])
+    assert "/vehicle/3/guard" in done.stdout
+    assert (tmp_path / "out/look/s1.png").stat().st_size > 50_000
+    text = (ROOT / "README.md").read_text()
+    assert "](docs/img/look_s1.png)" in text and (ROOT / "docs/img/look_s1.png").exists()

@@ -74,7 +74,7 @@ def test_every_package_is_in_the_build() -> None:
 # the simulator's rooms (docs/architecture.md): the model and the attacker are what both
 # worlds drive, so they know nothing of the worlds, the experiments, the reports or the CLI
 SIM_ROOMS = ("model", "attack", "plan", "virtual", "live", "study", "experiments",
-             "detectors", "game", "reporting", "cli")
+             "detectors", "game", "reporting", "viz", "cli")
 DRIVEN_ROOMS = ("model", "attack")
 
 
