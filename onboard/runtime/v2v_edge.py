@@ -195,8 +195,10 @@ class V2VEdge:
 
     def warm(self) -> None:
         """Decode the last drain's payloads again, results dropped (pure: nothing counted,
-        nothing logged), to bring the decoder back into the caches before a deadline."""
-        decode_payloads(self.last_payloads, self.beacon_keys, None, self._last_senders)
+        nothing logged), to bring the decoder back into the caches before a deadline. The
+        signatures are not verified again: an ECDSA verification costs 70-150 us, twice a
+        cycle, and its native code does not need warming."""
+        decode_payloads(self.last_payloads, None, None, self._last_senders)
 
     def close(self) -> None:
         self.source.close()

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 import random
 import struct
+import time
+from pathlib import Path
 
 import can
 import pytest
@@ -264,6 +266,28 @@ def test_v2v_edge_decodes_a_fake_source_and_counts_each_reject() -> None:
     assert sorted(rejects) == [Reject.BEACON_MALFORMED] + [Reject.BEACON_UNAUTHENTICATED] * 2
     edge.warm()
     assert edge.drain() == ((), [])  # taken once; the warm pass added nothing
+
+
+def test_the_warm_pass_verifies_no_signature_again(tmp_path: Path) -> None:
+    """Under ``warm_us`` the last drain is decoded again before the deadline: its ECDSA
+    signatures (70-150 us each) were verified once, in the drain, and are not again."""
+    from onboard.runtime.pki import AUTHORITY_FILE, TrustStore, load_signers, make_platoon
+    from onboard.runtime.v2v_edge import QueuedPayloads, V2VEdge
+
+    make_platoon(tmp_path, (1, 2))
+    signers = load_signers(tmp_path, (1, 2))
+    trust = TrustStore.load(tmp_path / AUTHORITY_FILE, [tmp_path])
+    calls = []
+    verify = trust.verify
+    trust.verify = lambda *a: calls.append(a) or verify(*a)  # type: ignore[method-assign]
+    source = QueuedPayloads()
+    edge = V2VEdge(source, trust)
+    genuine = Beacon(2, 7, time.time(), 50.0, 20.0, 0.0)
+    source.put(encode_beacon(genuine, signers[2]))
+    beacons, rejects = edge.drain()
+    assert beacons == (genuine,) and rejects == [] and len(calls) == 1
+    edge.warm()
+    assert len(calls) == 1
 
 
 def test_a_beacon_claiming_another_sender_than_its_key_is_refused() -> None:
