@@ -21,24 +21,23 @@ from typing import Any
 from onboard.runtime.cliutil import positive_float
 
 
-def _vehicle_id(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a vehicle id") from None
-    if not 1 <= value <= 0xFFFF:
-        raise argparse.ArgumentTypeError(f"vehicle id {value} is not 1-65535")
-    return value
+def _id_type(what: str, low: int, high: int = 0xFFFF) -> Any:
+    """An argparse type: an integer id in [low, high], refused naming ``what``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {what}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{what} {value} is not {low}-{high}")
+        return value
+
+    return parse
 
 
-def _platoon_id(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a platoon id") from None
-    if not 0 <= value <= 0xFFFF:
-        raise argparse.ArgumentTypeError(f"platoon id {value} is not 0-65535")
-    return value
+_vehicle_id = _id_type("vehicle id", 1)
+_platoon_id = _id_type("platoon id", 0)
 
 
 def add_parser(sub: Any) -> None:

@@ -210,16 +210,22 @@ def init_authority(folder: Path, platoon_id: int, days: float = 3650.0,
     return cert_path
 
 
-def _authority(folder: Path) -> tuple[Any, Any, int]:
-    cert = load_certificate(folder / AUTHORITY_FILE)
-    key = load_private_key(folder / AUTHORITY_KEY_FILE)
+def authority_platoon(cert: Any, path: Path | str) -> int:
+    """The platoon an authority's certificate names; a PkiError naming ``path`` where it
+    names none, or is a vehicle's."""
     try:
         platoon, vehicle = _identity(cert)
     except ValueError as err:
-        raise PkiError(f"authority {folder / AUTHORITY_FILE}: {err}") from None
+        raise PkiError(f"authority {path}: {err}") from None
     if vehicle is not None:
-        raise PkiError(f"{folder / AUTHORITY_FILE} is vehicle {vehicle}'s, not an authority")
-    return cert, key, platoon
+        raise PkiError(f"{path} is vehicle {vehicle}'s certificate, not an authority's")
+    return platoon
+
+
+def _authority(folder: Path) -> tuple[Any, Any, int]:
+    cert = load_certificate(folder / AUTHORITY_FILE)
+    key = load_private_key(folder / AUTHORITY_KEY_FILE)
+    return cert, key, authority_platoon(cert, folder / AUTHORITY_FILE)
 
 
 _NODE = re.compile(r"[a-z][a-z0-9-]{0,62}")
@@ -451,12 +457,7 @@ class TrustStore:
         import time
 
         ca = load_certificate(authority)
-        try:
-            platoon, vehicle = _identity(ca)
-        except ValueError as err:
-            raise PkiError(f"authority {authority}: {err}") from None
-        if vehicle is not None:
-            raise PkiError(f"authority {authority} is vehicle {vehicle}'s certificate")
+        platoon = authority_platoon(ca, authority)
         if platoon_id is not None and platoon != platoon_id:
             raise PkiError(f"authority {authority} is platoon {platoon}'s, not platoon "
                            f"{platoon_id}'s")
