@@ -175,3 +175,31 @@ def test_view_says_what_the_file_holds_and_draws_it(s1: tuple, tmp_path: Path,
     not_mcap.write_bytes(b"not an mcap file at all")
     assert main(["view", str(not_mcap)]) == 2
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+def test_the_scene_puts_each_vehicle_where_the_world_has_it(s1: tuple) -> None:
+    """Decoded from the file's own protobuf descriptors: each vehicle's box centred half its
+    length behind its front bumper, in the leader's frame, coloured by the mode it drives."""
+    from sim_harness.plan.scenarios import scenario
+
+    path, _, _ = s1
+    rec = read(path, keep=("/platoon/scene", "/vehicle/"))
+    lengths = scenario("S1").world.lengths_m
+    states = {v: dict(zip(rec.log_times[f"/vehicle/{v}/state"],
+                          rec.messages[f"/vehicle/{v}/state"], strict=True))
+              for v in (1, 2, 3, 4)}
+    checked = 0
+    for log_time, scene in rec.scenes[::50]:
+        boxes = {e.id: e for e in scene.entities}
+        assert set(boxes) == {"vehicle-1", "vehicle-2", "vehicle-3", "vehicle-4", "lane"}
+        lead = states[1][log_time]["position_m"]
+        for v in (1, 2, 3, 4):
+            state = states[v][log_time]
+            cube = boxes[f"vehicle-{v}"].cubes[0]
+            assert cube.pose.position.x == pytest.approx(
+                state["position_m"] - lead - lengths[v - 1] / 2)
+            assert cube.size.x == pytest.approx(lengths[v - 1])
+            acc = cube.color.r > 0.9 and cube.color.g < 0.6  # orange: out of CACC
+            assert acc == (state["mode"] == "ACC"), (v, state["mode"], cube.color)
+        checked += 1
+    assert checked > 10

@@ -22,7 +22,7 @@ class Recording:
     counts: Counter[str] = field(default_factory=Counter)
     messages: dict[str, list[dict[str, Any]]] = field(default_factory=lambda: defaultdict(list))
     log_times: dict[str, list[int]] = field(default_factory=lambda: defaultdict(list))
-    scenes: list[Any] = field(default_factory=list)
+    scenes: list[tuple[int, Any]] = field(default_factory=list)  # (log time, decoded)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     invalid: list[str] = field(default_factory=list)
     summary_counts: dict[str, int] = field(default_factory=dict)
@@ -65,7 +65,7 @@ def read(path: Path, keep: tuple[str, ...] = ()) -> Recording:
                 assert decode is not None, f"{topic}: no decoder for {schema.name}"
                 decoded = decode(message.data)
                 if any(topic.startswith(k) for k in keep):
-                    out.scenes.append(decoded)
+                    out.scenes.append((message.log_time, decoded))
         for record in reader.iter_metadata():
             out.metadata[record.name] = dict(record.metadata)
     return out
