@@ -10,6 +10,7 @@ guard's command encodes to through the DBC, decoded again (what a vehicle on the
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -28,7 +29,9 @@ Message = tuple[str, dict[str, Any]]  # (topic, message)
 
 _FIRST_CHECK = FEATURE_NAMES.index(CHECK_FEATURES[0])
 assert len(CHECK_FEATURES) == len(CHECK_NAMES)
-_REASONS = [r for r in Reason if r]
+_REASONS = [(int(r), r.name) for r in Reason if r]
+_MODE_NAMES = {int(m): m.name for m in Mode}
+_isfinite = math.isfinite
 
 
 def num(value: float | None) -> float | None:
@@ -36,11 +39,14 @@ def num(value: float | None) -> float | None:
     if value is None:
         return None
     value = float(value)
-    return value if math.isfinite(value) else None
+    return value if _isfinite(value) else None
 
 
+@functools.cache
 def reason_names(bits: int) -> list[str]:
-    return [r.name for r in _REASONS if bits & r]  # type: ignore[misc]
+    """The names of a reason's bits (cached: a cycle's reason is one of a few; callers
+    must not change the list)."""
+    return [name for bit, name in _REASONS if bits & bit]
 
 
 class BeaconVerdicts:
@@ -103,21 +109,22 @@ class GuardTopics:
         p_attack = 0.0 if profile is None else float(profile[0])
         checks = 0 if features is None else failed_checks(features)  # type: ignore[arg-type]
         messages.append((t, topics["guard"], {
-            "t_s": t, "vehicle": v, "cycle": k, "mode": Mode(mode).name, "reason": int(reason),
-            "reasons": reason_names(int(reason)), "p_acc": num(p_acc) or 0.0,
+            "t_s": t, "vehicle": v, "cycle": k, "mode": _MODE_NAMES[mode],
+            "reason": int(reason), "reasons": reason_names(int(reason)), "p_acc": num(p_acc),
             "p_acc_given_r": None if profile is None else num(profile[1]),
             "p_acc_given_nr": None if profile is None else num(profile[2]),
             "p_attack": None if profile is None else num(profile[0]),
             "beta_s": num(beta), "spacing_error_m": num(eps), "score": num(score),
             "report": bool(report),
             "checks": [] if features is None else [
-                {"name": name, "z": num(z), "failed": bool(checks >> i & 1)}
+                {"name": name, "z": z if _isfinite(z) else None, "failed": bool(checks >> i & 1)}
                 for i, (name, z) in enumerate(zip(CHECK_NAMES, features[_FIRST_CHECK:],
                                                   strict=True))],
             "failed_checks": [name for i, name in enumerate(CHECK_NAMES) if checks >> i & 1],
             "chance_tpr": self.cfg.rates.tpr, "chance_fpr": self.cfg.rates.fpr,
             "features": None if features is None else {
-                name: num(x) for name, x in zip(FEATURE_NAMES, features, strict=True)},
+                name: x if _isfinite(x) else None
+                for name, x in zip(FEATURE_NAMES, features, strict=True)},
             "rejected": [Reject(r).name for r in rejected]}))
         if frame:
             command = guard(Mode(mode), Reason(reason), p_acc, score, p_attack, checks)
@@ -130,13 +137,13 @@ class GuardTopics:
         radar, ego = inputs.radar, inputs.ego
         return {"t_s": t, "vehicle": self.vehicle,
                 "radar": None if radar is None else {
-                    "gap_m": num(radar.gap_m) or 0.0,
-                    "rel_speed_mps": num(radar.rel_speed_mps) or 0.0,
-                    "sensor_ok": bool(radar.sensor_ok), "t_s": radar.t_s - self.time_offset_s},
+                    "gap_m": num(radar.gap_m), "rel_speed_mps": num(radar.rel_speed_mps),
+                    "sensor_ok": bool(radar.sensor_ok),
+                    "t_s": num(radar.t_s - self.time_offset_s)},
                 "ego": None if ego is None else {
-                    "speed_mps": num(ego.speed_mps) or 0.0,
-                    "accel_mps2": num(ego.accel_mps2) or 0.0,
-                    "position_m": num(ego.position_m), "t_s": ego.t_s - self.time_offset_s}}
+                    "speed_mps": num(ego.speed_mps), "accel_mps2": num(ego.accel_mps2),
+                    "position_m": num(ego.position_m),
+                    "t_s": num(ego.t_s - self.time_offset_s)}}
 
 
 def mode_frame_message(codec: CanCodec, t_s: float, vehicle: int, data: bytes
@@ -146,19 +153,19 @@ def mode_frame_message(codec: CanCodec, t_s: float, vehicle: int, data: bytes
     frame_id = codec.frame_id("GUARD_MODE")
     decoded = codec.decode(frame_id, data)
     return {"t_s": t_s, "vehicle": vehicle, "frame_id": frame_id, "data": data.hex(),
-            "mode": Mode(int(decoded.values["mode"])).name,
+            "mode": _MODE_NAMES[int(decoded.values["mode"])],
             "signals": {name: float(value) for name, value in decoded.values.items()}}
 
 
 def beacon_message(t_s: float, receiver: int, now_s: float, b: Beacon, verdict: Reject | None,
                    falsified: bool | None) -> dict[str, Any]:
     return {"t_s": t_s, "receiver": receiver, "sender": int(b.sender_id), "seq": int(b.seq),
-            "sent_s": num(b.sent_s) or 0.0, "age_s": num(now_s - b.sent_s) or 0.0,
+            "sent_s": num(b.sent_s), "age_s": num(now_s - b.sent_s),
             "position_m": num(b.position_m), "speed_mps": num(b.speed_mps),
-            "accel_mps2": num(b.accel_mps2), "position_conf_m": num(b.position_conf_m) or 0.0,
-            "speed_conf_mps": num(b.speed_conf_mps) or 0.0,
-            "accel_conf_mps2": num(b.accel_conf_mps2) or 0.0,
-            "mode": Mode(b.mode).name,
+            "accel_mps2": num(b.accel_mps2), "position_conf_m": num(b.position_conf_m),
+            "speed_conf_mps": num(b.speed_conf_mps),
+            "accel_conf_mps2": num(b.accel_conf_mps2),
+            "mode": _MODE_NAMES[int(b.mode)],
             "detached": bool(b.detached),
             "verdict": "ACCEPTED" if verdict is None else verdict.name, "falsified": falsified}
 

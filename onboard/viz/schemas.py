@@ -49,20 +49,25 @@ VEHICLE_STATE = _object("A vehicle's true state (a simulated world's, not a meas
     "mode": MODE_NAME,  # what its controller drives
 })
 
+# an input as it came (null: not finite, which its guard refused)
 RADAR = _object("The radar's newest track, as the guard took it in", {
-    "gap_m": NUMBER, "rel_speed_mps": NUMBER, "sensor_ok": BOOLEAN, "t_s": NUMBER})
+    "gap_m": NULLABLE_NUMBER, "rel_speed_mps": NULLABLE_NUMBER, "sensor_ok": BOOLEAN,
+    "t_s": NULLABLE_NUMBER})
 EGO = _object("The vehicle's own speed, acceleration and position, as the guard took them in",
-              {"speed_mps": NUMBER, "accel_mps2": NUMBER, "position_m": NULLABLE_NUMBER,
-               "t_s": NUMBER})
+              {"speed_mps": NULLABLE_NUMBER, "accel_mps2": NULLABLE_NUMBER,
+               "position_m": NULLABLE_NUMBER, "t_s": NULLABLE_NUMBER})
 MEASURED = _object("What the vehicle's sensors gave its guard this cycle (null: no sample)", {
     "t_s": NUMBER, "vehicle": INTEGER, "radar": _nullable(RADAR), "ego": _nullable(EGO)})
 
 BEACON = _object("One V2V beacon a vehicle received, and what its guard made of it", {
-    "t_s": NUMBER, "receiver": INTEGER, "sender": INTEGER, "seq": INTEGER, "sent_s": NUMBER,
-    "age_s": NUMBER,  # the receiver's clock at the cycle minus the sender's stamp
+    "t_s": NUMBER, "receiver": INTEGER, "sender": INTEGER, "seq": INTEGER,
+    # the fields as they came (null: not finite, which the guard refused)
+    "sent_s": NULLABLE_NUMBER,
+    "age_s": NULLABLE_NUMBER,  # the receiver's clock at the cycle minus the sender's stamp
     "position_m": NULLABLE_NUMBER, "speed_mps": NULLABLE_NUMBER,
-    "accel_mps2": NULLABLE_NUMBER, "position_conf_m": NUMBER, "speed_conf_mps": NUMBER,
-    "accel_conf_mps2": NUMBER, "mode": MODE_NAME, "detached": BOOLEAN,
+    "accel_mps2": NULLABLE_NUMBER, "position_conf_m": NULLABLE_NUMBER,
+    "speed_conf_mps": NULLABLE_NUMBER, "accel_conf_mps2": NULLABLE_NUMBER,
+    "mode": MODE_NAME, "detached": BOOLEAN,
     "verdict": {"type": "string", "enum": ["ACCEPTED", *(r.name for r in Reject)]},
     # a simulated world's truth: whether the attacker made or changed it (null: unknown)
     "falsified": {"type": ["boolean", "null"]},
@@ -74,7 +79,8 @@ CHECK = _object("One plausibility check: its statistic and whether it failed (z 
 GUARD = _object("The guard's cycle: the mode it commands and everything it came from", {
     "t_s": NUMBER, "vehicle": INTEGER, "cycle": INTEGER, "mode": MODE_NAME,
     "reason": INTEGER, "reasons": REASON_NAMES,
-    "p_acc": NUMBER,  # the probability of ACC the decision came from
+    "p_acc": NULLABLE_NUMBER,  # the probability of ACC the decision came from (null: not
+    # finite, which the output guard replaced on the bus)
     # the game's equilibrium (null where no game was solved)
     "p_acc_given_r": NULLABLE_NUMBER, "p_acc_given_nr": NULLABLE_NUMBER,
     "p_attack": NULLABLE_NUMBER,

@@ -91,7 +91,9 @@ def _guard(ax: Any, rows: list[tuple[float, dict[str, Any]]], vehicle: int) -> N
         shade = _shade(mode)
         if shade is not None:
             ax.axvspan(start, end + 0.01, color=shade, alpha=0.25, lw=0)
-    ax.plot(times, [r[1]["p_acc"] for r in rows], color="C3", lw=1.0, label="P(acc)")
+    nan = float("nan")
+    ax.plot(times, [nan if r[1]["p_acc"] is None else r[1]["p_acc"] for r in rows],
+            color="C3", lw=1.0, label="P(acc)")
     p_attack = [(t, r["p_attack"]) for t, r in rows if r["p_attack"] is not None]
     if p_attack:
         ax.plot(*zip(*p_attack, strict=True), color="C4", lw=1.0, ls="--", label="P(a)")

@@ -17,6 +17,7 @@ from onboard.core.cycle import initial_state, step
 from onboard.core.messages import Beacon, CycleInputs, EgoSample, RadarSample, Reject
 from onboard.runtime.cli import main
 from onboard.runtime.daemon_config import DaemonConfig
+from onboard.runtime.recorder import encode_outputs
 from onboard.runtime.scorers import open_scorer
 from onboard.runtime.tick import Cycle, RecordedEdges
 from onboard.viz.guard_topics import BeaconVerdicts
@@ -117,3 +118,38 @@ def test_the_daemon_loads_no_viz_library_unless_asked() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.strip() == "[]", done.stdout
+
+
+def test_hostile_inputs_are_recorded_as_they_came_and_valid(tmp_path: Path) -> None:
+    """Non-finite radar, ego and beacon fields (what a hostile frame or beacon carries): the
+    guard refuses them, the recording shows them as null with each beacon's reason, and
+    every message still validates against its schema."""
+    import jsonschema
+
+    from onboard.viz.guard_topics import GuardTopics
+    from onboard.viz.schemas import schema_of
+
+    cfg = replace(CycleConfig(), vehicle_id=3, predecessor_id=2, leader_id=1)
+    scorer, _ = open_scorer("legacy", cfg.window, "card")
+    topics = GuardTopics(3, cfg)
+    state = initial_state(1000.0)
+    nan, inf = float("nan"), float("inf")
+    seen: Counter[str] = Counter()
+    for k in range(50):
+        t = 1000.0 + k * 0.01
+        bad = k % 5 == 4
+        inputs = CycleInputs(
+            t, (_beacon(2, k + 1, t), Beacon(2, k + 100, t, nan if bad else 100.0, 25.0, 0.0),
+                _beacon(1, k + 1, t)),
+            RadarSample(nan if bad else 2.0, 0.0, True, t),
+            EgoSample(inf if bad else 25.0, 0.0, t))
+        state, out = step(state, inputs, cfg, scorer)
+        for _, topic, message in topics.cycle(k, inputs, encode_outputs(out)):
+            jsonschema.validate(message, schema_of(topic)[1])
+            if topic.endswith("/beacons"):
+                seen[message["verdict"]] += 1
+            if topic.endswith("/measured") and bad:
+                assert message["radar"]["gap_m"] is None
+                assert message["ego"]["speed_mps"] is None
+    assert seen["BEACON_NOT_FINITE"] == 10
+    assert seen["ACCEPTED"] >= 90
