@@ -31,14 +31,15 @@ def platoon_layout(n_vehicles: int = 4, defended: tuple[int, ...] = (3,)) -> dic
         return fl.PlotSeries(value=f"{topic}.{field}", label=label, color=_colour(vehicle),
                              timestamp_method="receiveTime")
 
-    scene = fl.ThreeDeePanel(title="platoon (from the leader; colour: mode)",
+    # top down (phi: the camera's angle from straight down, degrees), forward to the right
+    scene = fl.ThreeDeePanel(title="platoon from above (frame: the leader; colour: mode)",
                              config=fl.ThreeDeeConfig(
                                  follow_tf="platoon", fixed_frame="platoon",
                                  topics={SCENE_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(
                                      visible=True)},
                                  camera_state=fl.ThreeDeeCameraState(
-                                     distance=60.0, perspective=True, phi=50.0,
-                                     target_offset=[-15.0, 0.0, 0.0], theta_offset=-90.0)))
+                                     distance=70.0, perspective=False, phi=0.01,
+                                     target_offset=[-15.0, 0.0, 0.0], theta_offset=0.0)))
     gaps = fl.PlotPanel(title="gap to the predecessor (m)", config=fl.PlotConfig(
         paths=[series(vehicle_topic(v, "state"), "gap_m", f"{v}:{v - 1}", v)
                for v in followers], show_legend=True, y_axis_label="m"))
