@@ -216,9 +216,13 @@ class RadioLink:
                     beacon = decode_beacon(payload)
                     # what its sender signed, byte for byte, needs no verifying again (a
                     # signature costs 100 us); anything else is checked as a daemon would
-                    genuine = self._genuine[link[0]].get(beacon.seq) == payload
+                    sent = self._genuine[link[0]].get(beacon.seq)
+                    genuine = sent == payload
                     if not genuine and self.beacon_keys is not None:
                         beacon = decode_beacon(payload, self.beacon_keys.verifier)
+                        # an insider's relay of the sender's beacon, signed again: ECDSA's
+                        # signatures differ each time, the beacon is the sender's own
+                        genuine = sent is not None and decode_beacon(sent) == beacon
                 except BeaconFormatError:  # malformed or not authentic: not used
                     beacon = None
                     genuine = False

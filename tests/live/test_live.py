@@ -154,6 +154,12 @@ def test_demo_json_none_collides_game_matches_virtual_time(tmp_path: Path) -> No
                                                   "before the attack twice", game, again)
         game = again
     assert game["fallback_fraction_pre_onset"] == 0.0, game
+    # the onset is the attacker's first falsified beacon, not its attach: the insider's
+    # relays before it (the sender's beacons, signed again: ECDSA signs differently each
+    # time) are the sender's own (they were counted falsified: the first ACC came ~8 s late)
+    first, first_virtual = (game["first_fallback_after_onset_s"],
+                            game["virtual"]["first_fallback_after_onset_s"])
+    assert abs(first - first_virtual) < 0.5, game
     virtual = game["virtual"]["min_gap_m"]
     assert abs(game["min_gap_m"] - virtual) <= 0.2 * virtual, game
     assert (tmp_path / "demo.png").stat().st_size > 10_000
