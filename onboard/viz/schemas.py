@@ -69,7 +69,8 @@ BEACON = _object("One V2V beacon a vehicle received, and what its guard made of 
     "speed_conf_mps": NULLABLE_NUMBER, "accel_conf_mps2": NULLABLE_NUMBER,
     "mode": MODE_NAME, "detached": BOOLEAN,
     "verdict": {"type": "string", "enum": ["ACCEPTED", *(r.name for r in Reject)]},
-    # a simulated world's truth: whether the attacker made or changed it (null: unknown)
+    # a simulated world's truth: whether the attacker made or changed it (null: unknown, as
+    # on a vehicle)
     "falsified": {"type": ["boolean", "null"]},
 })
 

@@ -248,6 +248,13 @@ class RadioLink:
                                           None if sent is None else decode_beacon(sent))
                 stats.deliveries.append((t_s, genuine))
 
+    def sent_beacon(self, sender: int, seq: int) -> Beacon | None:
+        """The beacon ``sender`` transmitted with this sequence number, as its receivers
+        decode it (None: not one of its last GENUINE_KEPT): a recording's truth of what a
+        daemon received."""
+        payload = self._genuine.get(sender, {}).get(seq)
+        return None if payload is None else decode_beacon(payload)
+
     def received(self, vehicle_id: int) -> tuple[Beacon | None, Beacon | None]:
         rx = self._received
         return rx.get((vehicle_id - 1, vehicle_id)), rx.get((LEADER_ID, vehicle_id))

@@ -4,7 +4,9 @@ The world's topics come from the rig's platoon model, its radio (each beacon's f
 reception that was not what its sender sent) and its medium (which links an injector
 holds: attach and detach). Each guard's topics come from its daemon's own recording
 (``[recorder] path``), read as it grows: the very cycles the daemon ran, on its clock less
-the run's start (scenario time). The mode frames are the ones the rig read off each bus.
+the run's start (scenario time), each beacon judged falsified or not against what the
+radio's sender transmitted with its number. The mode frames are the ones the rig read off
+each bus.
 """
 
 from __future__ import annotations
@@ -90,6 +92,7 @@ class LiveRecording:
         self._pending: list[tuple[float, str, dict[str, Any]]] = []
         self._diverted: set[tuple[int, int]] = set()
         self._medium: Any = None
+        self._sent: Any = None  # the radio's (sender, seq) -> the beacon it transmitted
         self.frames_refused = 0
         self.rows_refused = 0
 
@@ -100,6 +103,7 @@ class LiveRecording:
         link.on_falsified = self._falsified
         modes.on_mode_frame = self._mode_frame
         self._medium = getattr(link, "medium", None)
+        self._sent = getattr(link, "sent_beacon", None)
 
     def _now(self) -> float:
         return 0.0 if self._platoon is None else self._platoon.t_s
@@ -161,9 +165,22 @@ class LiveRecording:
                 except (KeyError, TypeError, ValueError):
                     self.rows_refused += 1
                     continue
-                messages = topics.cycle(row["k"], inputs, row["out"], frame=False)
+                messages = topics.cycle(row["k"], inputs, row["out"],
+                                        self._falsified_flags(inputs), frame=False)
                 if messages[0][0] >= 0.0:
                     self.sink.log_all(messages)
+
+    def _falsified_flags(self, inputs: Any) -> list[bool | None] | None:
+        """Whether each beacon the daemon took in differs from what its sender transmitted
+        with that number (None where the radio no longer remembers it)."""
+        sent_beacon = self._sent
+        if sent_beacon is None:
+            return None
+        flags: list[bool | None] = []
+        for beacon in inputs.beacons:
+            sent = sent_beacon(beacon.sender_id, beacon.seq)
+            flags.append(None if sent is None else sent != beacon)
+        return flags
 
     def _topics(self, vid: int, header: dict[str, Any], start_wall_s: float) -> GuardTopics:
         from onboard.runtime import daemon_config

@@ -106,7 +106,7 @@ def test_live_view_and_recording(tmp_path: Path) -> None:
     assert client.counts["/vehicle/3/guard"] > 100
 
     report = json.loads(stdout)
-    rec = read(out, keep=("/vehicle/3/guard",))
+    rec = read(out, keep=("/vehicle/3/guard", "/vehicle/3/beacons"))
     assert rec.invalid == []
     # the same topics and schemas as the virtual run of the same plan
     planned = job("S1", "game_am30", 5, {"world.distance_m": 300.0, "attack.kind": "none"})
@@ -121,6 +121,9 @@ def test_live_view_and_recording(tmp_path: Path) -> None:
     assert rec.counts["/vehicle/3/guard"] == len(run_cycles)
     assert [g["cycle"] for g in rec.messages["/vehicle/3/guard"]] == [
         c["k"] for c in run_cycles]
+    # no attacker: every beacon the daemon took in was its sender's (the radio's truth)
+    flags = [b["falsified"] for b in rec.messages["/vehicle/3/beacons"]]
+    assert flags and flags.count(False) >= 0.99 * len(flags) and True not in flags
     # the mode frames the rig read off the bus, one a cycle but the last few in flight
     assert rec.counts["/vehicle/3/can/GUARD_MODE"] >= 0.95 * len(run_cycles)
     steps = rec.counts["/vehicle/1/state"]
