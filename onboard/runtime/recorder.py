@@ -52,15 +52,34 @@ def encode_outputs(out: CycleOutputs) -> list[Any]:
             None if out.features is None else list(out.features)]
 
 
-class Recorder:
-    """Writes the first ``max_cycles`` cycles through to ``path`` as they happen."""
+class CycleCap:
+    """A recording's first ``max_cycles`` cycles: each later one counted as dropped, which
+    is said once (the JSON lines' recorder and the MCAP one keep the same count)."""
 
-    def __init__(self, path: Path, header: dict[str, Any], max_cycles: int) -> None:
+    def __init__(self, path: Path, max_cycles: int) -> None:
         self.path = path
-        self.header = {"format": FORMAT, "version": VERSION, **header}
         self.max_cycles = max_cycles
         self.written = 0
         self.dropped = 0
+
+    def take(self) -> bool:
+        """Whether this cycle is recorded (counted as written if so, as dropped if not)."""
+        if self.written >= self.max_cycles:
+            if not self.dropped:
+                log.warning("recorder: %s holds its %d cycles (max_cycles); the cycles after "
+                            "them are not recorded", self.path, self.max_cycles)
+            self.dropped += 1
+            return False
+        self.written += 1
+        return True
+
+
+class Recorder(CycleCap):
+    """Writes the first ``max_cycles`` cycles through to ``path`` as they happen."""
+
+    def __init__(self, path: Path, header: dict[str, Any], max_cycles: int) -> None:
+        super().__init__(path, max_cycles)
+        self.header = {"format": FORMAT, "version": VERSION, **header}
         try:
             self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC
                                            | os.O_APPEND, 0o644)
@@ -73,15 +92,9 @@ class Recorder:
             os.write(self._fd, (line + "\n").encode())
 
     def add(self, cycle: int, inputs: CycleInputs, outputs: CycleOutputs) -> None:
-        if self.written >= self.max_cycles:
-            if not self.dropped:
-                log.warning("recorder: %s holds its %d cycles (max_cycles); the cycles after "
-                            "them are not recorded", self.path, self.max_cycles)
-            self.dropped += 1
-            return
-        self._write(json.dumps({"k": cycle, "in": encode_inputs(inputs),
-                                "out": encode_outputs(outputs)}))
-        self.written += 1
+        if self.take():
+            self._write(json.dumps({"k": cycle, "in": encode_inputs(inputs),
+                                    "out": encode_outputs(outputs)}))
 
     def flush(self) -> None:
         """The trailer (a clean end), and the file closed; idempotent."""

@@ -17,37 +17,26 @@ from typing import Any
 from onboard.core.config import CycleConfig
 from onboard.core.cycle import CycleOutputs
 from onboard.core.messages import CycleInputs
-from onboard.runtime.recorder import decode_inputs, encode_outputs
+from onboard.runtime.recorder import CycleCap, decode_inputs, encode_outputs
 from onboard.viz.guard_topics import GuardTopics
 from onboard.viz.sink import Sink
 
 log = logging.getLogger(__name__)
 
 
-class McapRecorder:
+class McapRecorder(CycleCap):
     """Writes the first ``max_cycles`` cycles' topics to ``path`` as they happen."""
 
     def __init__(self, path: Path, cfg: CycleConfig, max_cycles: int,
                  metadata: dict[str, Any]) -> None:
-        self.path = path
-        self.max_cycles = max_cycles
-        self.written = 0
-        self.dropped = 0
+        super().__init__(path, max_cycles)
         self.sink: Sink | None = Sink(mcap=path, metadata={"recording": metadata})
         self.topics = GuardTopics(cfg.vehicle_id, cfg)
 
     def add(self, cycle: int, inputs: CycleInputs, outputs: CycleOutputs) -> None:
         sink = self.sink
-        if sink is None:
-            return
-        if self.written >= self.max_cycles:
-            if not self.dropped:
-                log.warning("recorder: %s holds its %d cycles (max_cycles); the cycles after "
-                            "them are not recorded", self.path, self.max_cycles)
-            self.dropped += 1
-            return
-        sink.log_all(self.topics.cycle(cycle, inputs, encode_outputs(outputs)))
-        self.written += 1
+        if sink is not None and self.take():
+            sink.log_all(self.topics.cycle(cycle, inputs, encode_outputs(outputs)))
 
     def flush(self) -> None:
         """The counts as metadata and the file finished; idempotent."""

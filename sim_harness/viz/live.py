@@ -20,14 +20,12 @@ from onboard.core.messages import Beacon
 from onboard.runtime.can_codec import CanCodec, FrameError
 from onboard.runtime.recorder import RecordingError, decode_inputs
 from onboard.viz.guard_topics import GuardTopics, mode_frame_message
-from onboard.viz.schemas import SCENE_TOPIC, vehicle_topic
+from onboard.viz.schemas import vehicle_topic
 from onboard.viz.sink import Sink
 from sim_harness.model.platoon import Platoon
 from sim_harness.viz.world_topics import (
-    SCENE_EVERY,
     WorldTopics,
     attacker_event,
-    channel_messages,
     falsified_fields,
 )
 
@@ -124,12 +122,9 @@ class LiveRecording:
         self._pending.append((t, vehicle_topic(vehicle, "can/GUARD_MODE"), message))
 
     def step(self, platoon: Platoon, link: Any, modes: Any) -> None:
-        sink, t, k = self.sink, platoon.t_s, platoon.k
+        sink, t = self.sink, platoon.t_s
         assert self.world is not None, "start() first"
-        sink.log_all(self.world.states(platoon))
-        if k % SCENE_EVERY == 0:
-            sink.log_scene(t, SCENE_TOPIC, self.world.scene(platoon))
-        sink.log_all(channel_messages(link.air, link.fates, t, k))
+        self.world.log_step(sink, platoon, link.air, link.fates)
         self._attachments(t)
         sink.log_all(self._pending)
         self._pending.clear()

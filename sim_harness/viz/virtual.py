@@ -10,17 +10,14 @@ from typing import Any
 from onboard.core.messages import Beacon
 from onboard.runtime.recorder import encode_outputs
 from onboard.viz.guard_topics import GuardTopics
-from onboard.viz.schemas import SCENE_TOPIC
 from onboard.viz.sink import Sink
 from sim_harness.model.platoon import Platoon
 from sim_harness.model.result import RunResult
 from sim_harness.plan.params import RunPlan
 from sim_harness.virtual.world import CoreModes, InProcessLink, run
 from sim_harness.viz.world_topics import (
-    SCENE_EVERY,
     WorldTopics,
     attacker_event,
-    channel_messages,
     falsified_fields,
 )
 
@@ -83,10 +80,7 @@ class VirtualRecording:
     def step(self, platoon: Platoon, link: InProcessLink, modes: CoreModes) -> None:
         sink, t, k = self.sink, platoon.t_s, platoon.k
         assert self.world is not None, "start() first"
-        sink.log_all(self.world.states(platoon))
-        if k % SCENE_EVERY == 0:
-            sink.log_scene(t, SCENE_TOPIC, self.world.scene(platoon))
-        sink.log_all(channel_messages(link.air, link.fates, t, k))
+        self.world.log_step(sink, platoon, link.air, link.fates)
         self._attacker(link, platoon, t)
         truth = self.truth
         for vid, topics in self.guards.items():

@@ -8,7 +8,7 @@ from typing import Any
 
 from onboard.core.messages import Beacon, Mode
 from onboard.viz.guard_topics import num
-from onboard.viz.schemas import ATTACKER_TOPIC, FATES_TOPIC, vehicle_topic
+from onboard.viz.schemas import ATTACKER_TOPIC, FATES_TOPIC, SCENE_TOPIC, vehicle_topic
 from sim_harness.model.channel import Air, Fate
 from sim_harness.model.platoon import Platoon
 
@@ -41,6 +41,15 @@ class WorldTopics:
                             "gap_m": None if i == 0 else gaps[i - 1],
                             "mode": Mode(modes[i]).name if i else "CACC"})
                 for i, topic in enumerate(self.state_topics)]
+
+    def log_step(self, sink: Any, platoon: Platoon, air: Air, fates: list[Fate]) -> None:
+        """The step's world topics to ``sink``: every vehicle's state, the scene (every
+        SCENE_EVERY steps) and the channel's fates (``fates`` emptied)."""
+        t, k = platoon.t_s, platoon.k
+        sink.log_all(self.states(platoon))
+        if k % SCENE_EVERY == 0:
+            sink.log_scene(t, SCENE_TOPIC, self.scene(platoon))
+        sink.log_all(channel_messages(air, fates, t, k))
 
     def scene(self, platoon: Platoon) -> Any:
         """The platoon on its lane, seen from the leader (frame ``platoon``: x forward from
