@@ -35,6 +35,7 @@ from tests.support.configs import config_with, write_config
 pytestmark = [pytest.mark.live, pytest.mark.slow]
 
 SECONDS = 30.0
+TAIL_S = 0.5  # genuine inputs alone after the random bytes, before the daemon is stopped
 SPEED, GAP = 25.0, 2.0
 BEACON_REASONS = {"BEACON_MALFORMED", "BEACON_UNAUTHENTICATED", "BEACON_WRONG_KEY",
                   "BEACON_UNKNOWN_SENDER", "BEACON_NOT_FINITE", "BEACON_OUT_OF_RANGE",
@@ -85,11 +86,13 @@ def test_random_bytes_on_every_input_for_30_s(tmp_path: Path) -> None:
                 bus.send(can.Message(arbitration_id=codec.frame_id(frame), is_extended_id=False,
                                      data=codec.encode(frame, values, k)))
             warm = modes and all(m == 0 for m in modes[-20:])
-            if warm or t_mono > deadline:
+            if (warm or t_mono > deadline) and "hostile_from" not in sent:
                 if t_mono > deadline and not warm:
                     raise AssertionError(f"no CACC within 30 s of start: {modes[-20:]}")
-                if "hostile_from" not in sent:
-                    sent["hostile_from"] = k
+                sent["hostile_from"] = k
+            # SECONDS of random bytes, then TAIL_S of the genuine inputs alone, so that
+            # none is still in flight when the daemon stops (it counts what it received)
+            if "hostile_from" in sent and (k - sent["hostile_from"]) * 0.01 < SECONDS:
                 for sender in (1, 2):  # random bytes on both beacon keys
                     for _ in range(2):
                         publishers[sender].put(os.urandom(rng.choice((0, 1, 72, 128,
@@ -118,7 +121,7 @@ def test_random_bytes_on_every_input_for_30_s(tmp_path: Path) -> None:
             while (msg := bus.recv(timeout=0.0)) is not None:
                 if msg.arbitration_id == ids.mode and not msg.is_extended_id:
                     modes.append(int(codec.decode(ids.mode, bytes(msg.data)).values["mode"]))
-            if "hostile_from" in sent and (k - sent["hostile_from"]) * 0.01 >= SECONDS:
+            if "hostile_from" in sent and (k - sent["hostile_from"]) * 0.01 >= SECONDS + TAIL_S:
                 break
             assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
             time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))
