@@ -20,6 +20,7 @@ from sim_harness.viz.world_topics import SCENE_EVERY
 from tests.support.mcap_read import read
 
 pytest.importorskip("foxglove")
+pytestmark = pytest.mark.slow  # recorded closed-loop runs: the default run's, not the quick one's
 
 SHORT = {"world.distance_m": 650.0}  # S1 to 650 m: the attack from 500 m, 15 s of it
 
@@ -128,11 +129,11 @@ def test_the_cli_records_one_file_a_run(tmp_path: Path, capsys: pytest.CaptureFi
     rec = read(one)
     assert rec.invalid == [] and rec.metadata["run"]["scenario"] == "S1"
     assert rec.metadata["run"]["seed"] == "2"
-    folder = tmp_path / "compare"
-    assert main(["compare", "S1", "--defend", "3", "--onset-m", "50", "--mcap",
-                 str(folder)]) == 0
+    folder = tmp_path / "seeds"
+    assert main(["run", "S1", "--defender", "none", "--seeds", "2", "--onset-m", "50",
+                 "--mcap", str(folder)]) == 0
     files = sorted(p.name for p in folder.glob("*.mcap"))
-    assert "S1_game_am30_seed0.mcap" in files and "S1_none_seed0.mcap" in files
+    assert files == ["S1_none_seed0.mcap", "S1_none_seed1.mcap"]  # compare names them alike
     assert main(["compare", "S1", "--mcap", str(tmp_path / "x.mcap")]) == 2
     assert "need a directory" in capsys.readouterr().err
 
