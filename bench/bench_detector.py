@@ -80,7 +80,7 @@ def checks() -> dict[str, float]:
         radar_speed_z(window_mean_mps(window), len(residuals), 50, cfg)
         radar_gap_z(0.1, cfg)
         accel = radar_accel_step(accel, r, 0.0, b.accel_mps2, cfg)
-        radar_accel_z(radar_accel_residual(accel, cfg, 0.01), cfg)
+        radar_accel_z(radar_accel_residual(accel, cfg), cfg)
     step_us = (time.perf_counter() - t0) / n * 1e6
     rng = np.random.default_rng(3)
     rows = [Features(*rng.normal(0, 0.5, len(FEATURE_NAMES)).tolist()) for _ in range(n)]

@@ -1,7 +1,7 @@
 """How often each shipped detector reports where nothing is wrong, on the road: the first
 figure a detector retrained or re-thresholded for the road must move.
 
-    python bench/road_detector_fpr.py [--seeds 3] [--workers 2] [--out FILE.json]
+    python bench/road_detector_fpr.py [--seeds 3] [--workers 2] [--out FILE.json] [--road]
     python bench/road_detector_fpr.py --table FILE.json
 
 For each detector (the ONNX models and the core's checks) in the ``road`` world (four
@@ -10,7 +10,9 @@ road``), on Plexe's three radios, without attack and with the defender ``none`` 
 target's detector scores every cycle it can, nobody acts on it: what ``platoon-sim
 detector characterise`` measures): the false-alarm rate per scored cycle, the runs with
 any, and the paper's world's own rate beside it (S1, the ideal radio and the paper's
-sensors) for reference. Prints a markdown table.
+sensors) for reference. Prints a markdown table. ``--road``: the detectors for the road
+(``<name>_road``, platoon-sim detector build-road) beside the paper's; their seeds (0 up) are
+none of the runs they were trained, calibrated or tested on (10,000 up).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from sim_harness.virtual.world import run
 
 DETECTORS = ("residual_cusum", "residual_cusum_all", "paper_dnn", "paper_dnn_cacc", "legacy",
              "catch")
+# each retrained or re-thresholded on the road's runs (platoon-sim detector build-road)
+ROAD_DETECTORS = tuple(f"{name}_road" for name in DETECTORS)
 WORLDS: dict[str, tuple[str, dict[str, Any]]] = {
     "paper's world (S1)": ("S1", {}),
     "road (trucks)": ("road", {}),
@@ -70,12 +74,13 @@ def main() -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--table", type=Path, metavar="JSON", help="print the table of an earlier "
                     "--out and stop")
+    ap.add_argument("--road", action="store_true", help="the detectors for the road too")
     args = ap.parse_args()
     if args.table is not None:
         print(render(json.loads(args.table.read_text())["table"]))
         return 0
     tasks = []
-    for detector in DETECTORS:
+    for detector in DETECTORS + (ROAD_DETECTORS if args.road else ()):
         for scenario, overrides in WORLDS.values():
             channels = ("ideal",) if scenario == "S1" else CHANNELS
             tasks += [(detector, scenario, overrides, ch, seed) for ch in channels

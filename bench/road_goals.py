@@ -5,13 +5,13 @@ paper's car at its 2 m gap), each on the ``plexe``, ``lossy`` and ``bursty`` rad
     python bench/road_goals.py [--seeds 20] [--attack-seeds 5] [--workers 2]
                                [--detector stochastic] [--out docs/road_goals.json]
 
-Without attack (the game defender, alpha_m 30, seeds 0..N-1): collisions, the target's time
-out of CACC by cause (``loss``: no fresh beacon, the fail-safe; ``hold``: the return hold
-after a fallback, RETURN_HOLD; ``guard``: the policy's choice or its dwell; ``fault``),
-and the most mode switches of any follower in a run. Under every attack of the catalog
-(the game defender and ``--detector``, seeds 0..M-1): collisions and the least gap of every
-pair (the matrix's cells). Prints markdown tables (docs/results.md, "On the road: the
-guard").
+Without attack (the game defender, alpha_m 30, ``--detector``, seeds 0..N-1): collisions,
+the target's time out of CACC by cause (``loss``: no fresh beacon, the fail-safe; ``hold``:
+the return hold after a fallback, RETURN_HOLD; ``guard``: the policy's choice or its
+dwell; ``fault``), and the most mode switches of any follower in a run. Under every attack
+of the catalog (the game defender and ``--detector``, seeds 0..M-1): collisions and the
+least gap of every pair (the matrix's cells). Prints markdown tables (docs/results.md,
+"On the road: the guard").
 """
 
 from __future__ import annotations
@@ -42,11 +42,12 @@ LOSS, HOLD, GUARD = int(Reason.BEACON_LOSS), int(Reason.RETURN_HOLD), \
     int(Reason.POLICY | Reason.DWELL)
 
 
-def benign(task: tuple[str, dict[str, Any], str, int]) -> dict[str, Any]:
+def benign(task: tuple[str, dict[str, Any], str, int, str]) -> dict[str, Any]:
     """One run without attack, reduced to its goals' figures."""
-    scenario, overrides, channel, seed = task
+    scenario, overrides, channel, seed, detector = task
     params = {name: coerce(name, value) for name, value in
-              {**overrides, "channel.profile": channel, "attack.kind": "none"}.items()}
+              {**overrides, "channel.profile": channel, "attack.kind": "none",
+               "detector.model": detector}.items()}
     p = plan(scenario, "game_am30", params, seed)
     r = run(p.scenario.world, p.scenario.attack, p.defence, seed, record=True)
     trace = r.trace
@@ -89,13 +90,13 @@ def main() -> None:
     out: dict[str, Any] = {"seeds": args.seeds, "attack_seeds": args.attack_seeds,
                            "detector": args.detector, "benign": {}, "attacks": {}}
     t0 = time.monotonic()
-    tasks = [(sc, ov, ch, seed) for sc, ov in WORLDS.values() for ch in CHANNELS
-             for seed in range(args.seeds)]
+    tasks = [(sc, ov, ch, seed, args.detector) for sc, ov in WORLDS.values()
+             for ch in CHANNELS for seed in range(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(pool.map(benign, tasks, chunksize=2))
     grouped: dict[str, list[dict[str, Any]]] = {}
     names = {sc_ov[0]: w for w, sc_ov in WORLDS.items()}
-    for (sc, _, ch, _), row in zip(tasks, rows, strict=True):
+    for (sc, _, ch, _, _), row in zip(tasks, rows, strict=True):
         grouped.setdefault(f"{names[sc]} | {ch}", []).append(row)
     out["benign"] = {key: summarise(rs) for key, rs in grouped.items()}
     print(f"benign: {len(tasks)} runs in {time.monotonic() - t0:.0f} s", file=sys.stderr)

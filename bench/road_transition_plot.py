@@ -41,7 +41,7 @@ def main() -> None:
     modes = CoreModes(p.defence, args.seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s, world.spacing_policy,
                       world.sensors.radar_timeout_s(world.dt_s), world.lengths_m,
-                      world.stated_radar_noise)
+                      world.stated_radar_noise, world.lags_s)
     platoon = Platoon(world, args.seed, target)
     rows: list[tuple[float, ...]] = []
     commands = [0.0]

@@ -49,7 +49,7 @@ def main() -> None:
     modes = CoreModes(rp.defence, args.seed, world.n_vehicles, attack.receiver_id,
                       world.channel.beacon_interval_s, world.spacing_policy,
                       world.sensors.radar_timeout_s(world.dt_s), world.lengths_m,
-                      world.stated_radar_noise)
+                      world.stated_radar_noise, world.lags_s)
     platoon = Platoon(world, args.seed, attack.receiver_id)
     rows: list[str] = []
     u_last: list[float] = [0.0] * world.n_vehicles

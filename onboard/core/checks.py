@@ -216,8 +216,13 @@ def radar_speed_z(mean_mps: float, n: int, window_samples: int, cfg: CheckConfig
     return abs(mean_mps) / cfg.radar_speed_tolerance_mps
 
 
-# A longer gap between radar samples starts the acceleration-against-radar check afresh
+# A longer gap between radar samples starts the acceleration-against-radar check afresh (or
+# the cycle's radar time-out, where longer: a radar that tracks at 72 ms and drops a sample
+# now and then must not restart the check at each drop, or it never settles)
 RADAR_ACCEL_GAP_S = 0.1
+# (the filters' settling is judged in time, against their time constants, so that a radar
+# slower than the cycle settles as soon as one at the cycle's rate)
+_SETTLE_SLACK_S = 1e-9
 
 
 class RadarAccel(NamedTuple):
@@ -228,34 +233,35 @@ class RadarAccel(NamedTuple):
     claimed_mps2: float  # the claimed commands through the engine lag
     low1_mps2: float  # the residual through the first low-pass, and the second
     low2_mps2: float
-    samples: int  # since the start: the check judges once the filters have settled
+    start_s: float  # its first sample's: the check judges once the filters have settled
 
 
 def radar_accel_step(state: RadarAccel | None, radar: RadarSample, ego_accel_mps2: float,
-                     command_mps2: float, cfg: CheckConfig) -> RadarAccel:
+                     command_mps2: float, cfg: CheckConfig,
+                     max_gap_s: float = RADAR_ACCEL_GAP_S) -> RadarAccel:
     """Take in a new radar sample (a repeated one changes nothing): the residual of the
     claimed acceleration (``command_mps2``, the predecessor's newest beacon) against ego
-    acceleration + d(relative speed)/dt, filtered. A gap in the radar starts it afresh."""
+    acceleration + d(relative speed)/dt, filtered. A gap in the radar longer than
+    ``max_gap_s`` starts it afresh."""
     t = radar.t_s
     if state is not None and t == state.t_s:
         return state
-    if state is None or not 0.0 < t - state.t_s <= RADAR_ACCEL_GAP_S:
-        return RadarAccel(radar.rel_speed_mps, t, command_mps2, 0.0, 0.0, 0)
+    if state is None or not 0.0 < t - state.t_s <= max_gap_s:
+        return RadarAccel(radar.rel_speed_mps, t, command_mps2, 0.0, 0.0, t)
     dt = t - state.t_s
     claimed = lagged(state.claimed_mps2, command_mps2, dt, cfg.engine_lag_s)
     x = (radar.rel_speed_mps - state.rel_speed_mps) / dt + ego_accel_mps2 - claimed
     tau1, tau2 = cfg.radar_accel_tau1_s, cfg.radar_accel_tau2_s
     low1 = state.low1_mps2 + dt / (tau1 + dt) * (x - state.low1_mps2)
     low2 = state.low2_mps2 + dt / (tau2 + dt) * (low1 - state.low2_mps2)
-    return _new(RadarAccel, (radar.rel_speed_mps, t, claimed, low1, low2, state.samples + 1))
+    return _new(RadarAccel, (radar.rel_speed_mps, t, claimed, low1, low2, state.start_s))
 
 
-def radar_accel_residual(state: RadarAccel | None, cfg: CheckConfig, period_s: float
-                         ) -> float | None:
+def radar_accel_residual(state: RadarAccel | None, cfg: CheckConfig) -> float | None:
     """The filtered acceleration residual, or None until the filters have had three of
     their time constants."""
     settle_s = 3.0 * (cfg.radar_accel_tau1_s + cfg.radar_accel_tau2_s)
-    if state is None or state.samples * period_s < settle_s:
+    if state is None or state.t_s - state.start_s < settle_s - _SETTLE_SLACK_S:
         return None
     return state.low2_mps2
 
@@ -307,32 +313,51 @@ _FIRST_CHECK = FEATURE_NAMES.index(CHECK_FEATURES[0])
 _FIRED, _QUIET = DetectorOutput(1.0, True), DetectorOutput(0.0, False)
 
 
-CHECK_DETECTORS = ("legacy", "catch")
+CHECK_DETECTORS = ("legacy", "catch", "legacy_road", "catch_road")
+# The checks re-thresholded for the road (production sensors, Plexe's radios): the same
+# statistics, each judged against its own gate (z > gate fails) instead of 1; the gates are
+# chosen on benign road runs (sim_harness.detectors.road) and kept with the checks'
+# characterisation, models/checks.json, which the runtime reads them from.
+ROAD_CHECKS = {"legacy_road": "legacy", "catch_road": "catch"}
 # The chance node's rates (tpr, fpr) for the checks. The game's payoffs describe the paper's
 # attack (a falsified speed that opens a spacing error), so its chance node takes the rates
 # measured on that attack (docs/design.md, "Rates by attack"): `platoon-sim detector
 # characterise --model legacy` (S1, 20 seeds, undefended, as every card's rates by attack)
 # gives recall 0.80 on the boiling frog, per cycle an attacker's beacon reached the target,
 # and no report in the runs without an attack (nor in S3's heavy traffic on the plexe and
-# lossy radios); catch gives the same. models/checks.json has the rates on every attack.
+# lossy radios); catch gives the same. models/checks.json has the rates on every attack
+# (and the road rules' own rates, by world).
 CHECK_RATES: dict[str, tuple[float, float]] = {"legacy": (0.80, 0.0), "catch": (0.80, 0.0)}
 
 
 class ChecksScorer:
     """The checks as the cycle's detector (the seam of :mod:`onboard.core.detector`):
     ``legacy`` reports when any check fails, its score 0 or 1; ``catch`` scores the
-    confidence-weighted evidence and reports from ``threshold``."""
+    confidence-weighted evidence and reports from ``threshold``. ``gates``: one per check
+    (CHECK_FEATURES), each check's z judged in units of its gate (the road rules'); none,
+    every gate 1."""
 
-    def __init__(self, rule: str = "legacy", threshold: float = 0.5) -> None:
+    def __init__(self, rule: str = "legacy", threshold: float = 0.5,
+                 gates: tuple[float, ...] | None = None) -> None:
         if rule not in CHECK_DETECTORS:
             raise ValueError(f"unknown check rule {rule!r}; known: {', '.join(CHECK_DETECTORS)}")
         if not 0.0 < threshold <= 1.0:
             raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        if rule in ROAD_CHECKS and gates is None:
+            raise ValueError(f"{rule} judges each check against its road gate: give gates")
+        if gates is not None and (len(gates) != len(CHECK_FEATURES) or not all(
+                math.isfinite(g) and g >= 1.0 for g in gates)):
+            raise ValueError(f"gates must be {len(CHECK_FEATURES)} finite numbers of at least "
+                             f"1 (one per check: {', '.join(CHECK_FEATURES)}), got {gates}")
         self.rule, self.threshold = rule, threshold
-        self._legacy = rule == "legacy"
+        self.gates = gates
+        self._legacy = ROAD_CHECKS.get(rule, rule) == "legacy"
+        self._scale = None if gates is None or all(g == 1.0 for g in gates) else gates
 
     def score(self, features: Features, cycle: int) -> DetectorOutput:
         z = features[_FIRST_CHECK:]
+        if self._scale is not None:
+            z = tuple(v / g for v, g in zip(z, self._scale, strict=True))
         if self._legacy:
             return _FIRED if legacy_report(z) else _QUIET
         value = confidence_score(z)

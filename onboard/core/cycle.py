@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 from onboard.core.checks import (
     EMPTY_CHECKS,
+    RADAR_ACCEL_GAP_S,
     CheckState,
     RadarAccel,
     check_beacon_track,
@@ -295,7 +296,8 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
     if radar_ok and ego_ok and pred is not None and radar is inputs.radar:
         assert radar is not None and ego is not None  # a new valid radar sample
         radar_accel = radar_accel_step(radar_accel, radar, ego.accel_mps2, pred.accel_mps2,
-                                       cfg.checks)
+                                       cfg.checks, max(RADAR_ACCEL_GAP_S,
+                                                       validity.radar_timeout_s))
 
     detection = NO_REPORT
     features: Features | None = None
@@ -307,7 +309,7 @@ def step(state: CycleState, inputs: CycleInputs, cfg: CycleConfig, scorer: Score
         age = now - pred.sent_s
         residual = speed_residual_mps(pred, radar, ego, age)
         gap = claimed_gap_m(pred, ego, cfg.checks.vehicle_length_m, age)
-        accel_residual = radar_accel_residual(radar_accel, cfg.checks, cfg.period_s)
+        accel_residual = radar_accel_residual(radar_accel, cfg.checks)
         z_accel = radar_accel_z(accel_residual, cfg.checks)
         # no ego position: the gap terms are not known (0 as features, its CUSUM held)
         gap_residual = None if gap is None else gap - radar.gap_m

@@ -93,7 +93,8 @@ class Daemon:
         # .exclusive); across machines the network claim below watches for another
         self._machine_claim = claim_on_this_machine(cfg.platoon_id, cfg.cycle.vehicle_id,
                                                     _network(cfg))
-        self.scorer, card = open_scorer(cfg.model, cfg.cycle.window, cfg.chance_rates)
+        self.scorer, card = open_scorer(cfg.model, cfg.cycle.window, cfg.chance_rates,
+                                        cfg.chance_world)
         self.card = card
         self.cycle_cfg = replace(cfg.cycle, rates=DetectorRates(card.tpr, card.fpr))
         self.codec = CanCodec(cfg.can.dbc or None)

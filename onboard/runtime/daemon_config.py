@@ -156,13 +156,17 @@ class DaemonConfig:
     cycle: CycleConfig = spec(factory=CycleConfig, flatten=True)
     platoon_id: int = spec(1, ge=0, le=0xFFFF)
     model: str = spec(DEFAULT_MODEL_NAME, doc="legacy or catch (the core's plausibility "
-                      "checks), a shipped detector (residual_cusum, residual_cusum_all, "
-                      "paper_dnn, paper_dnn_cacc) "
+                      "checks; legacy_road, catch_road: re-thresholded for the road), a "
+                      "shipped detector (residual_cusum, residual_cusum_all, paper_dnn, "
+                      "paper_dnn_cacc; each also as NAME_road, for production sensors) "
                       "or a path to an .onnx with its card")
     chance_rates: str = spec("card", doc="the game's chance node: card (the model's rates on "
                              "the attack it was trained on), min (its least recall over the "
                              "characterised catalog) or an attack's name (its rates on that "
                              "attack); platoon-sim detector characterise makes them")
+    chance_world: str = spec("", doc="the world whose rates the chance node takes, as the "
+                             "card names them (sensor profile/radio, e.g. production/plexe; "
+                             "a detector for the road has them); empty: the card's own")
     status_every: int = spec(10, ge=1, le=1000, doc="cycles between GUARD_STATUS frames")
     zenoh: V2VConfig = spec(factory=V2VConfig)
     can: CanConfig = spec(factory=CanConfig)
@@ -198,8 +202,8 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
             resolve_model(cfg.model, base_dir).resolve())
     except ResourceError as err:
         raise ConfigError(f"model: {err}") from None
-    if cfg.chance_rates != "card":  # the card must say the rates asked for
-        _check_chance_rates(model, cfg.chance_rates)
+    if cfg.chance_rates != "card" or cfg.chance_world:  # the card must say what is asked
+        _check_chance_rates(model, cfg.chance_rates, cfg.chance_world)
     return replace(
         cfg, model=model,
         zenoh=replace(cfg.zenoh, config_file=_relative(cfg.zenoh.config_file, base_dir),
@@ -219,14 +223,37 @@ def resolve(cfg: DaemonConfig, base_dir: Path) -> DaemonConfig:
                          mcap=_relative(cfg.recorder.mcap, base_dir)))
 
 
-def _check_chance_rates(model: str, choice: str) -> None:
+def _check_chance_rates(model: str, choice: str, world: str) -> None:
     from onboard.runtime.model_card import ModelCardError
-    from onboard.runtime.scorers import chance_rates_of
+    from onboard.runtime.scorers import chance_rates_of, worlds_of_detector
+
+    key = "chance_world" if world and choice == "card" else "chance_rates"
+    try:
+        if world:
+            known = worlds_of_detector(model)
+            if world not in known:
+                raise ModelCardError(f"the card of {Path(model).stem} gives no rates for the "
+                                     f"world {world!r}; it gives "
+                                     f"{', '.join(known) if known else 'none'}")
+        chance_rates_of(model, choice, world)
+    except (ModelCardError, ResourceError) as err:
+        raise ConfigError(f"{key}: {err}") from None
+
+
+def _with_model_window(cfg: DaemonConfig, raw: dict[str, object]) -> DaemonConfig:
+    """A file that sets no [window] runs the model's own (a detector for the road names
+    its CUSUMs' drifts); one that sets it must agree with the card (checked at start)."""
+    if "window" in raw or cfg.model in CHECK_DETECTORS:
+        return cfg
+    from onboard.runtime.model_card import ModelCardError, load_card
 
     try:
-        chance_rates_of(model, choice)
-    except (ModelCardError, ResourceError) as err:
-        raise ConfigError(f"chance_rates: {err}") from None
+        window = load_card(Path(cfg.model))[0].window
+    except ModelCardError as err:
+        raise ConfigError(f"model: {err}") from None
+    if window is None or window == cfg.cycle.window:
+        return cfg
+    return replace(cfg, cycle=replace(cfg.cycle, window=window))
 
 
 def check_host(cfg: DaemonConfig) -> None:
@@ -243,7 +270,7 @@ def parse(text: str, base_dir: Path = Path()) -> DaemonConfig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"not valid TOML: {err}") from None
-    cfg = resolve(from_table(DaemonConfig, raw), base_dir)
+    cfg = _with_model_window(resolve(from_table(DaemonConfig, raw), base_dir), raw)
     check_host(cfg)
     return replace(cfg, source=text)
 

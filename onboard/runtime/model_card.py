@@ -30,10 +30,11 @@ class ModelCard:
     fpr: float
     raw: dict[str, Any]  # everything else the card says (training, metrics, ...)
 
-    def chance_rates(self, choice: str = "card") -> tuple[float, float]:
-        """The game's chance node (tpr, fpr) by ``choice`` (:func:`chance_rates`)."""
+    def chance_rates(self, choice: str = "card", world: str = "") -> tuple[float, float]:
+        """The game's chance node (tpr, fpr) by ``choice`` in ``world``
+        (:func:`chance_rates`)."""
         return chance_rates(self.name, (self.tpr, self.fpr), self.raw.get("rates_by_attack"),
-                            choice)
+                            choice, self.raw.get("rates_by_world"), world)
 
 
 def card_path(model_path: Path) -> Path:
@@ -106,12 +107,32 @@ def _parse(raw: dict[str, Any]) -> ModelCard:
 # card's own for ``card`` and the characterisation's benign runs' otherwise.
 CHANCE_CHOICES = ("card", "min")
 
+# The world a detector runs in, as its card's ``rates_by_world`` names it: the sensor
+# profile and the radio (sim_harness.model.sensors / .channel profiles), "production/plexe".
+# With ``card``, the chance node takes the rates the card gives for the world the detector
+# runs in where it gives them (measured on held-out runs of that world: a detector's false
+# alarms on the road are not its false alarms in the lab), else the card's own.
+
+
+def world_key(sensors: str, channel: str) -> str:
+    return f"{sensors}/{channel}"
+
 
 def chance_rates(name: str, rates: tuple[float, float], by_attack: dict[str, Any] | None,
-                 choice: str) -> tuple[float, float]:
+                 choice: str, by_world: dict[str, Any] | None = None, world: str = ""
+                 ) -> tuple[float, float]:
     """(tpr, fpr) for the chance node of detector ``name`` (:data:`CHANCE_CHOICES` or an
-    attack); ModelCardError naming what is missing where the card cannot say."""
+    attack) in ``world`` (:func:`world_key`; "" for none named); ModelCardError naming what
+    is missing where the card cannot say."""
     if choice == "card":
+        if world and by_world and isinstance(by_world.get("worlds"), dict):
+            row = by_world["worlds"].get(world)
+            if row is not None:
+                try:
+                    return _rate(row["tpr"], "tpr"), _rate(row["fpr"], "fpr")
+                except (KeyError, TypeError, ValueError) as err:
+                    raise ModelCardError(f"{name}: rates_by_world[{world!r}] is malformed: "
+                                         f"{err}") from None
         return rates
     if not by_attack or not by_attack.get("attacks"):
         raise ModelCardError(f"{name}: chance rates {choice!r} need the card's per-attack "
@@ -129,6 +150,19 @@ def chance_rates(name: str, rates: tuple[float, float], by_attack: dict[str, Any
         raise ModelCardError(f"{name}: {choice} has no recall to take: none of its beacons "
                              f"reached the detector in the characterisation (refused before)")
     return float(tpr), fpr
+
+
+def _rate(value: Any, what: str) -> float:
+    rate = float(value)
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f"{what} {rate} outside [0, 1]")
+    return rate
+
+
+def worlds_of(raw: dict[str, Any]) -> list[str]:
+    """The worlds a card (or a check rule's entry) gives rates for."""
+    by_world = raw.get("rates_by_world")
+    return sorted(by_world.get("worlds", {})) if isinstance(by_world, dict) else []
 
 
 CHECKS_CARD = "checks.json"
@@ -154,12 +188,11 @@ def checks_card() -> dict[str, Any]:
 
 
 def checked_model(name: str) -> Path:
-    """A shipped model by name, or a path, whose card loads against the default window:
-    what a CLI flag or a study naming a detector takes. ResourceError or ModelCardError,
-    saying why, where it cannot."""
-    from onboard.core.config import CycleConfig
+    """A shipped model by name, or a path, whose card loads: what a CLI flag or a study
+    naming a detector takes (the window it was trained on is checked against the cycle's
+    when the scorer opens). ResourceError or ModelCardError, saying why, where it cannot."""
     from onboard.runtime.resources import resolve_model
 
     path = resolve_model(name)
-    load_card(path, CycleConfig().window)
+    load_card(path)
     return path

@@ -33,7 +33,7 @@ def load_recording(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], Cy
     cfg = daemon_config.parse(header["config"])
     name = header.get("model_path", cfg.model)
     if is_checks(name):  # the core's plausibility checks: no model file
-        checks, info = open_scorer(name, cfg.cycle.window, cfg.chance_rates)
+        checks, info = open_scorer(name, cfg.cycle.window, cfg.chance_rates, cfg.chance_world)
         return header, rows, replace(cfg.cycle, rates=DetectorRates(info.tpr, info.fpr)), checks
     model = Path(name)
     try:
@@ -44,7 +44,7 @@ def load_recording(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], Cy
         raise RecordingError(f"{model} is not the model the recording was made with")
     scorer = OnnxScorer(model, cfg.cycle.window)
     cycle_cfg = replace(cfg.cycle, rates=DetectorRates(*scorer.card.chance_rates(
-        cfg.chance_rates)))
+        cfg.chance_rates, cfg.chance_world)))
     return header, rows, cycle_cfg, scorer
 
 

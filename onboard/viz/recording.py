@@ -92,7 +92,7 @@ def cycle_config_of(cfg: Any, header: dict[str, Any]) -> CycleConfig:
 
     try:
         _, info = open_scorer(header.get("model_path", cfg.model), cfg.cycle.window,
-                              cfg.chance_rates)
+                              cfg.chance_rates, cfg.chance_world)
     except (ModelCardError, ResourceError, OSError) as err:  # a recording from elsewhere
         log.warning("export: the detector's card is not at hand (%s): the chance rates are "
                     "the configuration's", err)

@@ -278,17 +278,21 @@ def add_detector_argument(p: argparse.ArgumentParser, live: bool = False,
     if live:  # a daemon runs an ONNX model; the stochastic stand-in cannot run live
         p.add_argument("--detector", default="residual_cusum", metavar="MODEL",
                        help="residual_cusum, residual_cusum_all, paper_dnn or paper_dnn_cacc "
-                       "(the ONNX models in models/), or a path to an .onnx with its card")
+                       "(the ONNX models in models/; each also as NAME_road, trained for "
+                       "production sensors), or a path to an .onnx with its card")
         return
     p.add_argument("--detector", default="stochastic", metavar="MODEL",
                    help="stochastic (the calibrated model of the paper's detector, default), "
                    "residual_cusum, residual_cusum_all, paper_dnn or paper_dnn_cacc (the "
                    "ONNX models in models/), legacy or "
-                   "catch (the plausibility checks: any fails, or confidence-weighted), or "
+                   "catch (the plausibility checks: any fails, or confidence-weighted); "
+                   "each also as NAME_road, trained or re-thresholded for production "
+                   "sensors (the chance node takes the run's world's rates); or "
                    "a path to an .onnx with its card")
     p.add_argument("--chance-rates", default="card", metavar="card|min|ATTACK",
                    help="the rates the game's chance node takes from the detector's card: "
-                   "card (on the attack it was trained on, default), min (its least recall "
+                   "card (on the attack it was trained on, or on the run's world where "
+                   "the card has it: default), min (its least recall "
                    "over the characterised catalog) or an attack's name (platoon-sim detector "
                    "characterise makes them)" + ("; attack: each cell's own" if matrix else ""))
 

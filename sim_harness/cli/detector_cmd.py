@@ -71,6 +71,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "repository's root)")
     b.set_defaults(func=build_main)
 
+    r = dsub.add_parser("build-road", help="every detector trained or re-thresholded on runs "
+                        "of the road (production sensors; plexe, lossy, bursty), as committed")
+    r.add_argument("--data-dir", type=Path, default=Path("out/road_data"),
+                   help="where the runs' data go (train, calibration, test)")
+    r.add_argument("--out-dir", type=Path, default=Path("models"),
+                   help="where the models, their cards and checks.json go (default ./models)")
+    r.add_argument("--runs", type=positive_int, default=6,
+                   help="runs per world, radio and class in each split (default 6)")
+    r.add_argument("--epochs", type=positive_int, default=40, help="paper DNN epochs")
+    r.add_argument("--workers", type=positive_int, help="processes (default: all cores)")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite road models already in --out-dir")
+    r.set_defaults(func=build_road_main)
+
     e = dsub.add_parser("eval", help="evaluate a model on freshly simulated runs")
     e.add_argument("--model", required=True, help="an .onnx with its card (or, with "
                    "--veremi, legacy or catch: the plausibility checks)")
@@ -187,6 +201,28 @@ def build_main(args: argparse.Namespace) -> int:
         section = characterise(spec, progress=matrix_progress(
             (len(spec.attacks) + 1) * spec.seeds, f"characterising {target.stem}"))
         print(f"wrote {write_rates(str(target), section)}: rates by attack")
+    return 0
+
+
+def build_road_main(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from sim_harness.detectors.road import ROAD_MODELS, RoadConfig, build, table
+    from sim_harness.detectors.train import TrainingError
+
+    targets = [args.out_dir / f"{name}.onnx" for name in ROAD_MODELS]
+    existing = [str(t) for t in targets if t.exists()]
+    if existing and not args.force:
+        raise UsageError(f"detector build-road: would overwrite {', '.join(existing)}: give "
+                         "--out-dir elsewhere, or --force")
+    cfg = RoadConfig(runs=args.runs)
+    cfg = replace(cfg, dnn=replace(cfg.dnn, epochs=args.epochs))
+    try:
+        summary = build(args.out_dir, args.data_dir, cfg, args.workers,
+                        log=lambda m: print(m, file=sys.stderr), progress=stderr_progress)
+    except TrainingError as err:
+        raise UsageError(f"detector build-road: {err}") from err
+    print(table(summary))
     return 0
 
 

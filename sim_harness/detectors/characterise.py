@@ -95,9 +95,11 @@ def write_rates(model: str, section: dict[str, Any]) -> Path:
             "meaning": "the core's plausibility checks by rule (onboard.core.checks): "
                        "their chance node's rates and their rates on each attack"}
         rule = raw.setdefault("rules", {}).setdefault(model, {})
-        tpr, fpr = CHECK_RATES[model]
-        rule["rates"] = {"tpr": tpr, "fpr": fpr, "source": "onboard.core.checks.CHECK_RATES: "
-                         "the rates on the paper's attack, the chance node by default"}
+        if model in CHECK_RATES:  # the road rules' rates are their test runs' (road.py)
+            tpr, fpr = CHECK_RATES[model]
+            rule["rates"] = {"tpr": tpr, "fpr": fpr, "source": "onboard.core.checks."
+                             "CHECK_RATES: the rates on the paper's attack, the chance node "
+                             "by default"}
         rule["rates_by_attack"] = section
     else:
         raw = json.loads(path.read_text())

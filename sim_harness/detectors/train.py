@@ -146,21 +146,14 @@ def train_residual_all_test(train: dict[str, np.ndarray], train_manifest_sha256:
     if missing:
         raise TrainingError(f"the training data has no column {', '.join(missing)} (made by "
                             "older code: run detector datagen again)")
-    largest: dict[str, float] = {}
-    thresholds: list[float] = []
-    for residual, pair, floor in (("speed_mps", CUSUM_FEATURES, 0.0),
-                                  ("gap_m", GAP_CUSUM_FEATURES, cfg.gap_floor_m),
-                                  ("accel_mps2", ACCEL_CUSUM_FEATURES, cfg.accel_floor_mps2)):
-        largest[residual] = _largest_benign(train, pair)
-        threshold = max(cfg.margin * largest[residual], floor)
-        if threshold <= 0:
-            raise TrainingError(f"no benign {residual} CUSUM excursion in the training data")
-        thresholds += [threshold] * 2
+    largest, thresholds = cusum_thresholds(
+        train, (("speed_mps", CUSUM_FEATURES, 0.0), ("gap_m", GAP_CUSUM_FEATURES, cfg.gap_floor_m),
+                ("accel_mps2", ACCEL_CUSUM_FEATURES, cfg.accel_floor_mps2)), cfg.margin,
+        "training data")
     model = cusum_ratio_model(thresholds, "residual_cusum_all")
 
     def scores(columns: dict[str, np.ndarray]) -> np.ndarray:
-        ratio = (matrix(columns, features) / np.asarray(thresholds, np.float32)).max(axis=1)
-        return 1.0 / (1.0 + np.exp(-8.0 * (ratio - 1.0)))
+        return ratio_scores(columns, features, thresholds)
 
     metrics = {"train": _summary(evaluate(scores(train), 0.5, train))}
     if test is not None:
@@ -176,6 +169,29 @@ def train_residual_all_test(train: dict[str, np.ndarray], train_manifest_sha256:
                 "cusum_threshold_mps": thresholds[0]}
     card = _card("residual_cusum_all", features, 0.5, cfg.window, model, training, metrics)
     return model, card
+
+
+def cusum_thresholds(columns: dict[str, np.ndarray],
+                     residuals: tuple[tuple[str, tuple[str, str], float], ...], margin: float,
+                     where: str) -> tuple[dict[str, float], list[float]]:
+    """Per residual (name, its CUSUM pair, a floor): the largest benign statistic in
+    ``columns``, and each side's threshold, ``margin`` x that and at least the floor."""
+    largest: dict[str, float] = {}
+    thresholds: list[float] = []
+    for residual, pair, floor in residuals:
+        largest[residual] = _largest_benign(columns, pair)
+        threshold = max(margin * largest[residual], floor)
+        if threshold <= 0:
+            raise TrainingError(f"no benign {residual} CUSUM excursion in the {where}")
+        thresholds += [threshold] * 2
+    return largest, thresholds
+
+
+def ratio_scores(columns: dict[str, np.ndarray], features: tuple[str, ...],
+                 thresholds: list[float]) -> np.ndarray:
+    """The ratio test's score computed with numpy (cusum_ratio_model must agree)."""
+    ratio = (matrix(columns, features) / np.asarray(thresholds, np.float32)).max(axis=1)
+    return 1.0 / (1.0 + np.exp(-8.0 * (ratio - 1.0)))
 
 
 def cusum_scores(columns: dict[str, np.ndarray], threshold_mps: float) -> np.ndarray:

@@ -348,7 +348,9 @@ def _scores(model: str, rows: list[Features]) -> list[bool]:
     from onboard.core.checks import CHECK_DETECTORS, ChecksScorer
 
     if model in CHECK_DETECTORS:
-        scorer = ChecksScorer(model)
+        from onboard.runtime.scorers import check_gates
+
+        scorer = ChecksScorer(model, gates=check_gates(model))
         return [scorer.score(f, i).report for i, f in enumerate(rows)]
     from onboard.runtime.model_card import checked_model
     from onboard.runtime.onnx_scorer import OnnxScorer

@@ -22,6 +22,7 @@ from onboard.core.config import (
     SpacingConfig,
     ValidityConfig,
 )
+from onboard.core.features import WindowConfig
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import to_toml
 from onboard.runtime.can_edge import CanConfig
@@ -33,6 +34,7 @@ from onboard.runtime.daemon_config import (
     RecorderConfig,
     V2VConfig,
 )
+from onboard.runtime.model_card import load_card
 from onboard.runtime.resources import model_path
 from onboard.runtime.zenoh_config import free_loopback_port
 from sim_harness.live.radio import RX_TEMPLATE
@@ -120,12 +122,15 @@ class DaemonSpec:
     # the cooperative law's spacing policy, (standstill m, time gap s): WorldConfig's
     spacing_policy: tuple[float, float] = (2.0, 0.0)
     predecessor_length_m: float = 4.0  # for the gap its checks claim from a beacon
+    predecessor_lag_s: float = 0.5  # and the lag they follow its claimed commands through
     # the vehicle's clock error as the world draws it (sim_harness.model.sensors): offset s,
     # drift ppm; the daemon's cycle reads the host's clock so shifted ([clock])
     clock: tuple[float, float] = (0.0, 0.0)
     # the guard's settings of the run's plan and world (guard_settings): its holds and its
     # spacing estimate, as the virtual world's core has them
     guard: tuple[tuple[str, object], ...] = ()
+    # the world whose rates the chance node takes (DaemonConfig.chance_world), "" the card's
+    chance_world: str = ""
 
 
 GUARD_FIELDS = (("policy", ("return_hold_s", "link_hold_s")),
@@ -155,6 +160,26 @@ def vehicle_clocks(world: WorldConfig, seed: int) -> dict[int, tuple[float, floa
         zip(sensing.clock_offset_s, sensing.clock_drift, strict=True))}
 
 
+def model_window(model: Path | str) -> WindowConfig:
+    """The feature window a daemon runs its model with: the card's (a detector for the road
+    names its own), else the default."""
+    from onboard.runtime.scorers import is_checks
+
+    if is_checks(str(model)):
+        return WindowConfig()
+    return load_card(Path(model))[0].window or WindowConfig()
+
+
+def chance_world_of(model: Path | str, world: WorldConfig) -> str:
+    """The world a rig's daemon takes its chance rates for: the run's, where the model's card
+    has it (as the virtual world's core does)."""
+    from onboard.runtime.scorers import worlds_of_detector
+    from sim_harness.plan.params import world_of
+
+    key = world_of(world)
+    return key if key and key in worlds_of_detector(str(model)) else ""
+
+
 def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> DaemonConfig:
     """The daemon of one defended follower in a rig."""
     vid = spec.vehicle_id
@@ -182,9 +207,11 @@ def daemon_config(spec: DaemonSpec, transport: Transport, workdir: Path) -> Daem
         validity=ValidityConfig(**dict(spec.validity)),
         spacing=SpacingConfig(desired_gap_m=spec.spacing_policy[0],
                               time_gap_s=spec.spacing_policy[1], **guard["spacing"]),
-        checks=CheckConfig(vehicle_length_m=spec.predecessor_length_m))
+        checks=CheckConfig(vehicle_length_m=spec.predecessor_length_m,
+                           engine_lag_s=spec.predecessor_lag_s),
+        window=model_window(spec.model))
     return DaemonConfig(
-        cycle=cycle, platoon_id=1, model=str(spec.model),
+        cycle=cycle, platoon_id=1, model=str(spec.model), chance_world=spec.chance_world,
         zenoh=V2VConfig(mode=transport.mode, connect=tuple(transport.connect), listen=listen,
                         beacon_key=RX_TEMPLATE),
         can=CanConfig(interface=transport.can_interface, channel=transport.channel(vid),

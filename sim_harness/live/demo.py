@@ -115,6 +115,7 @@ def run_defender(cfg: DemoConfig, name: str, workdir: Path, say: Any = print
                                                  .beacon_timeout_intervals),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
+                        predecessor_lag_s=world.lags_s[v - 2],
                         clock=clocks[v],
                         guard=guard_settings(planned.defence.cycle, world),
                         record=cfg.mcap_dir is not None or cfg.server is not None)

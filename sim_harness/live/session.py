@@ -24,6 +24,7 @@ from onboard.runtime.resources import model_path
 from sim_harness.experiments.pool import job
 from sim_harness.live.daemons import (
     DaemonSpec,
+    chance_world_of,
     daemon_validity,
     guard_settings,
     vehicle_clocks,
@@ -321,7 +322,9 @@ def run_session(cfg: SessionConfig, workdir: Path, say: Any = print, view_out: A
                                                  .beacon_timeout_intervals),
                         spacing_policy=world.spacing_policy,
                         predecessor_length_m=world.lengths_m[v - 2],
+                        predecessor_lag_s=world.lags_s[v - 2],
                         clock=clocks[v], guard=guard,
+                        chance_world=chance_world_of(cfg.model, world),
                         record=cfg.mcap is not None or cfg.foxglove_port is not None)
              for v in cfg.defended]
     live_cfg = LiveConfig(world, seed=cfg.seed, defended=cfg.defended, target=target,

@@ -152,6 +152,13 @@ class WorldConfig:
         return tuple(self.vehicle_of(i).length_m for i in range(self.n_vehicles))
 
     @property
+    def lags_s(self) -> tuple[float, ...]:
+        """Each vehicle's response to a command as one first-order lag: its engine lag and
+        its dead time together (what the checks follow a claimed command through)."""
+        return tuple(self.vehicle_of(i).engine_tau_s + self.vehicle_of(i).actuation_delay_s
+                     for i in range(self.n_vehicles))
+
+    @property
     def radar_range(self) -> float:
         if self.sensors.radar_range_m is not None:
             return self.sensors.radar_range_m

@@ -40,9 +40,10 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
-from onboard.core.config import DecisionRule, DefenderKind
+from onboard.core.config import CycleConfig, DecisionRule, DefenderKind
 from onboard.core.payoffs import PayoffConfig
 from onboard.core.schema import describe
 from sim_harness.attack.catalog import ThreatError
@@ -379,15 +380,61 @@ def _plan(scenario_name: str, defender: str, params: dict[str, Any], seed: int,
         check_run(world, attack, tuple(defended), names)
     except ScenarioError as err:
         raise PlanError(str(err)) from None
+    model = _model(detector["model"])
+    cycle = _with_model_window(cycle, model, params)
     defence = _set(defence, "cycle", cycle, "cycle")
     defence = replace(defence, defended=tuple(defended),
-                      detector_model=_model(detector["model"]),
+                      detector_model=model,
                       detector_centre_mps=detector["centre_mps"],
                       detector_width_mps=detector["width_mps"],
-                      chance_rates=detector["chance_rates"])
+                      chance_rates=detector["chance_rates"],
+                      detector_world=world_of(world))
     if defence.chance_rates != "card":
         _check_chance(defence.detector_model, defence.chance_rates)
     return RunPlan(replace(sc, world=world, attack=attack), defence, seed, defender)
+
+
+def world_of(world: WorldConfig) -> str:
+    """The world a detector's card names rates by (onboard.runtime.model_card.world_key):
+    the sensor profile and the radio profile the world runs, or "" where either is not a
+    profile as shipped (the card's own rates then)."""
+    from onboard.runtime.model_card import world_key
+    from sim_harness.model.channel import PROFILES as CHANNELS
+    from sim_harness.model.sensors import PROFILES as SENSORS
+
+    sensors = next((name for name, cfg in SENSORS.items() if cfg == world.sensors), None)
+    channel = next((name for name, cfg in CHANNELS.items() if cfg == world.channel), None)
+    return "" if sensors is None or channel is None else world_key(sensors, channel)
+
+
+def _with_model_window(cycle: CycleConfig, model: str | None, params: dict[str, Any]
+                       ) -> CycleConfig:
+    """The cycle's feature window that of the model's card (a detector for the road names
+    its own: its CUSUMs' drifts), unless the run sets ``window.*``, which must then agree."""
+    if model is None or is_check(model):
+        return cycle
+    window = _card_window(model)
+    if window is None or window == cycle.window:
+        return cycle
+    set_here = sorted(name for name in params if name.startswith("window."))
+    if set_here:
+        raise PlanError(f"{', '.join(set_here)}: detector.model {Path(model).stem} was "
+                        f"trained on the feature window {window}, and the run's is "
+                        f"{cycle.window}; leave window.* unset to take the model's")
+    return replace(cycle, window=window)
+
+
+def is_check(model: str) -> bool:
+    from onboard.core.checks import CHECK_DETECTORS
+
+    return model in CHECK_DETECTORS
+
+
+@functools.lru_cache(maxsize=32)
+def _card_window(model: str) -> Any:
+    from onboard.runtime.model_card import load_card
+
+    return load_card(Path(model))[0].window
 
 
 def _model(name: str | None) -> str | None:

@@ -57,6 +57,9 @@ class DefenceConfig:
     detector_model: str | None = None
     # which of them: card, min or an attack's name (onboard.runtime.model_card.chance_rates)
     chance_rates: str = "card"
+    # the world the rates are of (onboard.runtime.model_card.world_key: the run's sensor and
+    # radio profiles; the plan names it), "" for the card's own
+    detector_world: str = ""
 
     def for_vehicle(self, vehicle_id: int) -> CycleConfig:
         return replace(self.cycle, vehicle_id=vehicle_id, predecessor_id=vehicle_id - 1,
@@ -72,7 +75,8 @@ class DefenceConfig:
             ), cfg
         from onboard.runtime.scorers import open_scorer
 
-        scorer, info = open_scorer(self.detector_model, cfg.window, self.chance_rates)
+        scorer, info = open_scorer(self.detector_model, cfg.window, self.chance_rates,
+                                   self.detector_world)
         return scorer, replace(cfg, rates=DetectorRates(info.tpr, info.fpr))
 
 
@@ -298,12 +302,15 @@ class CoreModes:
                  spacing_policy: tuple[float, float] | None = None,
                  radar_timeout_s: float | None = None,
                  lengths_m: tuple[float, ...] | None = None,
-                 radar_noise: tuple[float, float] | None = None) -> None:
+                 radar_noise: tuple[float, float] | None = None,
+                 lags_s: tuple[float, ...] | None = None) -> None:
         """``beacon_interval_s``, ``spacing_policy`` (the cooperative law's, see
         :attr:`WorldConfig.spacing_policy`) and ``radar_timeout_s`` (the least its radar's
         track period needs, :meth:`SensorConfig.radar_timeout_s`) and ``lengths_m`` (each
         vehicle's, for the gap its checks claim from a beacon) and ``radar_noise`` (the
-        radar's stated noise, :attr:`WorldConfig.stated_radar_noise`): what each defended
+        radar's stated noise, :attr:`WorldConfig.stated_radar_noise`) and ``lags_s`` (each
+        vehicle's response to a command, :attr:`WorldConfig.lags_s`, the lag its checks follow
+        the predecessor's claimed commands through): what each defended
         vehicle's core is configured with from the world it drives in, over the defence's
         own configuration."""
         for vid in defence.defended:
@@ -324,6 +331,8 @@ class CoreModes:
             if lengths_m is not None:  # the predecessor's length, its claimed gap's
                 cfg = replace(cfg, checks=replace(cfg.checks,
                                                   vehicle_length_m=lengths_m[vid - 2]))
+            if lags_s is not None:  # and how the predecessor follows its commands
+                cfg = replace(cfg, checks=replace(cfg.checks, engine_lag_s=lags_s[vid - 2]))
             if spacing_policy is not None:  # and the spacing policy of the law it drives
                 standstill_m, time_gap_s = spacing_policy
                 cfg = replace(cfg, spacing=replace(cfg.spacing, desired_gap_m=standstill_m,
@@ -420,7 +429,7 @@ def run(world: WorldConfig, attack: AttackConfig, defence: DefenceConfig, seed: 
     modes = CoreModes(defence, seed, world.n_vehicles, target,
                       world.channel.beacon_interval_s, world.spacing_policy,
                       world.sensors.radar_timeout_s(world.dt_s),
-                      world.lengths_m, world.stated_radar_noise)
+                      world.lengths_m, world.stated_radar_noise, world.lags_s)
     platoon = Platoon(world, seed, target)
     platoon.estimate_pred_accel = platoon.estimate_pred_accel or any(
         cfg.policy.fallback is Fallback.DCACC for cfg in modes.configs.values())

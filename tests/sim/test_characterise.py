@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.core.checks import CHECK_DETECTORS, CHECK_RATES
+from onboard.core.checks import CHECK_DETECTORS, CHECK_RATES, ROAD_CHECKS
 from onboard.core.config import DetectorRates
 from onboard.runtime import daemon_config
 from onboard.runtime.model_card import ModelCardError, checks_card, load_card
@@ -63,10 +63,12 @@ def test_written_rates_give_the_chance_node_its_choices(tmp_path: Path, section:
 
 
 def test_every_committed_card_characterises_the_whole_catalog() -> None:
+    # the paper's detectors, characterised in the paper's world (those for the road carry
+    # their rates by world instead: tests/sim/test_road_detectors.py)
     cards = {name: load_card(model_path(name))[0].raw["rates_by_attack"]
-             for name in model_names()}
+             for name in model_names() if not name.endswith("_road")}
     cards.update({f"checks-{rule}": checks_card()["rules"][rule]["rates_by_attack"]
-                  for rule in CHECK_DETECTORS})
+                  for rule in CHECK_DETECTORS if rule not in ROAD_CHECKS})
     for name, by in cards.items():
         assert set(by["attacks"]) == set(CATALOG), name
         assert by["seeds"] == 20 and by["scenario"] == "S1", name
@@ -76,7 +78,7 @@ def test_every_committed_card_characterises_the_whole_catalog() -> None:
 
 
 def test_the_checks_chance_node_is_their_rate_on_the_papers_attack() -> None:
-    for rule in CHECK_DETECTORS:
+    for rule in CHECK_RATES:
         assert checks_chance_rates(rule) == CHECK_RATES[rule]
         frog = checks_card()["rules"][rule]["rates_by_attack"]["attacks"]["BoilingFrog"]
         assert CHECK_RATES[rule][0] == pytest.approx(frog["tpr"], abs=0.01)

@@ -286,6 +286,40 @@ def test_the_acceleration_check_compares_the_claim_with_the_radar() -> None:
     assert codec.decode(codec.frame_id("GUARD_MODE"), data).values["checks_ext"] & 1
 
 
+def test_the_acceleration_check_settles_on_a_slower_radar_that_drops_samples() -> None:
+    """A production radar tracks at 72 ms and drops one sample in a hundred: the check
+    settles 2.1 s after its first sample (its filters' three time constants, in time, not
+    in samples of the cycle's period), a dropped sample does not start it afresh (the gap is
+    within the radar's time-out), and a claimed +2 m/s^2 the radar does not see fails it."""
+    from onboard.core.checks import radar_accel_residual, radar_accel_step, radar_accel_z
+    from onboard.core.messages import RadarSample
+
+    cfg = CheckConfig()
+    period, timeout = 0.072, 3 * 0.072
+    state = None
+    settled_at = None
+    z = []
+    for k in range(140):  # 10 s
+        if k in (40, 90):  # dropped samples: a 0.144 s gap
+            continue
+        t = k * period
+        command = 2.0 if t >= 6.0 else 0.0  # claimed, never done (relative speed stays 0)
+        state = radar_accel_step(state, RadarSample(10.0, 0.0, True, t), 0.0, command, cfg,
+                                 timeout)
+        residual = radar_accel_residual(state, cfg)
+        if residual is not None and settled_at is None:
+            settled_at = t
+        z.append((t, radar_accel_z(residual, cfg)))
+    assert settled_at == pytest.approx(2.16, abs=1e-9)  # the first sample at or past 2.1 s
+    assert max(v for t, v in z if t < 6.0) == 0.0
+    fired = next(t for t, v in z if v > 1.0)
+    assert 6.0 < fired < 7.5, fired
+    # a gap past the time-out starts the check afresh
+    restarted = radar_accel_step(state, RadarSample(10.0, 0.0, True, 140 * period + 0.3),
+                                 0.0, 2.0, cfg, timeout)
+    assert radar_accel_residual(restarted, cfg) is None
+
+
 def test_the_checks_judge_with_the_senders_confidences() -> None:
     """A GNSS fix that jumps 3 m (at 25 m/s, 0.1 s apart) fails position consistency at its
     1 m margin, and passes from a sender that states 2 m of position confidence a beacon
