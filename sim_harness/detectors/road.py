@@ -23,7 +23,8 @@ What each becomes (``<name>_road``):
   catches a speed falsification;
 * ``paper_dnn_road``, ``paper_dnn_cacc_road``: the paper's network and protocol trained on
   the road's training runs; the threshold the least above 0.9 that clears every benign score
-  of the calibration runs by ``logit_margin`` (in log-odds);
+  of the calibration runs by ``logit_margin`` (in log-odds), or 1 where an honest score
+  saturates at 1 (then a report needs a saturated score);
 * ``legacy_road``, ``catch_road``: the core's checks, each judged against a gate (z > gate
   fails) of ``margin`` x its largest benign z in calibration, at least 1 (catch's gates
   twice that: its confidence starts at half a gate, and no honest check should add to it).
@@ -180,7 +181,9 @@ def road_window(train: dict[str, np.ndarray], cfg: RoadConfig) -> tuple[WindowCo
 
 def dnn_threshold(benign_scores: np.ndarray, cfg: RoadConfig) -> float:
     """The least threshold of at least the paper's 0.9 that clears every honest score by
-    ``logit_margin`` in log-odds; 1.0 (never reports) where the scores reach 1."""
+    ``logit_margin`` in log-odds. Where an honest score reaches 1 (the float32 sigmoid
+    saturates) no threshold clears it: 1.0, a report only on a saturated score, and the
+    card's test rates say what false alarms that leaves."""
     top = float(np.max(benign_scores)) if benign_scores.size else 0.0
     if top >= 1.0:
         return 1.0

@@ -155,3 +155,20 @@ def test_the_checks_follow_the_predecessors_own_response_to_a_command() -> None:
         assert p.scenario.world.lags_s[1] == pytest.approx(lag)
     cfg = daemon_config(DaemonSpec(3, predecessor_lag_s=1.1), Transport(), Path("/tmp"))
     assert cfg.cycle.checks.engine_lag_s == 1.1
+
+
+def test_a_rig_daemon_runs_a_road_model_as_the_virtual_core_does() -> None:
+    """Its window from the card, its chance rates those of the run's world."""
+    from sim_harness.live.daemons import DaemonSpec, Transport, chance_world_of, daemon_config
+
+    model = model_path("residual_cusum_road")
+    world = _plan("road", {"channel.profile": "lossy"}).scenario.world
+    spec = DaemonSpec(3, model=model, chance_world=chance_world_of(model, world))
+    cfg = daemon_config(spec, Transport(), Path("/tmp"))
+    card = load_card(model)[0]
+    assert cfg.cycle.window == card.window and cfg.chance_world == "production/lossy"
+    # the paper's model has no rates for the road: its card's own, and its own window
+    assert chance_world_of(model_path("residual_cusum"), world) == ""
+    assert chance_world_of("legacy_road", world) == "production/lossy"
+    paper = daemon_config(DaemonSpec(3), Transport(), Path("/tmp"))
+    assert paper.cycle.window == CycleConfig().window
