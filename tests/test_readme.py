@@ -28,6 +28,8 @@ def test_readme_opens_with_the_two_setup_commands() -> None:
 def test_ci_runs_the_readme_test_command_verbatim() -> None:
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert _setup_commands()[1] in ci
+    # and the soaks the default run leaves out, right after it
+    assert ci[ci.index(_setup_commands()[1]) + 3] == "python3 -m pytest -q -m soak"
 
 
 def test_the_readme_shows_the_way_in_and_links_the_rest() -> None:

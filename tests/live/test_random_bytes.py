@@ -32,7 +32,7 @@ from onboard.runtime.v2v_edge import open_publisher
 from onboard.runtime.zenoh_config import ZenohConfig, free_loopback_port, open_session
 from tests.support.configs import config_with, write_config
 
-pytestmark = [pytest.mark.live, pytest.mark.slow]
+pytestmark = [pytest.mark.live, pytest.mark.slow, pytest.mark.soak]
 
 SECONDS = 30.0
 TAIL_S = 0.5  # genuine inputs alone after the random bytes, before the daemon is stopped

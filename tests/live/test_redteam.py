@@ -1,8 +1,9 @@
 """The red team against live rigs: probes of ``platoon-sim redteam``, each on a fresh rig with
-a real daemon (about 12 s each). The default run takes those that stopped, blinded or
-locked out the daemon before (a claim token, a far-future sequence number; malformed
-payloads and random bytes are tests/live/test_random_bytes.py's) and the forged mode
-command the vehicle obeyed before SecOC; each must be refused with every daemon running.
+a real daemon (about 12 s each): soaks, which CI runs after the default run (``python3 -m
+pytest -q -m soak``). They take those that stopped, blinded or locked out the daemon before
+(a claim token, a far-future sequence number; malformed payloads and random bytes are
+tests/live/test_random_bytes.py's) and the forged mode command the vehicle obeyed before
+SecOC; each must be refused with every daemon running.
 The rest of the table's probes have tests of their own at the edges
 (tests/unit/test_edges.py, tests/unit/test_secoc.py, tests/live/test_auth.py); ``platoon-
 sim redteam`` runs them all."""
@@ -14,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from sim_harness.live.redteam import PROBES, run_probe
+
+pytestmark = pytest.mark.soak  # a fresh rig a probe: CI runs them with -m soak
 
 
 # malformed CAN payloads and random bytes everywhere: tests/live/test_random_bytes.py puts
