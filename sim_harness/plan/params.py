@@ -411,9 +411,7 @@ def _with_model_window(cycle: CycleConfig, model: str | None, params: dict[str, 
                        ) -> CycleConfig:
     """The cycle's feature window that of the model's card (a detector for the road names
     its own: its CUSUMs' drifts), unless the run sets ``window.*``, which must then agree."""
-    from onboard.runtime.scorers import is_checks
-
-    if model is None or is_checks(model):
+    if model is None or is_check(model):
         return cycle
     window = _card_window(model)
     if window is None or window == cycle.window:
@@ -424,6 +422,12 @@ def _with_model_window(cycle: CycleConfig, model: str | None, params: dict[str, 
                         f"trained on the feature window {window}, and the run's is "
                         f"{cycle.window}; leave window.* unset to take the model's")
     return replace(cycle, window=window)
+
+
+def is_check(model: str) -> bool:
+    from onboard.core.checks import CHECK_DETECTORS
+
+    return model in CHECK_DETECTORS
 
 
 @functools.lru_cache(maxsize=32)
